@@ -1,0 +1,153 @@
+"""The ``hoverfly`` command.  Sub-commands are thin: they parse, then call library functions."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, NoReturn
+
+import typer
+
+from hoverfly.config import ConfigError, HoverflyConfig, load_config, to_dict
+
+app = typer.Typer(
+    help="hoverfly: laser + IMU autonomy for quadrotors in unknown indoor spaces.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+world_app = typer.Typer(help="Look at a world.", no_args_is_help=True)
+app.add_typer(world_app, name="world")
+
+WorldArg = Annotated[
+    str, typer.Argument(help="A built-in world name, a world YAML file, a floor-plan image or a map_server YAML.")
+]
+ResolutionOpt = Annotated[
+    float | None, typer.Option("--resolution", help="Metres per pixel of a plain floor-plan image.")
+]
+
+
+def _fail(msg: str) -> NoReturn:
+    typer.echo(f"hoverfly: error: {msg}", err=True)
+    raise typer.Exit(2)
+
+
+def _load_world(spec: str, resolution: float | None = None):  # type: ignore[no-untyped-def]
+    from hoverfly.world.model import WorldError
+    from hoverfly.world.resolve import resolve_world
+
+    try:
+        return resolve_world(spec, resolution_m_per_px=resolution)
+    except WorldError as e:
+        _fail(str(e))
+
+
+def _load_cfg(path: Path | None) -> HoverflyConfig:
+    if path is None:
+        return HoverflyConfig()
+    try:
+        return load_config(path)
+    except ConfigError as e:
+        _fail(str(e))
+
+
+@app.command()
+def worlds() -> None:
+    """List the built-in worlds."""
+    from hoverfly.world.builtin import BUILTIN_WORLDS, builtin_world
+
+    for name, desc in BUILTIN_WORLDS.items():
+        w = builtin_world(name)
+        x0, y0, x1, y1 = w.bounds_xy_m()
+        typer.echo(f"{name:10s} {x1 - x0:5.1f} x {y1 - y0:4.1f} m, {len(w.prisms):4d} prisms  {desc}")
+    typer.echo("\nAny command that takes a world also takes a world YAML file, a floor-plan image (--resolution)")
+    typer.echo("or a ROS map_server YAML.")
+
+
+@world_app.command("show")
+def world_show(
+    world: WorldArg,
+    out: Annotated[Path, typer.Option("--out", help="PNG file to write.")] = Path("world.png"),
+    resolution: ResolutionOpt = None,
+) -> None:
+    """Draw a world from above, coloured by height."""
+    from hoverfly.viz.world_plot import save_world_png
+
+    w = _load_world(world, resolution)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_world_png(w, out)
+    typer.echo(f"wrote {out}")
+
+
+@app.command()
+def config(
+    config_file: Annotated[Path | None, typer.Option("--config", help="YAML to merge over the defaults.")] = None,
+) -> None:
+    """Print the effective configuration as YAML."""
+    import yaml
+
+    typer.echo(yaml.safe_dump(to_dict(_load_cfg(config_file)), sort_keys=False), nl=False)
+
+
+def _simulate(world: str, out: Path | None, seed: int, duration: float | None, waypoints: str | None,
+              commands: Path | None, height: float, speed: float, config_file: Path | None,
+              resolution: float | None, command_name: str) -> None:
+    from hoverfly.commands.simulate import run_scripted_flight
+    from hoverfly.io.flightlog import FlightLogError
+    from hoverfly.rundir import make_run_dir
+    from hoverfly.sim.autopilot import ScriptError
+    from hoverfly.sim.route import RouteError
+
+    w = _load_world(world, resolution)
+    cfg = _load_cfg(config_file)
+    run = make_run_dir(command_name, out)
+    try:
+        m = run_scripted_flight(w, run, cfg, seed, duration, waypoints, commands, height, speed)
+    except (ValueError, ScriptError, RouteError, FlightLogError) as e:
+        _fail(str(e))
+    keys = ["ended", "duration_s", "distance_m", "scans", "collisions", "reached_waypoints", "realtime_factor"]
+    typer.echo(json.dumps({k: m[k] for k in keys if k in m}))
+    typer.echo(f"run folder: {run}")
+    if m.get("collisions"):
+        typer.echo(f"collision: {m.get('collision_what')}", err=True)
+
+
+@app.command()
+def simulate(
+    world: Annotated[str, typer.Option("--world", help="World: built-in name, world file or floor plan.")] = "hallways",
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/simulate-<time>).")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
+    duration: Annotated[float | None, typer.Option("--duration", help="Seconds to fly (default: the route).")] = None,
+    waypoints: Annotated[str | None, typer.Option("--waypoints", help='"x,y[,z];x,y[,z];..." in metres.')] = None,
+    commands: Annotated[
+        Path | None, typer.Option("--commands", help="CSV t_s,pitch_rad,roll_rad,thrust,yaw_rate_radps.")
+    ] = None,
+    height: Annotated[float, typer.Option("--height", help="Flight height (m).")] = 1.0,
+    speed: Annotated[float, typer.Option("--speed", help="Cruise speed (m/s).")] = 0.6,
+    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    resolution: ResolutionOpt = None,
+) -> None:
+    """Fly a scripted flight (truth-state autopilot or a command script) and log every sensor."""
+    _simulate(world, out, seed, duration, waypoints, commands, height, speed, config_file, resolution, "simulate")
+
+
+@app.command()
+def demo(
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder.")] = None,
+    seed: Annotated[int, typer.Option("--seed")] = 0,
+) -> None:
+    """The best end-to-end run there is: a scripted flight through `hallways` with every sensor."""
+    _simulate("hallways", out, seed, None, None, None, 1.0, 0.6, None, None, "demo")
+
+
+def main() -> None:
+    try:
+        app()
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1 @@
+"""What each CLI command does, as library functions that write run folders."""

@@ -1,0 +1,145 @@
+"""``hoverfly simulate`` / ``hoverfly demo``: a scripted flight that writes a run folder."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hoverfly.config import HoverflyConfig, dump_config
+from hoverfly.io.tum import Trajectory, write_tum
+from hoverfly.rundir import write_metrics
+from hoverfly.sim.autopilot import AutopilotConfig, WaypointAutopilot, read_command_script
+from hoverfly.sim.route import default_route
+from hoverfly.sim.simulate import FlightResult, Pilot, ScriptPilot, WaypointPilot, simulate_flight
+from hoverfly.world.model import World
+
+FloatArray = NDArray[np.float64]
+
+
+def parse_waypoints(text: str, default_z_m: float) -> FloatArray:
+    """'x,y[,z];x,y[,z];...' -> (K, 3); a missing z takes ``default_z_m``."""
+    pts: list[list[float]] = []
+    for i, item in enumerate(s for s in text.split(";") if s.strip()):
+        vals = item.split(",")
+        if len(vals) not in (2, 3):
+            raise ValueError(f"--waypoints: item {i + 1} {item.strip()!r}: expected x,y or x,y,z")
+        try:
+            xyz = [float(v) for v in vals]
+        except ValueError:
+            raise ValueError(f"--waypoints: item {i + 1} {item.strip()!r}: values must be numbers") from None
+        if len(xyz) == 2:
+            xyz.append(default_z_m)
+        pts.append(xyz)
+    if not pts:
+        raise ValueError("--waypoints: no waypoints given")
+    return np.array(pts)
+
+
+def _progress(duration_s: float) -> Any:
+    t_wall = time.perf_counter()
+    tty = sys.stderr.isatty()
+
+    def report(t: float) -> None:
+        if tty or int(t) % 10 == 0:
+            el = time.perf_counter() - t_wall
+            msg = f"  simulated {t:6.1f} / {duration_s:.0f} s  ({t / max(el, 1e-9):5.1f}x real time)"
+            print(("\r" + msg) if tty else msg, end="" if tty else "\n", file=sys.stderr, flush=True)
+
+    return report
+
+
+def run_scripted_flight(
+    world: World,
+    out: Path,
+    cfg: HoverflyConfig,
+    seed: int = 0,
+    duration_s: float | None = None,
+    waypoints_text: str | None = None,
+    commands_path: Path | None = None,
+    height_m: float = 1.0,
+    speed_mps: float = 0.6,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Fly waypoints (given, or a default route that fits the world) or a command script;
+    write flight.log, truth.tum, figures, config.yaml and metrics.json into ``out``."""
+    dump_config(cfg, out / "config.yaml")
+    sim = cfg.sim
+    if world.start_xyz_yaw is None:
+        raise ValueError(f"world {world.name!r} declares no start pose")
+    start = (world.start_xyz_yaw[0], world.start_xyz_yaw[1], height_m, world.start_xyz_yaw[3])
+    waypoints: FloatArray | None = None
+    autopilot: WaypointAutopilot | None = None
+    pilot: Pilot
+    if commands_path is not None:
+        script = read_command_script(commands_path)
+        pilot = ScriptPilot(script)
+        duration = duration_s or script.duration_s
+    else:
+        if waypoints_text:
+            waypoints = parse_waypoints(waypoints_text, height_m)
+            waypoints = np.vstack([np.array(start[:3]), waypoints])
+        else:
+            xy = default_route(world, (start[0], start[1]), height_m, clearance_m=sim.vehicle.radius_m + 0.45)
+            waypoints = np.column_stack([xy, np.full(len(xy), height_m)])
+            start = (float(xy[0, 0]), float(xy[0, 1]), height_m, start[3])
+        autopilot = WaypointAutopilot(
+            waypoints, sim.vehicle.hover_thrust, sim.vehicle.gravity_mps2, sim.vehicle.max_tilt_rad,
+            AutopilotConfig(cruise_speed_mps=speed_mps),
+        )
+        pilot = WaypointPilot(autopilot)
+        duration = duration_s or min(300.0, autopilot.length_m / speed_mps + 10.0)
+    if not quiet:
+        print(f"hoverfly: flying in {world.name!r} for up to {duration:.0f} s (seed {seed}) -> {out}", file=sys.stderr)
+    metrics: dict[str, Any] = {"world": world.name, "seed": seed, "ended": "crashed"}
+    res: FlightResult | None = None
+    try:
+        res = simulate_flight(
+            world, sim, pilot, duration, seed, start, log_path=out / "flight.log",
+            progress=None if quiet else _progress(duration),
+            stop_when=(lambda: autopilot.done) if autopilot is not None else None,
+        )
+    except Exception:
+        (out / "error.txt").write_text(traceback.format_exc())
+        write_metrics(out, metrics)
+        raise
+    if not quiet:
+        print(file=sys.stderr)
+    ended = "collision" if res.collision else ("interrupted" if res.interrupted else "complete")
+    write_tum(out / "truth.tum", Trajectory(res.stamps_s, res.positions_m, res.rpy_rad))
+    metrics.update(
+        {
+            "ended": ended,
+            "duration_s": res.duration_s,
+            "distance_m": res.distance_m,
+            "scans": res.scans,
+            "imu_samples": res.imu_samples,
+            "attitude_samples": res.attitude_samples,
+            "mocap_samples": res.mocap_samples,
+            "collisions": 1 if res.collision else 0,
+            "collision_what": res.collision.what if res.collision else "",
+            "waypoints": 0 if waypoints is None else len(waypoints),
+            "reached_waypoints": autopilot.reached if autopilot is not None else 0,
+            "height_mean_m": float(np.mean(res.positions_m[:, 2])) if len(res.positions_m) else math.nan,
+            "wall_s": res.wall_s,
+            "realtime_factor": res.duration_s / res.wall_s if res.wall_s > 0 else math.nan,
+        }
+    )
+    write_metrics(out, metrics)
+    from hoverfly.viz.flight_plot import plot_flight_states, plot_flight_top, plot_scan
+
+    plot_flight_top(
+        world, res.positions_m, res.snapshot_scans, sim.laser.offset_body_m, out / "flight_top.png", waypoints,
+        res.collision.position_m if res.collision else None,
+    )
+    plot_flight_states(res.stamps_s, res.positions_m, res.velocities_mps, res.rpy_rad, out / "flight_states.png")
+    if res.snapshot_scans:
+        scan, pose = res.snapshot_scans[len(res.snapshot_scans) // 2]
+        plot_scan(scan, out / "scan.png", f"{world.name}: scan at t = {scan.stamp_s:.1f} s, height {pose[2]:.2f} m")
+    return metrics

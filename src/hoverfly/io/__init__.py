@@ -1,0 +1,1 @@
+"""Files: flight logs, trajectories (TUM), maps."""

@@ -1,0 +1,100 @@
+"""Typed, time-stamped messages that cross module boundaries.
+
+All fields are SI units with the unit in the name; arrays are numpy.  Frames: world
+frame z up; body frame x forward, y left, z up (FLU); angles are right-handed about
+the body axes, so positive pitch tips the nose down and accelerates the vehicle
+forward, and positive roll lifts the left side and accelerates it to the right (-y).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class LaserScan:
+    """One planar laser scan in the sensor frame.
+
+    ``ranges_m`` (N,) holds measured ranges; a beam with no return inside
+    [range_min_m, range_max_m] holds +inf (REP 117).  Beam i points at
+    ``angle_min_rad + i * angle_increment_rad`` in the laser's x-y plane, except the
+    beams in ``deflected_mask`` which the mirror sends down to the floor.
+    ``stamp_s`` is the time of the first beam; beams are ``time_increment_s`` apart.
+    """
+
+    stamp_s: float
+    angle_min_rad: float
+    angle_increment_rad: float
+    range_min_m: float
+    range_max_m: float
+    ranges_m: FloatArray
+    deflected_mask: BoolArray
+    time_increment_s: float = 0.0
+
+    @property
+    def n_beams(self) -> int:
+        return int(self.ranges_m.shape[0])
+
+    def angles_rad(self) -> FloatArray:
+        return self.angle_min_rad + self.angle_increment_rad * np.arange(self.n_beams)
+
+    def valid_mask(self) -> BoolArray:
+        """Planar beams with a finite return."""
+        r = self.ranges_m
+        return np.isfinite(r) & (r >= self.range_min_m) & (r <= self.range_max_m) & ~self.deflected_mask
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    """Accelerometer specific force (m/s^2) and gyro rate (rad/s), body frame, biased and noisy."""
+
+    stamp_s: float
+    accel_mps2: FloatArray
+    gyro_radps: FloatArray
+
+
+@dataclass(frozen=True)
+class AttitudeSample:
+    """The vehicle's onboard estimate of its roll and pitch (rad)."""
+
+    stamp_s: float
+    roll_rad: float
+    pitch_rad: float
+
+
+@dataclass(frozen=True)
+class MocapSample:
+    """Motion-capture truth: position (m) and roll, pitch, yaw (rad) of the body in the world."""
+
+    stamp_s: float
+    position_m: FloatArray
+    rpy_rad: FloatArray
+
+
+@dataclass(frozen=True)
+class Command:
+    """Paper eq. 1 input u = [pitch, roll, thrust, yaw rate]; thrust normalized to [0, 1]."""
+
+    stamp_s: float
+    pitch_rad: float
+    roll_rad: float
+    thrust: float
+    yaw_rate_radps: float
+
+    def as_array(self) -> FloatArray:
+        return np.array([self.pitch_rad, self.roll_rad, self.thrust, self.yaw_rate_radps])
+
+
+@dataclass(frozen=True)
+class CollisionEvent:
+    """The vehicle touched world geometry (or the floor or ceiling) and the flight ended."""
+
+    stamp_s: float
+    position_m: FloatArray
+    what: str

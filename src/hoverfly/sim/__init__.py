@@ -1,0 +1,1 @@
+"""The simulator: quadrotor truth dynamics and sensors.  Only sim/ and eval/ import sim/."""

@@ -1,0 +1,99 @@
+"""Rigid-body math: SE(2) poses as (x, y, theta) arrays, 3D rotations from roll-pitch-yaw.
+
+Conventions: angles in radians; ``R_world_body = Rz(yaw) @ Ry(pitch) @ Rx(roll)``;
+quaternions are (qx, qy, qz, qw) as in the TUM trajectory format.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap_angle(a: ArrayLike) -> FloatArray:
+    """Wrap angles (rad) to [-pi, pi)."""
+    return np.asarray((np.asarray(a, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi)
+
+
+def se2_compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """a (+) b for poses (..., 3) = (x, y, theta): b expressed in a's frame, result in a's parent frame."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    c = np.cos(a[..., 2])
+    s = np.sin(a[..., 2])
+    x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
+    y = a[..., 1] + s * b[..., 0] + c * b[..., 1]
+    return np.stack([x, y, wrap_angle(a[..., 2] + b[..., 2])], axis=-1)
+
+
+def se2_inverse(a: ArrayLike) -> FloatArray:
+    """Inverse of poses (..., 3): se2_compose(a, se2_inverse(a)) is the identity."""
+    a = np.asarray(a, dtype=np.float64)
+    c = np.cos(a[..., 2])
+    s = np.sin(a[..., 2])
+    x = -c * a[..., 0] - s * a[..., 1]
+    y = s * a[..., 0] - c * a[..., 1]
+    return np.stack([x, y, wrap_angle(-a[..., 2])], axis=-1)
+
+
+def se2_relative(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """The pose of b in a's frame: a (+) se2_relative(a, b) == b."""
+    return se2_compose(se2_inverse(a), b)
+
+
+def rot_x(a: float) -> FloatArray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> FloatArray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> FloatArray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """R_world_body (3, 3) from roll, pitch, yaw (rad), Z-Y-X order."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def rpy_from_rot(R: ArrayLike) -> FloatArray:
+    """(roll, pitch, yaw) (rad) of a rotation matrix (3, 3); pitch in [-pi/2, pi/2]."""
+    R = np.asarray(R, dtype=np.float64)
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    roll = math.atan2(R[2, 1], R[2, 2])
+    yaw = math.atan2(R[1, 0], R[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
+def quat_from_rpy(rpy: ArrayLike) -> FloatArray:
+    """Quaternions (..., 4) as (qx, qy, qz, qw) from roll, pitch, yaw (..., 3), Z-Y-X order."""
+    rpy = np.asarray(rpy, dtype=np.float64)
+    hr, hp, hy = rpy[..., 0] / 2.0, rpy[..., 1] / 2.0, rpy[..., 2] / 2.0
+    cr, sr = np.cos(hr), np.sin(hr)
+    cp, sp = np.cos(hp), np.sin(hp)
+    cy, sy = np.cos(hy), np.sin(hy)
+    qw = cr * cp * cy + sr * sp * sy
+    qx = sr * cp * cy - cr * sp * sy
+    qy = cr * sp * cy + sr * cp * sy
+    qz = cr * cp * sy - sr * sp * cy
+    return np.stack([qx, qy, qz, qw], axis=-1)
+
+
+def rpy_from_quat(q: ArrayLike) -> FloatArray:
+    """(roll, pitch, yaw) (..., 3) from quaternions (..., 4) given as (qx, qy, qz, qw)."""
+    q = np.asarray(q, dtype=np.float64)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    qx, qy, qz, qw = np.moveaxis(q / n, -1, 0)
+    roll = np.arctan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    pitch = np.arcsin(np.clip(2.0 * (qw * qy - qz * qx), -1.0, 1.0))
+    yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return np.stack([roll, pitch, yaw], axis=-1)
