@@ -90,9 +90,19 @@ def config(
     typer.echo(yaml.safe_dump(to_dict(_load_cfg(config_file)), sort_keys=False), nl=False)
 
 
-def _simulate(world: str, out: Path | None, seed: int, duration: float | None, waypoints: str | None,
-              commands: Path | None, height: float, speed: float, config_file: Path | None,
-              resolution: float | None, command_name: str) -> None:
+def _simulate(
+    world: str,
+    out: Path | None,
+    seed: int,
+    duration: float | None,
+    waypoints: str | None,
+    commands: Path | None,
+    height: float,
+    speed: float,
+    config_file: Path | None,
+    resolution: float | None,
+    command_name: str,
+) -> None:
     from hoverfly.commands.simulate import run_scripted_flight
     from hoverfly.io.flightlog import FlightLogError
     from hoverfly.rundir import make_run_dir

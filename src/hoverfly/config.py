@@ -22,8 +22,9 @@ class ConfigError(ValueError):
     """A configuration value that is missing, of the wrong type, or out of range."""
 
 
-def _check(cls_name: str, name: str, value: float, lo: float | None = None, hi: float | None = None,
-           lo_open: bool = False) -> None:
+def _check(
+    cls_name: str, name: str, value: float, lo: float | None = None, hi: float | None = None, lo_open: bool = False
+) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
         raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
     if lo is not None and (value < lo or (lo_open and value == lo)):

@@ -42,7 +42,7 @@ class LaserScan:
         return int(self.ranges_m.shape[0])
 
     def angles_rad(self) -> FloatArray:
-        return self.angle_min_rad + self.angle_increment_rad * np.arange(self.n_beams)
+        return np.asarray(self.angle_min_rad + self.angle_increment_rad * np.arange(self.n_beams), dtype=np.float64)
 
     def valid_mask(self) -> BoolArray:
         """Planar beams with a finite return."""

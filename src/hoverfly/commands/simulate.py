@@ -90,7 +90,10 @@ def run_scripted_flight(
             waypoints = np.column_stack([xy, np.full(len(xy), height_m)])
             start = (float(xy[0, 0]), float(xy[0, 1]), height_m, start[3])
         autopilot = WaypointAutopilot(
-            waypoints, sim.vehicle.hover_thrust, sim.vehicle.gravity_mps2, sim.vehicle.max_tilt_rad,
+            waypoints,
+            sim.vehicle.hover_thrust,
+            sim.vehicle.gravity_mps2,
+            sim.vehicle.max_tilt_rad,
             AutopilotConfig(cruise_speed_mps=speed_mps),
         )
         pilot = WaypointPilot(autopilot)
@@ -101,7 +104,13 @@ def run_scripted_flight(
     res: FlightResult | None = None
     try:
         res = simulate_flight(
-            world, sim, pilot, duration, seed, start, log_path=out / "flight.log",
+            world,
+            sim,
+            pilot,
+            duration,
+            seed,
+            start,
+            log_path=out / "flight.log",
             progress=None if quiet else _progress(duration),
             stop_when=(lambda: autopilot.done) if autopilot is not None else None,
         )
@@ -135,7 +144,12 @@ def run_scripted_flight(
     from hoverfly.viz.flight_plot import plot_flight_states, plot_flight_top, plot_scan
 
     plot_flight_top(
-        world, res.positions_m, res.snapshot_scans, sim.laser.offset_body_m, out / "flight_top.png", waypoints,
+        world,
+        res.positions_m,
+        res.snapshot_scans,
+        sim.laser.offset_body_m,
+        out / "flight_top.png",
+        waypoints,
         res.collision.position_m if res.collision else None,
     )
     plot_flight_states(res.stamps_s, res.positions_m, res.velocities_mps, res.rpy_rad, out / "flight_states.png")

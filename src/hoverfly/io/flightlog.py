@@ -73,8 +73,15 @@ class FlightLogWriter:
     def scan(self, scan: LaserScan, true_pose_xyt: tuple[float, float, float], accuracy_m: float = 0.01) -> None:
         fov = scan.angle_increment_rad * (scan.n_beams - 1)
         line = format_robotlaser1(
-            scan.ranges_m, scan.angle_min_rad, fov, scan.range_max_m, accuracy_m,
-            true_pose_xyt, true_pose_xyt, scan.stamp_s, HOSTNAME,
+            scan.ranges_m,
+            scan.angle_min_rad,
+            fov,
+            scan.range_max_m,
+            accuracy_m,
+            true_pose_xyt,
+            true_pose_xyt,
+            scan.stamp_s,
+            HOSTNAME,
         )
         self._line(line, scan.stamp_s)
 
@@ -190,9 +197,13 @@ def read_flight_log(path: str | Path) -> FlightLog:
                 mask[:n_deflected] = True
                 out.scans.append(
                     LaserScan(
-                        stamp_s=c.stamp_s, angle_min_rad=c.angle_min_rad, angle_increment_rad=c.angle_increment_rad,
-                        range_min_m=float(out.params.get("laser_range_min_m", 0.0)), range_max_m=c.range_max_m,
-                        ranges_m=c.ranges_m, deflected_mask=mask,
+                        stamp_s=c.stamp_s,
+                        angle_min_rad=c.angle_min_rad,
+                        angle_increment_rad=c.angle_increment_rad,
+                        range_min_m=float(out.params.get("laser_range_min_m", 0.0)),
+                        range_max_m=c.range_max_m,
+                        ranges_m=c.ranges_m,
+                        deflected_mask=mask,
                         time_increment_s=float(out.params.get("laser_time_increment_s", 0.0)),
                     )
                 )

@@ -103,8 +103,14 @@ class WaypointAutopilot:
     desired acceleration, which is mapped to pitch, roll and thrust through eq. 1's inverse.
     """
 
-    def __init__(self, waypoints_m: FloatArray, hover_thrust: float, gravity_mps2: float,
-                 max_tilt_rad: float, cfg: AutopilotConfig | None = None) -> None:
+    def __init__(
+        self,
+        waypoints_m: FloatArray,
+        hover_thrust: float,
+        gravity_mps2: float,
+        max_tilt_rad: float,
+        cfg: AutopilotConfig | None = None,
+    ) -> None:
         w = np.asarray(waypoints_m, dtype=np.float64)
         if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1:
             raise ValueError(f"waypoints_m: expected shape (K, 3), got {w.shape}")

@@ -32,8 +32,16 @@ def _dijkstra(free: NDArray[np.bool_], start: tuple[int, int]) -> tuple[FloatArr
     dist[s] = 0.0
     heap: list[tuple[float, int]] = [(0.0, s)]
     flat = free.ravel()
-    steps = [(-1, -1, 1.4142135623730951), (-1, 0, 1.0), (-1, 1, 1.4142135623730951), (0, -1, 1.0),
-             (0, 1, 1.0), (1, -1, 1.4142135623730951), (1, 0, 1.0), (1, 1, 1.4142135623730951)]
+    steps = [
+        (-1, -1, 1.4142135623730951),
+        (-1, 0, 1.0),
+        (-1, 1, 1.4142135623730951),
+        (0, -1, 1.0),
+        (0, 1, 1.0),
+        (1, -1, 1.4142135623730951),
+        (1, 0, 1.0),
+        (1, 1, 1.4142135623730951),
+    ]
     while heap:
         d, i = heapq.heappop(heap)
         if d > dist[i]:
@@ -67,8 +75,9 @@ def default_route(
     legs: int = 3,
     resolution_m: float = 0.1,
 ) -> FloatArray:
-    """Waypoints (K, 2) in metres: from the start to the farthest reachable point, then on to the
-    point farthest from that, ``legs`` times, keeping ``clearance_m`` from every obstacle at ``height_m``.
+    """Waypoints (K, 2) in metres: ``legs`` legs, each to the reachable point farthest from the
+    last one along the free space and away from the legs already flown (so a ring corridor is
+    flown round, not back and forth), keeping ``clearance_m`` from every obstacle at ``height_m``.
     """
     occ = true_occupancy(world, height_m, resolution_m)
     clear = ndimage.distance_transform_edt(~occ.occupied) * occ.resolution_m
@@ -92,12 +101,17 @@ def default_route(
         start = (int(cand[k, 0]), int(cand[k, 1]))
     waypoints: list[tuple[float, float]] = [xy_of(start)]
     cur = start
+    flown = np.zeros(free.shape, dtype=bool)
     for _ in range(legs):
         dist, parent = _dijkstra(free, cur)
         finite = np.isfinite(dist)
         if finite.sum() <= 1:
             break
-        far = np.unravel_index(int(np.argmax(np.where(finite, dist, -1.0))), dist.shape)
+        # Go far, but away from where the route has already been: the score of a cell is its
+        # path distance, capped by (a multiple of) its distance to the cells already flown.
+        d_flown = ndimage.distance_transform_edt(~flown) if flown.any() else np.full(dist.shape, np.inf)
+        score = np.where(finite, np.minimum(dist, 4.0 * d_flown), -1.0)
+        far = np.unravel_index(int(np.argmax(score)), dist.shape)
         goal = (int(far[0]), int(far[1]))
         path = [goal]
         i = goal[0] * nx + goal[1]
@@ -105,6 +119,8 @@ def default_route(
             i = int(parent[i])
             path.append(divmod(i, nx))
         path.reverse()
+        for r, c in path:
+            flown[r, c] = True
         # Shortcut the grid path into straight legs that stay in clear space.
         anchor = 0
         while anchor < len(path) - 1:

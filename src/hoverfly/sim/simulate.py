@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from hoverfly.config import SimConfig
 from hoverfly.io.flightlog import FlightLogWriter
-from hoverfly.messages import Command, CollisionEvent, LaserScan
+from hoverfly.messages import CollisionEvent, Command, LaserScan
 from hoverfly.sim.autopilot import CommandScript, WaypointAutopilot
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser, Mocap
 from hoverfly.sim.vehicle import Vehicle, VehicleState
@@ -117,15 +117,19 @@ def simulate_flight(
     vcfg = cfg.vehicle
     vehicle = Vehicle(vcfg, VehicleState.hovering(vcfg, np.array(start[:3]), start[3]), rngs[0])
     laser = Laser(cfg.laser, index, rngs[1])
-    imu = Imu(cfg.imu, rngs[2])
+    imu = Imu(cfg.imu, rngs[2], vcfg.gravity_mps2)
     att = AttitudeSensor(cfg.attitude, rngs[3])
     mocap = Mocap(cfg.mocap, rngs[4])
 
     dt = 1.0 / vcfg.rate_hz
-    n_steps = int(round(duration_s * vcfg.rate_hz))
+    n_steps = round(duration_s * vcfg.rate_hz)
     sweep_s = (1.0 / cfg.laser.rate_hz) * (cfg.laser.fov_rad / (2.0 * math.pi))
-    p_imu, p_att, p_moc, p_las = (1.0 / cfg.imu.rate_hz, 1.0 / cfg.attitude.rate_hz,
-                                  1.0 / cfg.mocap.rate_hz, 1.0 / cfg.laser.rate_hz)
+    p_imu, p_att, p_moc, p_las = (
+        1.0 / cfg.imu.rate_hz,
+        1.0 / cfg.attitude.rate_hz,
+        1.0 / cfg.mocap.rate_hz,
+        1.0 / cfg.laser.rate_hz,
+    )
     t0 = vehicle.state.stamp_s
     next_imu = next_att = next_moc = next_las = t0
     sweep_start: VehicleState | None = None
@@ -197,8 +201,11 @@ def simulate_flight(
             if sweep_start is not None and t + eps >= sweep_start.stamp_s + sweep_s:
                 scan = laser.scan(sweep_start, state)
                 res.scans += 1
-                pose = (float(sweep_start.position_m[0]), float(sweep_start.position_m[1]),
-                        float(sweep_start.rpy_rad[2]))
+                pose = (
+                    float(sweep_start.position_m[0]),
+                    float(sweep_start.position_m[1]),
+                    float(sweep_start.rpy_rad[2]),
+                )
                 if log:
                     log.scan(scan, pose, cfg.laser.noise_std_near_m)
                 if t >= next_snapshot:

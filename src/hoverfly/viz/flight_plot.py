@@ -19,7 +19,9 @@ from hoverfly.world.model import World
 FloatArray = NDArray[np.float64]
 
 
-def scan_points_world(scan: LaserScan, pose_xyz_rpy: FloatArray, offset_body_m: tuple[float, float, float]) -> FloatArray:
+def scan_points_world(
+    scan: LaserScan, pose_xyz_rpy: FloatArray, offset_body_m: tuple[float, float, float]
+) -> FloatArray:
     """World (M, 3) end points of a scan's valid planar beams, from the 3D pose at the sweep start."""
     R = rot_from_rpy(*pose_xyz_rpy[3:6])
     a = scan.angles_rad()
@@ -55,8 +57,9 @@ def plot_flight_top(
     plt.close(fig)
 
 
-def plot_flight_states(stamps_s: FloatArray, positions_m: FloatArray, velocities_mps: FloatArray,
-                       rpy_rad: FloatArray, path: str | Path) -> None:
+def plot_flight_states(
+    stamps_s: FloatArray, positions_m: FloatArray, velocities_mps: FloatArray, rpy_rad: FloatArray, path: str | Path
+) -> None:
     """Position, velocity and attitude against time."""
     fig, axs = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for i, lab in enumerate("xyz"):
@@ -89,8 +92,13 @@ def plot_scan(scan: LaserScan, path: str | Path, title: str = "") -> None:
     dr = scan.ranges_m[scan.deflected_mask]
     dtxt = f"{np.nanmedian(np.where(np.isfinite(dr), dr, np.nan)):.3f} m" if nd and np.isfinite(dr).any() else "none"
     ax.set_title(title or f"scan at t = {scan.stamp_s:.2f} s", fontsize=10)
-    ax.text(0.02, 0.02, f"{scan.n_beams} beams, {nr} without return\n{nd} deflected to the floor: median {dtxt}",
-            transform=ax.transAxes, fontsize=8)
+    ax.text(
+        0.02,
+        0.02,
+        f"{scan.n_beams} beams, {nr} without return\n{nd} deflected to the floor: median {dtxt}",
+        transform=ax.transAxes,
+        fontsize=8,
+    )
     ax.set_aspect("equal")
     ax.set_xlabel("x sensor (m)")
     ax.set_ylabel("y sensor (m)")

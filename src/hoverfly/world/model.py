@@ -44,8 +44,7 @@ class Prism:
         xy = np.asarray(self.footprint_xy_m, dtype=np.float64)
         if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 3:
             raise WorldError(
-                f"prism {self.name or self.kind!r}: footprint must be at least 3 (x, y) points, "
-                f"got shape {xy.shape}"
+                f"prism {self.name or self.kind!r}: footprint must be at least 3 (x, y) points, got shape {xy.shape}"
             )
         if not np.all(np.isfinite(xy)):
             raise WorldError(f"prism {self.name or self.kind!r}: footprint has non-finite values")
@@ -104,8 +103,14 @@ class Prism:
 
     @staticmethod
     def cylinder(
-        cx: float, cy: float, radius_m: float, z_min_m: float, z_max_m: float,
-        kind: str = "column", name: str = "", sides: int = 16,
+        cx: float,
+        cy: float,
+        radius_m: float,
+        z_min_m: float,
+        z_max_m: float,
+        kind: str = "column",
+        name: str = "",
+        sides: int = 16,
     ) -> Prism:
         """A vertical cylinder approximated by a regular polygon with `sides` sides."""
         a = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)

@@ -1,0 +1,263 @@
+"""Simulated sensors: scanning laser (with mirror-deflected beams), IMU, attitude, motion capture.
+
+Every sample is a :mod:`hoverfly.messages` record stamped with the truth state's time.
+
+Laser (Hokuyo UTM-30LX class, the sensor of Bachrach, He, Roy, "Autonomous Flight in
+Unknown Indoor Environments", §4): beams sweep counter-clockwise in the body x-y plane
+from the laser mount ``offset_body_m``, so the scan plane tilts with roll and pitch and
+sits at the vehicle's height.  The first ``deflected_beams`` beams hit a mirror
+``mirror_distance_m`` out along their own direction and continue along body -z; their
+range is mirror_distance_m + the distance from the mirror down to whatever it hits.
+The head spins once per 1 / ``rate_hz`` and covers ``fov_rad`` of it, so consecutive
+beams are (1 / rate_hz) (fov / 2 pi) / (beams - 1) apart (17.4 us, a 18.75 ms sweep, for
+the UTM-30LX).  With ``sweep_motion`` and an end state, beam i's pose is interpolated in
+time between the two states (position linearly, orientation along the geodesic), so
+motion during the sweep skews the scan as on the real sensor.  Range noise is Gaussian,
+``noise_std_near_m`` up to ``noise_near_limit_m`` of true range, ``noise_std_far_m``
+beyond; a reading outside [range_min_m, range_max_m] (or no hit) is +inf.  A beam that
+starts inside geometry (the ray caster returns 0) therefore reads +inf too.
+
+IMU: specific force f_body = R_body_world (a_world + g e_z) plus bias plus white noise, and
+gyro = omega_body + bias + white noise.  Noise follows Kalibr's continuous-time
+convention (white std per sample = density sqrt(rate); the bias random-walks with
+per-sample increment std random_walk / sqrt(rate)); biases start from N(0, initial std).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hoverfly.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig
+from hoverfly.messages import AttitudeSample, ImuSample, LaserScan, MocapSample
+from hoverfly.sim.vehicle import VehicleState
+from hoverfly.world.raycast import RaycastIndex, cast_rays
+
+FloatArray = NDArray[np.float64]
+
+
+def _skew(w: FloatArray) -> FloatArray:
+    """[w]x (3, 3) so that [w]x v = w x v."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def rotation_log(R: FloatArray) -> FloatArray:
+    """Rotation vector (3,) rad (axis times angle, angle in [0, pi]) of a rotation matrix R (3, 3)."""
+    cos_t = min(1.0, max(-1.0, 0.5 * (float(np.trace(R)) - 1.0)))
+    t = math.acos(cos_t)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if t < 1e-6:
+        return 0.5 * v
+    if math.pi - t > 1e-4:
+        return v * (t / (2.0 * math.sin(t)))
+    # Near pi the skew part vanishes; the axis comes from the symmetric part R + I = 2 k k^T (approx.).
+    B = 0.5 * (R + np.eye(3))
+    i = int(np.argmax(np.diag(B)))
+    k = B[:, i] / math.sqrt(max(B[i, i], 1e-300))
+    if float(np.dot(k, v)) < 0.0:
+        k = -k
+    return k * t
+
+
+class Laser:
+    """A planar scanning laser on the body, ranging into a 3D world through ``index``.
+
+    ``rng`` draws the range noise.  Use :meth:`scan` once per 1 / cfg.rate_hz.
+    """
+
+    def __init__(self, cfg: LaserConfig, index: RaycastIndex, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self._index = index
+        self._rng = rng
+        n = cfg.beams
+        angles = cfg.angle_min_rad + cfg.angle_increment_rad * np.arange(n)
+        planar = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(n)])
+        offset = np.asarray(cfg.offset_body_m, dtype=np.float64)
+        nd = cfg.deflected_beams
+        mask = np.zeros(n, dtype=np.bool_)
+        mask[:nd] = True
+        mask.flags.writeable = False
+        self._deflected_mask = mask
+        # Per-beam ray origin and direction in the body frame: the mount, or the mirror point and body -z.
+        self._origin_body = np.tile(offset, (n, 1))
+        self._origin_body[:nd] += cfg.mirror_distance_m * planar[:nd]
+        self._dir_body = planar.copy()
+        self._dir_body[:nd] = (0.0, 0.0, -1.0)
+        self._leg_m = np.where(mask, cfg.mirror_distance_m, 0.0)
+        # (3, 2 beams): origins then directions, transposed so that per-beam arithmetic runs along long rows.
+        self._body_T = np.ascontiguousarray(np.vstack([self._origin_body, self._dir_body]).T)
+        self._time_increment_s = (1.0 / cfg.rate_hz) * (cfg.fov_rad / (2.0 * math.pi)) / (n - 1)
+        self._beam_dt_s = self._time_increment_s * np.arange(n)
+
+    @property
+    def time_increment_s(self) -> float:
+        """Time between consecutive beams (s) on the real sensor."""
+        return self._time_increment_s
+
+    @property
+    def sweep_duration_s(self) -> float:
+        """Time from the first to the last beam (s): pass the state at stamp + this as ``state_end``."""
+        return self._time_increment_s * (self.cfg.beams - 1)
+
+    @property
+    def deflected_mask(self) -> NDArray[np.bool_]:
+        """(beams,) True for the mirror-deflected beams (the first cfg.deflected_beams)."""
+        return self._deflected_mask
+
+    def beam_rays_world(
+        self, state_start: VehicleState, state_end: VehicleState | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Ray origins (beams, 3) m and unit directions (beams, 3), world frame, of one scan.
+
+        Deflected beams start at their mirror point and point along body -z.  With
+        cfg.sweep_motion and ``state_end``, beam i's pose is the interpolation at
+        state_start.stamp_s + i * time_increment_s (extrapolated if state_end is earlier
+        than the end of the sweep).
+        """
+        n = self.cfg.beams
+        R0 = state_start.rotation_world_body()
+        p0 = state_start.position_m
+        if state_end is None or not self.cfg.sweep_motion:
+            W = R0 @ self._body_T
+            W[:, :n] += p0[:, None]
+            return W[:, :n].T, W[:, n:].T
+        span_s = state_end.stamp_s - state_start.stamp_s
+        if not span_s > 0.0:
+            raise ValueError(
+                f"Laser.scan: state_end.stamp_s ({state_end.stamp_s}) must be after state_start.stamp_s "
+                f"({state_start.stamp_s}) for sweep motion"
+            )
+        frac = self._beam_dt_s * (1.0 / span_s)
+        R1 = state_end.rotation_world_body()
+        w = rotation_log(R0.T @ R1)
+        theta = float(np.linalg.norm(w))
+        if theta < 1e-12:
+            W = R0 @ self._body_T
+        else:
+            # R_i = R0 (I + sin(a_i) K + (1 - cos(a_i)) K^2), a_i = frac_i theta: Rodrigues on the relative rotation.
+            K = _skew(w / theta)
+            RK = R0 @ K
+            Y = (np.vstack([R0, RK, RK @ K]) @ self._body_T).reshape(3, 3, 2, n)
+            a = frac * theta
+            W3 = Y[1] * np.sin(a)
+            W3 += Y[0]
+            W3 += Y[2] * (1.0 - np.cos(a))
+            W = W3.reshape(3, 2 * n)
+        W[:, :n] += p0[:, None]
+        W[:, :n] += np.multiply.outer(state_end.position_m - p0, frac)
+        return W[:, :n].T, W[:, n:].T
+
+    def scan(self, state_start: VehicleState, state_end: VehicleState | None = None) -> LaserScan:
+        """One scan starting at ``state_start`` (its stamp is the scan's); see the module docstring."""
+        cfg = self.cfg
+        origins, dirs = self.beam_rays_world(state_start, state_end)
+        true_m = cast_rays(self._index, origins, dirs, cfg.range_max_m) + self._leg_m
+        std = np.where(true_m <= cfg.noise_near_limit_m, cfg.noise_std_near_m, cfg.noise_std_far_m)
+        meas = true_m + std * self._rng.standard_normal(cfg.beams)
+        meas[~((meas >= cfg.range_min_m) & (meas <= cfg.range_max_m))] = np.inf
+        return LaserScan(
+            stamp_s=state_start.stamp_s,
+            angle_min_rad=cfg.angle_min_rad,
+            angle_increment_rad=cfg.angle_increment_rad,
+            range_min_m=cfg.range_min_m,
+            range_max_m=cfg.range_max_m,
+            ranges_m=meas,
+            deflected_mask=self._deflected_mask,
+            time_increment_s=self._time_increment_s if cfg.sweep_motion else 0.0,
+        )
+
+
+class Imu:
+    """MEMS accelerometer + gyro in the body frame; call :meth:`sample` once per 1 / cfg.rate_hz.
+
+    ``gravity_mps2`` must match the vehicle's (VehicleConfig.gravity_mps2).
+    """
+
+    def __init__(self, cfg: ImuConfig, rng: np.random.Generator, gravity_mps2: float = 9.81) -> None:
+        self.cfg = cfg
+        self._rng = rng
+        self._gravity = np.array([0.0, 0.0, float(gravity_mps2)])
+        self._bias_a = cfg.accel_bias_initial_std_mps2 * rng.standard_normal(3)
+        self._bias_g = cfg.gyro_bias_initial_std_radps * rng.standard_normal(3)
+        sq = math.sqrt(cfg.rate_hz)
+        self._white = np.repeat(
+            [cfg.accel_noise_density_mps2_per_sqrt_hz * sq, cfg.gyro_noise_density_radps_per_sqrt_hz * sq], 3
+        )
+        self._walk = np.repeat(
+            [cfg.accel_random_walk_mps3_per_sqrt_hz / sq, cfg.gyro_random_walk_radps2_per_sqrt_hz / sq], 3
+        )
+        self._n = 0
+
+    @property
+    def accel_bias_mps2(self) -> FloatArray:
+        """Accelerometer bias (3,) body, m/s^2, in the last sample (the initial bias before any)."""
+        return self._bias_a.copy()
+
+    @property
+    def gyro_bias_radps(self) -> FloatArray:
+        """Gyro bias (3,) body, rad/s, in the last sample (the initial bias before any)."""
+        return self._bias_g.copy()
+
+    def sample(self, state: VehicleState) -> ImuSample:
+        """Biased, noisy specific force and angular rate at ``state``.
+
+        The bias random-walks one step before each sample except the first.
+        """
+        n = self._rng.standard_normal(12)
+        if self._n:
+            walk = self._walk * n[6:12]
+            self._bias_a = self._bias_a + walk[0:3]
+            self._bias_g = self._bias_g + walk[3:6]
+        self._n += 1
+        white = self._white * n[0:6]
+        R = state.rotation_world_body()
+        f_body = (state.accel_world_mps2 + self._gravity) @ R
+        return ImuSample(
+            stamp_s=state.stamp_s,
+            accel_mps2=f_body + self._bias_a + white[0:3],
+            gyro_radps=state.omega_body_radps + self._bias_g + white[3:6],
+        )
+
+
+class AttitudeSensor:
+    """The vehicle's onboard roll/pitch estimate: truth + a constant bias drawn at start + white noise."""
+
+    def __init__(self, cfg: AttitudeSensorConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self._rng = rng
+        b = cfg.bias_std_rad * rng.standard_normal(2)
+        self._bias_roll = float(b[0])
+        self._bias_pitch = float(b[1])
+
+    @property
+    def bias_rad(self) -> tuple[float, float]:
+        """(roll, pitch) bias, rad."""
+        return (self._bias_roll, self._bias_pitch)
+
+    def sample(self, state: VehicleState) -> AttitudeSample:
+        n = self.cfg.noise_std_rad * self._rng.standard_normal(2)
+        return AttitudeSample(
+            stamp_s=state.stamp_s,
+            roll_rad=float(state.rpy_rad[0]) + self._bias_roll + float(n[0]),
+            pitch_rad=float(state.rpy_rad[1]) + self._bias_pitch + float(n[1]),
+        )
+
+
+class Mocap:
+    """Motion-capture pose: truth position and roll, pitch, yaw with small white noise (yaw wrapped to [-pi, pi))."""
+
+    def __init__(self, cfg: MocapConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self._rng = rng
+
+    def sample(self, state: VehicleState) -> MocapSample:
+        n = self._rng.standard_normal(6)
+        rpy = state.rpy_rad + self.cfg.angle_noise_std_rad * n[3:6]
+        rpy[2] = (rpy[2] + math.pi) % (2.0 * math.pi) - math.pi
+        return MocapSample(
+            stamp_s=state.stamp_s,
+            position_m=state.position_m + self.cfg.position_noise_std_m * n[0:3],
+            rpy_rad=rpy,
+        )

@@ -1,0 +1,51 @@
+"""One way to name a world on the command line: a built-in name or a file.
+
+:func:`resolve_world` is what every CLI command that takes a world calls.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from hoverfly.world.builtin import BUILTIN_WORLDS, builtin_world
+from hoverfly.world.files import load_world_file
+from hoverfly.world.floorplan import IMAGE_SUFFIXES, load_floorplan
+from hoverfly.world.model import World, WorldError
+
+
+def resolve_world(spec: str | Path, *, resolution_m_per_px: float | None = None, wall_height_m: float = 2.8) -> World:
+    """The world named by ``spec``.
+
+    ``spec`` is, in this order: a built-in world name (see ``BUILTIN_WORLDS``); a world
+    YAML file (a mapping with a ``prisms`` key); a ROS map_server YAML (with an ``image``
+    key); or a floor-plan image (.pgm, .png, ...).  ``resolution_m_per_px`` and
+    ``wall_height_m`` apply to floor plans only (see
+    :func:`hoverfly.world.floorplan.load_floorplan`).
+    """
+    text = str(spec)
+    if text in BUILTIN_WORLDS:
+        return builtin_world(text)
+    path = Path(text)
+    if not path.is_file():
+        raise WorldError(f"unknown world {text!r}: not a built-in world ({', '.join(BUILTIN_WORLDS)}) and no such file")
+    suffix = path.suffix.lower()
+    if suffix in IMAGE_SUFFIXES:
+        return load_floorplan(path, resolution_m_per_px=resolution_m_per_px, wall_height_m=wall_height_m)
+    if suffix in (".yaml", ".yml"):
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        except (yaml.YAMLError, OSError, UnicodeDecodeError):
+            return load_world_file(path)  # reports the syntax error with its line
+        if isinstance(data, dict) and "image" in data and "prisms" not in data:
+            return load_floorplan(path, resolution_m_per_px=resolution_m_per_px, wall_height_m=wall_height_m)
+        if isinstance(data, dict) and "prisms" in data:
+            return load_world_file(path)
+        raise WorldError(
+            f"{path}: neither a world file (a mapping with 'prisms') nor a map_server YAML (a mapping with 'image')"
+        )
+    raise WorldError(
+        f"{path}: unsupported world file type {suffix or '(none)'!r}; expected a built-in name "
+        f"({', '.join(BUILTIN_WORLDS)}), a .yaml/.yml world or map file, or an image ({', '.join(IMAGE_SUFFIXES)})"
+    )
