@@ -98,3 +98,23 @@ class CollisionEvent:
     stamp_s: float
     position_m: FloatArray
     what: str
+
+
+@dataclass(frozen=True)
+class ScanMatchEstimate:
+    """What the scan matcher reports for one scan (paper §5.1): laser odometry.
+
+    ``pose_xyt`` (3,) is the laser's pose (x m, y m, theta rad) in the matcher's
+    odometry frame (the pose of its first scan is the origin); ``delta_xyt`` (3,) is
+    the motion since the previous scan, in the previous scan's frame; ``covariance``
+    (3, 3) is the uncertainty of the match (m^2, m rad, rad^2).  ``ok`` is False when
+    the match failed (``failure`` says why); then the poses hold the prediction.
+    """
+
+    stamp_s: float
+    pose_xyt: FloatArray
+    delta_xyt: FloatArray
+    covariance: FloatArray
+    score: float
+    ok: bool
+    failure: str = ""

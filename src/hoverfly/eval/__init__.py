@@ -1,0 +1,1 @@
+"""Evaluation: trajectory and map metrics against ground truth or published references."""
