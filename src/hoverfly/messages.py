@@ -118,3 +118,31 @@ class ScanMatchEstimate:
     score: float
     ok: bool
     failure: str = ""
+
+
+@dataclass(frozen=True)
+class StateEstimate:
+    """The real-time state estimate the controller flies on (world frame, z up).
+
+    ``covariance`` (8, 8) is over (x, y, z, yaw, vx, vy, vz, yaw_rate) in SI units.
+    """
+
+    stamp_s: float
+    position_m: FloatArray
+    velocity_mps: FloatArray
+    acceleration_mps2: FloatArray
+    yaw_rad: float
+    yaw_rate_radps: float
+    covariance: FloatArray
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """Where the position controller should hold the vehicle: position (m), yaw (rad), and an
+    optional feed-forward velocity (m/s) and acceleration (m/s^2) along a trajectory."""
+
+    stamp_s: float
+    position_m: FloatArray
+    yaw_rad: float
+    velocity_mps: FloatArray | None = None
+    acceleration_mps2: FloatArray | None = None

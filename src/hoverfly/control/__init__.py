@@ -1,0 +1,1 @@
+"""Control: the paper's linear model (eq. 1-2), system identification, LQR and position control."""

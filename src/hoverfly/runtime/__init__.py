@@ -1,0 +1,1 @@
+"""The real-time loop: simulated clock, rate scheduler, latency model, mission wiring."""
