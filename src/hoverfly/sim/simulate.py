@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from hoverfly.config import SimConfig
 from hoverfly.io.flightlog import FlightLogWriter
-from hoverfly.messages import CollisionEvent, Command, LaserScan
+from hoverfly.messages import AttitudeSample, CollisionEvent, Command, ImuSample, LaserScan
 from hoverfly.sim.autopilot import CommandScript, WaypointAutopilot
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser, Mocap
 from hoverfly.sim.vehicle import Vehicle, VehicleState
@@ -35,6 +35,18 @@ class Pilot(Protocol):
     """Anything that turns the truth state into a command."""
 
     def __call__(self, t: float, state: VehicleState) -> Command: ...
+
+
+class Onboard(Protocol):
+    """An onboard stack: it sees only sensor messages, never the truth, and returns commands."""
+
+    def on_imu(self, s: ImuSample) -> None: ...
+
+    def on_attitude(self, s: AttitudeSample) -> None: ...
+
+    def on_scan(self, s: LaserScan) -> None: ...
+
+    def command(self, t: float) -> Command: ...
 
 
 class ScriptPilot:
@@ -90,7 +102,7 @@ class FlightResult:
 def simulate_flight(
     world: World,
     cfg: SimConfig,
-    pilot: Pilot,
+    pilot: Pilot | None,
     duration_s: float,
     seed: int = 0,
     start_xyz_yaw: tuple[float, float, float, float] | None = None,
@@ -100,11 +112,17 @@ def simulate_flight(
     progress: Callable[[float], None] | None = None,
     stop_when: Callable[[], bool] | None = None,
     snapshot_every_s: float = 2.0,
+    onboard: Onboard | None = None,
 ) -> FlightResult:
     """Fly ``pilot`` in ``world`` for ``duration_s`` simulated seconds (or until collision,
     ``stop_when()``, or Ctrl-C).  Deterministic for a given seed.  Writes a flight log to
     ``log_path`` if given; ``progress(t)`` is called about once per simulated second.
+    Exactly one of ``pilot`` (flies from the truth, at the motion-capture rate) and
+    ``onboard`` (fed every sensor message as it is produced; asked for a command at the
+    motion-capture rate; never sees the truth) must be given.
     """
+    if (pilot is None) == (onboard is None):
+        raise ValueError("simulate_flight: give exactly one of pilot (truth) or onboard (sensors only)")
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration_s = {duration_s}: must be a positive number of seconds")
     t_wall = time.perf_counter()
@@ -176,7 +194,7 @@ def simulate_flight(
                     if log:
                         log.event(t, "collision", hit)
                     break
-                cmd = pilot(t, state)
+                cmd = pilot(t, state) if pilot is not None else onboard.command(t)  # type: ignore[union-attr]
                 if log:
                     log.mocap(m)
                     log.truth(t, state.position_m, state.velocity_mps, state.rpy_rad)
@@ -187,12 +205,16 @@ def simulate_flight(
                 next_imu += p_imu
                 s = imu.sample(state)
                 res.imu_samples += 1
+                if onboard is not None:
+                    onboard.on_imu(s)
                 if log:
                     log.imu(s)
             if t + eps >= next_att:
                 next_att += p_att
                 a = att.sample(state)
                 res.attitude_samples += 1
+                if onboard is not None:
+                    onboard.on_attitude(a)
                 if log:
                     log.attitude(a)
             if sweep_start is None and t + eps >= next_las:
@@ -201,6 +223,8 @@ def simulate_flight(
             if sweep_start is not None and t + eps >= sweep_start.stamp_s + sweep_s:
                 scan = laser.scan(sweep_start, state)
                 res.scans += 1
+                if onboard is not None:
+                    onboard.on_scan(scan)
                 pose = (
                     float(sweep_start.position_m[0]),
                     float(sweep_start.position_m[1]),
