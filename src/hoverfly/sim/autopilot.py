@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.messages import Command
 
 FloatArray = NDArray[np.float64]
@@ -98,9 +99,9 @@ class AutopilotConfig:
 
 
 class WaypointAutopilot:
-    """Flies a polyline of 3D waypoints from truth: a reference point moves along the path at
-    cruise speed (slowing into the last waypoint); PD on position and velocity gives the
-    desired acceleration, which is mapped to pitch, roll and thrust through eq. 1's inverse.
+    """Flies a polyline of 3D waypoints from truth: a :class:`PathReference` moves along the
+    path; PD on position and velocity gives the desired acceleration, which is mapped to
+    pitch, roll and thrust through the inverse of eq. 1 with the true small-angle gains.
     """
 
     def __init__(
@@ -111,57 +112,31 @@ class WaypointAutopilot:
         max_tilt_rad: float,
         cfg: AutopilotConfig | None = None,
     ) -> None:
-        w = np.asarray(waypoints_m, dtype=np.float64)
-        if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1:
-            raise ValueError(f"waypoints_m: expected shape (K, 3), got {w.shape}")
         self.cfg = cfg or AutopilotConfig()
-        self.waypoints_m = w
-        seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
-        self._cum = np.concatenate([[0.0], np.cumsum(seg)])
-        self.length_m = float(self._cum[-1])
+        c = self.cfg
+        self.reference = PathReference(
+            waypoints_m,
+            PathReferenceConfig(c.cruise_speed_mps, c.accel_max_mps2, 1.0, c.waypoint_radius_m, c.face_motion),
+        )
+        self.waypoints_m = self.reference.waypoints_m
+        self.length_m = self.reference.length_m
         self._hover = hover_thrust
         self._g = gravity_mps2
         self._tilt = max_tilt_rad
-        self._s = 0.0
-        self._v_ref = 0.0
-        self._t_last: float | None = None
-        self.reached = 0
-
-    def _point(self, s: float) -> tuple[FloatArray, FloatArray]:
-        if self.length_m <= 0:
-            return self.waypoints_m[0], np.zeros(3)
-        s = min(max(s, 0.0), self.length_m)
-        i = int(np.searchsorted(self._cum, s, side="right")) - 1
-        i = min(i, len(self._cum) - 2)
-        a, b = self.waypoints_m[i], self.waypoints_m[i + 1]
-        L = self._cum[i + 1] - self._cum[i]
-        f = (s - self._cum[i]) / L if L > 0 else 0.0
-        return a + f * (b - a), (b - a) / L if L > 0 else np.zeros(3)
 
     @property
     def done(self) -> bool:
-        return self.reached >= len(self.waypoints_m)
+        return self.reference.done
+
+    @property
+    def reached(self) -> int:
+        return self.reference.reached
 
     def command(self, t: float, position_m: FloatArray, velocity_mps: FloatArray, yaw_rad: float) -> Command:
         c = self.cfg
-        dt = 0.0 if self._t_last is None else t - self._t_last
-        self._t_last = t
-        remaining = self.length_m - self._s
-        v_target = min(c.cruise_speed_mps, math.sqrt(max(0.0, 2.0 * 0.5 * c.accel_max_mps2 * remaining)))
-        # Hold the reference back if the vehicle lags far behind it.
-        p_ref, tangent = self._point(self._s)
-        if np.linalg.norm(p_ref - position_m) > 1.0:
-            v_target = 0.0
-        self._v_ref += float(np.clip(v_target - self._v_ref, -c.accel_max_mps2 * dt, c.accel_max_mps2 * dt))
-        self._s = min(self.length_m, self._s + self._v_ref * dt)
-        p_ref, tangent = self._point(self._s)
-        v_ref = tangent * self._v_ref
-        while self.reached < len(self.waypoints_m) and (
-            np.linalg.norm(self.waypoints_m[self.reached] - position_m) < c.waypoint_radius_m
-            and self._cum[self.reached] <= self._s + c.waypoint_radius_m
-        ):
-            self.reached += 1
-        e = p_ref - position_m
+        sp = self.reference.update(t, position_m)
+        v_ref = sp.velocity_mps if sp.velocity_mps is not None else np.zeros(3)
+        e = sp.position_m - position_m
         ev = v_ref - velocity_mps
         a_xy = c.kp_per_s2 * e[:2] + c.kd_per_s * ev[:2]
         n = float(np.hypot(a_xy[0], a_xy[1]))
@@ -175,9 +150,6 @@ class WaypointAutopilot:
         pitch = math.atan2(ax_b, self._g)
         roll = -math.atan2(ay_b, self._g)
         thrust = self._hover * (1.0 + az / self._g) / max(0.5, math.cos(pitch) * math.cos(roll))
-        yaw_rate = 0.0
-        if c.face_motion and self._v_ref > 0.2:
-            yaw_des = math.atan2(tangent[1], tangent[0])
-            err = (yaw_des - yaw_rad + math.pi) % (2 * math.pi) - math.pi
-            yaw_rate = c.yaw_gain_per_s * err
+        err = (sp.yaw_rad - yaw_rad + math.pi) % (2 * math.pi) - math.pi
+        yaw_rate = c.yaw_gain_per_s * err
         return Command(t, pitch, roll, float(np.clip(thrust, 0.0, 1.0)), yaw_rate)

@@ -1,0 +1,93 @@
+"""A moving reference along a polyline of waypoints: the setpoint a position controller tracks.
+
+The reference point advances along the path at the cruise speed, accelerating and
+braking within ``accel_max_mps2`` (it stops at the last waypoint), and waits when the
+vehicle falls more than ``max_lag_m`` behind it.  It gives position, velocity and
+heading (along the path) of the reference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hoverfly.messages import Setpoint
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PathReferenceConfig:
+    """Speed limits of the path reference."""
+
+    cruise_speed_mps: float = 0.6
+    accel_max_mps2: float = 1.0
+    max_lag_m: float = 1.0
+    waypoint_radius_m: float = 0.3
+    face_motion: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("cruise_speed_mps", "accel_max_mps2", "max_lag_m", "waypoint_radius_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"PathReferenceConfig.{name} = {v!r}: must be a positive number")
+
+
+class PathReference:
+    """Setpoints along waypoints (K, 3) in metres; ``update`` is called at the control rate."""
+
+    def __init__(self, waypoints_m: FloatArray, cfg: PathReferenceConfig | None = None, yaw0_rad: float = 0.0) -> None:
+        w = np.asarray(waypoints_m, dtype=np.float64)
+        if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
+            raise ValueError(f"waypoints_m: expected finite values of shape (K, 3), got {w.shape}")
+        self.cfg = cfg or PathReferenceConfig()
+        self.waypoints_m = w
+        seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+        self._cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self.length_m = float(self._cum[-1])
+        self._s = 0.0
+        self._v = 0.0
+        self._t_last: float | None = None
+        self._yaw = yaw0_rad
+        self.reached = 0
+
+    def _point(self, s: float) -> tuple[FloatArray, FloatArray]:
+        if self.length_m <= 0:
+            return self.waypoints_m[0], np.zeros(3)
+        s = min(max(s, 0.0), self.length_m)
+        i = min(int(np.searchsorted(self._cum, s, side="right")) - 1, len(self._cum) - 2)
+        a, b = self.waypoints_m[i], self.waypoints_m[i + 1]
+        L = self._cum[i + 1] - self._cum[i]
+        if L <= 0:
+            return a, np.zeros(3)
+        return a + (s - self._cum[i]) / L * (b - a), (b - a) / L
+
+    @property
+    def done(self) -> bool:
+        return self.reached >= len(self.waypoints_m)
+
+    def update(self, t: float, position_m: FloatArray) -> Setpoint:
+        c = self.cfg
+        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
+        self._t_last = t
+        remaining = self.length_m - self._s
+        v_target = min(c.cruise_speed_mps, math.sqrt(max(0.0, c.accel_max_mps2 * remaining)))
+        p_ref, _ = self._point(self._s)
+        if float(np.linalg.norm(p_ref - position_m)) > c.max_lag_m:
+            v_target = 0.0
+        dv = c.accel_max_mps2 * dt
+        self._v += float(np.clip(v_target - self._v, -dv, dv))
+        self._s = min(self.length_m, self._s + self._v * dt)
+        p_ref, tangent = self._point(self._s)
+        while (
+            self.reached < len(self.waypoints_m)
+            and float(np.linalg.norm(self.waypoints_m[self.reached] - position_m)) < c.waypoint_radius_m
+            and self._cum[self.reached] <= self._s + c.waypoint_radius_m
+        ):
+            self.reached += 1
+        if c.face_motion and self._v > 0.2 and float(np.hypot(tangent[0], tangent[1])) > 0.5:
+            self._yaw = math.atan2(tangent[1], tangent[0])
+        return Setpoint(t, p_ref.copy(), self._yaw, tangent * self._v, None)

@@ -1,0 +1,41 @@
+"""The moving path reference: speed limits, stopping at the end, waiting for a lagging vehicle."""
+
+import numpy as np
+import pytest
+
+from hoverfly.control.reference import PathReference, PathReferenceConfig
+
+
+def test_reference_moves_at_cruise_speed_and_stops_at_the_end() -> None:
+    wp = np.array([[0.0, 0.0, 1.0], [10.0, 0.0, 1.0]])
+    ref = PathReference(wp, PathReferenceConfig(cruise_speed_mps=0.5, accel_max_mps2=1.0))
+    speeds = []
+    here = wp[0].copy()
+    for k in range(3001):  # 30 s at 100 Hz, the vehicle exactly where the last setpoint was
+        t = k * 0.01
+        sp = ref.update(t, here)
+        here = sp.position_m
+        assert sp.velocity_mps is not None
+        speeds.append(float(np.linalg.norm(sp.velocity_mps)))
+    assert max(speeds) == pytest.approx(0.5, abs=1e-9)
+    assert np.all(np.diff(speeds) <= 1.0 * 0.01 + 1e-9)
+    np.testing.assert_allclose(sp.position_m, wp[-1], atol=1e-6)
+    assert ref.done and speeds[-1] == pytest.approx(0.0, abs=1e-3)
+    assert sp.yaw_rad == pytest.approx(0.0)
+
+
+def test_reference_waits_for_a_vehicle_that_lags() -> None:
+    wp = np.array([[0.0, 0.0, 1.0], [10.0, 0.0, 1.0]])
+    ref = PathReference(wp, PathReferenceConfig(cruise_speed_mps=1.0, max_lag_m=0.5))
+    stuck = np.array([0.0, 0.0, 1.0])
+    for k in range(1000):
+        sp = ref.update(k * 0.01, stuck)
+    assert float(np.linalg.norm(sp.position_m - stuck)) < 0.7
+    assert not ref.done
+
+
+def test_reference_bad_input() -> None:
+    with pytest.raises(ValueError, match=r"waypoints_m: expected finite values of shape \(K, 3\)"):
+        PathReference(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="cruise_speed_mps = 0"):
+        PathReferenceConfig(cruise_speed_mps=0)
