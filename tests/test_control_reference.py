@@ -30,7 +30,9 @@ def test_reference_waits_for_a_vehicle_that_lags() -> None:
     stuck = np.array([0.0, 0.0, 1.0])
     for k in range(1000):
         sp = ref.update(k * 0.01, stuck)
-    assert float(np.linalg.norm(sp.position_m - stuck)) < 0.7
+    # It stops within the lag plus its braking distance (v^2 / 2a = 0.5 m) and waits there.
+    assert float(np.linalg.norm(sp.position_m - stuck)) <= 0.5 + 0.5 + 1e-6
+    assert sp.velocity_mps is not None and float(np.linalg.norm(sp.velocity_mps)) == 0.0
     assert not ref.done
 
 
