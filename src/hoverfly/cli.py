@@ -143,6 +143,122 @@ def simulate(
 
 
 @app.command()
+def scanmatch(
+    log: Annotated[
+        Path, typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz) or a hoverfly flight log.")
+    ],
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/scanmatch-<time>).")] = None,
+    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    fov_deg: Annotated[
+        float | None, typer.Option("--fov-deg", help="Field of view of FLASER scans (default 180).")
+    ] = None,
+    strategy: Annotated[
+        str | None, typer.Option("--strategy", help="Search: multires or exhaustive (default: the config's).")
+    ] = None,
+    max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
+) -> None:
+    """Laser-only odometry over a log, ignoring every pose in it; scored against the log's reference."""
+    from hoverfly.commands.scanmatch import run_scanmatch
+    from hoverfly.io.carmen import CarmenFormatError
+    from hoverfly.io.flightlog import FlightLogError
+    from hoverfly.rundir import make_run_dir
+
+    if strategy is not None and strategy not in ("multires", "exhaustive"):
+        _fail(f"--strategy {strategy!r}: must be one of ['multires', 'exhaustive']")
+    cfg = _load_cfg(config_file)
+    run = make_run_dir("scanmatch", out)
+    try:
+        m = run_scanmatch(log, run, cfg, fov_deg=fov_deg, strategy=strategy, max_scans=max_scans)
+    except (CarmenFormatError, FlightLogError, FileNotFoundError, ConfigError, ValueError) as e:
+        _fail(str(e))
+    keys = ["ended", "scans", "failed_scans", "ms_per_scan_median", "rel_trans_error_mean_m", "drift_per_10m_m"]
+    written = json.loads((run / "metrics.json").read_text())  # non-finite numbers are null there
+    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
+    typer.echo(f"run folder: {run}")
+    if m.get("ended") == "interrupted":
+        raise typer.Exit(130)
+
+
+@app.command()
+def sysid(
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/sysid-<time>).")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
+    duration: Annotated[float, typer.Option("--duration", help="Seconds of excitation flight.")] = 60.0,
+    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+) -> None:
+    """System identification (paper §4): excitation flight with motion capture, least-squares fit of eq. 1-2."""
+    from hoverfly.commands.sysid import run_sysid
+    from hoverfly.rundir import make_run_dir
+
+    cfg = _load_cfg(config_file)
+    run = make_run_dir("sysid", out)
+    try:
+        m = run_sysid(run, cfg, seed=seed, duration_s=duration)
+    except ValueError as e:
+        _fail(str(e))
+    keys = ["k_pitch", "k_roll", "k_thrust", "b_thrust", "k_yaw", "k2_pitch", "gain_error_max_rel"]
+    typer.echo(json.dumps({k: m[k] for k in keys if k in m}))
+    typer.echo(f"run folder: {run}  (model: {run / 'model.yaml'})")
+
+
+@app.command()
+def fly(
+    world: Annotated[str, typer.Option("--world", help="World: built-in name, world file or floor plan.")] = "room",
+    waypoints: Annotated[str | None, typer.Option("--waypoints", help='"x,y[,z];x,y[,z];..." in metres.')] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/fly-<time>).")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
+    duration: Annotated[float | None, typer.Option("--duration", help="Seconds to fly at most (default 60).")] = None,
+    height: Annotated[float, typer.Option("--height", help="Flight height (m).")] = 1.0,
+    speed: Annotated[float, typer.Option("--speed", help="Cruise speed (m/s).")] = 0.5,
+    controller: Annotated[str, typer.Option("--controller", help="lqr or proportional.")] = "lqr",
+    model: Annotated[
+        Path | None, typer.Option("--model", help="Fitted model YAML (hoverfly sysid); default: the shipped fit.")
+    ] = None,
+    latency: Annotated[
+        str, typer.Option("--latency", help="Scan-matcher latency: fixed (5 ms) or measured (its compute time).")
+    ] = "fixed",
+    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    resolution: ResolutionOpt = None,
+) -> None:
+    """Fly a mission on onboard sensors only: scan matcher + IMU in the EKF, LQR control (paper §5.2)."""
+    from hoverfly.commands.fly import run_fly
+    from hoverfly.control.model import ModelError, load_model
+    from hoverfly.rundir import make_run_dir
+    from hoverfly.sim.route import RouteError
+
+    if controller not in ("lqr", "proportional"):
+        _fail(f"--controller {controller!r}: must be 'lqr' or 'proportional'")
+    if latency not in ("fixed", "measured"):
+        _fail(f"--latency {latency!r}: must be 'fixed' or 'measured'")
+    w = _load_world(world, resolution)
+    cfg = _load_cfg(config_file)
+    try:
+        mdl = load_model(model) if model is not None else None
+    except ModelError as e:
+        _fail(str(e))
+    run = make_run_dir("fly", out)
+    try:
+        run_fly(w, run, cfg, seed, duration, waypoints, height, speed, controller, mdl, latency)
+    except (ValueError, RouteError) as e:
+        _fail(str(e))
+    keys = [
+        "ended",
+        "duration_s",
+        "distance_m",
+        "pos_error_mean_m",
+        "vel_error_mean_mps",
+        "vel_error_std_mps",
+        "nees_fraction_in_bounds",
+        "collisions",
+        "reached_waypoints",
+        "realtime_factor",
+    ]
+    written = json.loads((run / "metrics.json").read_text())
+    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
+    typer.echo(f"run folder: {run}")
+
+
+@app.command()
 def demo(
     out: Annotated[Path | None, typer.Option("--out", help="Run folder.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,

@@ -1,0 +1,419 @@
+"""Laser odometry by correlative scan matching (paper §5.1; Olson, "Real-time correlative
+scan matching", ICRA 2009).
+
+:func:`match` aligns one scan with a reference (a pure function: table, search,
+covariance, failure checks); :class:`ScanMatcher` holds the little state laser odometry
+needs: the pose so far, the last motion, and a local map of recent keyframe scans that
+each new scan is matched against (matching against a map of several scans rather than
+only the previous one limits drift: while the vehicle hovers, every scan is matched to
+the same keyframe, so the estimate does not random-walk).
+
+Search centre: the pose predicted from ``prediction_delta_xyt`` (e.g. from the EKF or
+integrated IMU) when given, else the last motion repeated (``prediction``
+"constant_velocity") or no motion ("zero").  The default window (+-0.3 m, +-10°) covers
+the motion between 40 Hz scans of a vehicle at several m/s and rad/s.  Logs that keep
+one scan per metre (the corrected CARMEN logs: up to 1.5 m and 78° between scans) need
+:func:`wide_window_config`, which widens the window and coarsens the steps so that the
+search stays fast, or ``retry_window_scale`` > 1, which retries a low-score match once
+in a wider window.
+
+3D effects (paper §3.3): given the vehicle's roll and pitch, each scan is levelled
+(hits projected onto the horizontal plane), so a scan tilted by 15° is not stretched by
+1 / cos(15°) = 3.5%.  Sweep motion: the UTM-30LX sweeps for 18.75 ms, 1.9 cm at 1 m/s;
+with ``deskew`` each scan is corrected by the predicted motion, or by the velocity of
+the last few estimates (a 4-scan baseline: de-skewing with the last single motion feeds
+one match's error into the next and oscillates).
+
+Failure (``ok`` False, ``failure`` says why): too few query or reference points, a best
+score per point below ``min_score_per_point`` (e.g. the scans show different places), a
+covariance that is not finite or positive definite, or whose largest xy standard
+deviation exceeds ``max_std_xy_m`` or theta standard deviation ``max_std_theta_rad``
+(e.g. a featureless corridor).  :class:`ScanMatcher` then holds the prediction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hoverfly.config import ScanMatcherConfig
+from hoverfly.messages import LaserScan, ScanMatchEstimate
+from hoverfly.scan_matching.covariance import estimate_covariance
+from hoverfly.scan_matching.likelihood import QMAX, LikelihoodTable, as_scans, build_likelihood_table, chain_starts
+from hoverfly.scan_matching.points import scan_points, thin_points
+from hoverfly.scan_matching.search import SearchWindow, refine_pose, search_exhaustive, search_multires
+from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+
+FloatArray = NDArray[np.float64]
+
+FAIL_FEW_POINTS = "too few points"
+FAIL_FEW_REFERENCE = "too few reference points"
+FAIL_LOW_SCORE = "low score"
+FAIL_DEGENERATE = "degenerate covariance"
+# Poses kept for the de-skewing velocity: a baseline of this many scans (4 intervals, 0.1 s at 40 Hz).
+_TWIST_BASELINE_SCANS = 5
+
+
+@dataclass(frozen=True)
+class MatchResult:
+    """One scan matched against a reference.
+
+    ``pose_xyt`` (3,): the sub-grid refined pose (x m, y m, theta rad) of the scan's
+    sensor in the reference frame; ``grid_pose_xyt`` the best grid candidate;
+    ``covariance`` (3, 3) in (x, y, theta) order, m^2 / m rad / rad^2; ``score`` the
+    log-likelihood in nats (<= 0; 0 if every point lies on a contour) and
+    ``score_per_point`` the mean table value as a fraction of the on-contour value, in
+    [0, 1]; ``n_points`` the query points after thinning; ``candidates`` the window's
+    size and ``evaluated`` the lookup sums done (coarse nodes + candidates + covariance).
+    When ``ok`` is False, ``failure`` says why and the pose must not be used (it is the
+    search's best, or the centre when no search ran).
+    """
+
+    pose_xyt: FloatArray
+    grid_pose_xyt: FloatArray
+    covariance: FloatArray
+    score: float
+    score_per_point: float
+    n_points: int
+    ok: bool
+    failure: str
+    candidates: int
+    evaluated: int
+    strategy: str
+
+
+def _failed(center: FloatArray, cfg: ScanMatcherConfig, n: int, why: str, window: SearchWindow) -> MatchResult:
+    wide = np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
+        [cfg.step_xy_m**2, cfg.step_xy_m**2, cfg.step_theta_rad**2]
+    )
+    return MatchResult(
+        center.copy(), center.copy(), wide, math.nan, 0.0, n, False, why, window.n_candidates, 0, cfg.strategy
+    )
+
+
+def _center(center_xyt: ArrayLike) -> FloatArray:
+    c = np.asarray(center_xyt, dtype=np.float64)
+    if c.shape != (3,) or not np.all(np.isfinite(c)):
+        raise ValueError(f"match: center_xyt must be 3 finite numbers (x m, y m, theta rad), got {center_xyt!r}")
+    return c
+
+
+def _covariance_failure(cov: FloatArray, cfg: ScanMatcherConfig) -> str:
+    """Why a match covariance (3, 3) is degenerate, or "" if it is not."""
+    if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T) or np.linalg.eigvalsh(cov)[0] <= 0.0:
+        return f"{FAIL_DEGENERATE}: not finite or not positive definite"
+    std_xy = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2])[-1]), 0.0))
+    if std_xy > cfg.max_std_xy_m:
+        return f"{FAIL_DEGENERATE}: xy std {std_xy:.3f} m > max_std_xy_m {cfg.max_std_xy_m}"
+    std_t = math.sqrt(float(cov[2, 2]))
+    if std_t > cfg.max_std_theta_rad:
+        return f"{FAIL_DEGENERATE}: theta std {std_t:.4f} rad > max_std_theta_rad {cfg.max_std_theta_rad}"
+    return ""
+
+
+def match_table(
+    table: LikelihoodTable,
+    points: ArrayLike,
+    center_xyt: ArrayLike,
+    cfg: ScanMatcherConfig,
+    window_scale: float = 1.0,
+) -> MatchResult:
+    """Match sensor-frame points (N, 2) (thinned here per ``cfg``) against a built table, around ``center_xyt``,
+    in ``cfg``'s window scaled by ``window_scale``."""
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"match: points must have shape (N, 2), got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("match: points contain NaN or inf")
+    c = _center(center_xyt)
+    window = SearchWindow.from_config(c, cfg, window_scale)
+    q = thin_points(p, cfg.point_min_spacing_m)
+    n = int(q.shape[0])
+    if n < cfg.min_points:
+        return _failed(c, cfg, n, f"{FAIL_FEW_POINTS}: {n} < min_points {cfg.min_points}", window)
+    if table.n_points < cfg.min_points:
+        return _failed(c, cfg, n, f"{FAIL_FEW_REFERENCE}: {table.n_points} < min_points {cfg.min_points}", window)
+    min_units = math.ceil(cfg.min_score_per_point * QMAX * n)
+    if cfg.strategy == "multires" and table.n_coarse_levels >= 1:
+        best = search_multires(table, q, window, min_units)
+    else:
+        best = search_exhaustive(table, q, window)
+    if best.score < min_units:
+        per_point = max(best.score, 0) / (QMAX * n)
+        res = _failed(
+            c,
+            cfg,
+            n,
+            f"{FAIL_LOW_SCORE}: {per_point:.3f} per point < min_score_per_point {cfg.min_score_per_point}",
+            window,
+        )
+        return dataclasses.replace(
+            res,
+            pose_xyt=best.pose_xyt,
+            grid_pose_xyt=best.pose_xyt,
+            score=table.log_likelihood_nats(max(best.score, 0), n),
+            score_per_point=per_point,
+            evaluated=best.coarse_nodes + best.leaves,
+        )
+    est = estimate_covariance(table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points)
+    pose = est.refined_xyt
+    fine, n_inliers = refine_pose(table, q, best.pose_xyt)
+    step = fine - best.pose_xyt
+    step[2] = float(wrap_angle(step[2]))
+    # The continuous refinement may only move within the best grid cell's neighbourhood: the global
+    # answer is the search's; outside it (or with few inliers) the quadratic sub-grid fit stands.
+    if (
+        max(abs(step[0]), abs(step[1])) <= 4.0 * window.step_xy_m
+        and abs(step[2]) <= 4.0 * window.step_theta_rad
+        and n_inliers >= cfg.min_points
+    ):
+        pose = fine
+    per_point = best.score / (QMAX * n)
+    cov = est.covariance
+    evaluated = best.coarse_nodes + best.leaves + est.n_candidates
+    failure = _covariance_failure(cov, cfg)
+    return MatchResult(
+        pose_xyt=pose,
+        grid_pose_xyt=best.pose_xyt,
+        covariance=cov,
+        score=table.log_likelihood_nats(best.score, n),
+        score_per_point=per_point,
+        n_points=n,
+        ok=not failure,
+        failure=failure,
+        candidates=window.n_candidates,
+        evaluated=evaluated,
+        strategy=cfg.strategy,
+    )
+
+
+def match(
+    reference_points: ArrayLike | Sequence[ArrayLike],
+    points: ArrayLike,
+    center_xyt: ArrayLike,
+    cfg: ScanMatcherConfig,
+) -> MatchResult:
+    """Match sensor-frame points (N, 2) against reference points (M, 2) (or a sequence of scans, one frame).
+
+    The result's pose is the scan's sensor pose in the reference frame; the search is
+    centred on ``center_xyt`` (x m, y m, theta rad).
+    """
+    c = _center(center_xyt)
+    scans = as_scans(reference_points, "match")
+    n_ref = sum(int(r.shape[0]) for r in scans)
+    if n_ref < cfg.min_points:
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"match: points must have shape (N, 2), got {p.shape}")
+        window = SearchWindow.from_config(c, cfg)
+        return _failed(c, cfg, int(p.shape[0]), f"{FAIL_FEW_REFERENCE}: {n_ref} < min_points {cfg.min_points}", window)
+    table = build_likelihood_table(scans, cfg)
+    return match_table(table, points, c, cfg)
+
+
+def wide_window_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConfig:
+    """A preset for logs with large motion between scans and no prediction (the corrected CARMEN logs).
+
+    +-1.6 m and +-80° at 2 cm and 0.5° steps on a 2 cm table (sigma 5 cm), matching each
+    scan against the previous one; the search is the multi-resolution one (an exhaustive
+    search of that window would score 8e6 candidates, the BnB a few thousand nodes).
+    Scans a metre apart share less and are less independent: the covariance counts 20
+    effective points (calibrated on 60 Intel and ACES pairs against the logs' corrected
+    poses: median NEES 3.2, chi-square(3) median 2.4, the reference's own ~3 cm error
+    included) and a match is accepted up to 0.3 m xy standard deviation (a failed match
+    in a log without odometry loses the whole step; the covariance says how good it is).
+    """
+    b = base or ScanMatcherConfig()
+    return dataclasses.replace(
+        b,
+        table_resolution_m=0.02,
+        step_xy_m=0.02,
+        step_theta_rad=math.radians(0.5),
+        sigma_m=0.05,
+        window_xy_m=1.6,
+        window_theta_rad=math.radians(80.0),
+        keyframe_policy="previous",
+        prediction="zero",
+        strategy="multires",
+        cov_effective_points=20.0,
+        max_std_xy_m=0.3,
+    )
+
+
+def _as_delta(prediction_delta_xyt: ArrayLike) -> FloatArray:
+    d = np.asarray(prediction_delta_xyt, dtype=np.float64)
+    if d.shape != (3,) or not np.all(np.isfinite(d)):
+        raise ValueError(
+            f"ScanMatcher.process: prediction_delta_xyt must be 3 finite numbers (dx m, dy m, dtheta rad) "
+            f"in the previous scan's frame, got {prediction_delta_xyt!r}"
+        )
+    return d
+
+
+class ScanMatcher:
+    """Laser odometry: feed scans in time order to :meth:`process`.
+
+    The odometry frame is the first usable scan's (levelled) sensor pose.  In each
+    estimate, ``covariance`` is the match's uncertainty of ``pose_xyt`` against the local
+    map, in the odometry frame, and ``score`` the match's score per point in [0, 1]
+    (1 for the first scan).
+    """
+
+    def __init__(self, cfg: ScanMatcherConfig | None = None) -> None:
+        self.cfg = cfg or ScanMatcherConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything: the next scan starts a new odometry frame."""
+        # (pose_xyt, points in the odometry frame, their contour chain starts)
+        self._keyframes: list[tuple[FloatArray, FloatArray, NDArray[np.bool_]]] = []
+        self._table: LikelihoodTable | None = None
+        self._pose = np.zeros(3)
+        self._last_delta = np.zeros(3)
+        self._started = False
+        self._fails = 0
+        self._last_stamp_s = math.nan
+        self._history: deque[tuple[float, FloatArray]] = deque(maxlen=_TWIST_BASELINE_SCANS)
+        self.last_result: MatchResult | None = None
+
+    @property
+    def pose_xyt(self) -> FloatArray:
+        """The current pose estimate (3,) in the odometry frame."""
+        return self._pose.copy()
+
+    @property
+    def n_keyframes(self) -> int:
+        return len(self._keyframes)
+
+    def _add_keyframe(self, pose: FloatArray, pts_sensor: FloatArray) -> None:
+        cfg = self.cfg
+        # Contours are chained in the keyframe's own sensor frame (the rule needs ranges and bearings).
+        starts = chain_starts(pts_sensor, cfg.contour_gap_m, cfg.contour_gap_ratio)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        pts = pts_sensor @ np.array([[c, s], [-s, c]]) + pose[:2]
+        frames = [] if cfg.keyframe_policy == "previous" else list(self._keyframes)
+        frames.append((pose.copy(), pts, starts))
+        self._keyframes = frames[-cfg.keyframes_kept :]
+        self._table = build_likelihood_table(
+            [f[1] for f in self._keyframes], cfg, starts=[f[2] for f in self._keyframes]
+        )
+
+    def _twist(self, now_s: float, pose: FloatArray | None) -> FloatArray | None:
+        """Planar velocity (vx, vy, omega) in the sensor frame, from the poses of the last scans
+        (and ``pose`` at ``now_s`` if given): a baseline of several scans, so that an error in
+        one match does not feed back through the de-skewing into the next."""
+        hist = list(self._history)
+        if pose is not None:
+            hist.append((now_s, pose))
+        if len(hist) < 2:
+            return None
+        (t0, p0), (t1, p1) = hist[0], hist[-1]
+        if not t1 - t0 > 0.0:
+            return None
+        d = se2_relative(p1, p0)  # the old pose in the newest frame: motion backwards
+        return np.asarray(-d / (t1 - t0))
+
+    def process(
+        self,
+        scan: LaserScan,
+        prediction_delta_xyt: ArrayLike | None = None,
+        roll_pitch_rad: tuple[float, float] | None = None,
+    ) -> ScanMatchEstimate:
+        """Match one scan.
+
+        ``prediction_delta_xyt`` (3,) is the predicted motion since the previous scan, in
+        the previous scan's frame (dx m, dy m, dtheta rad).  ``roll_pitch_rad`` is the
+        sensor's attitude during the scan (e.g. the vehicle's onboard estimate): the
+        points are then levelled before matching, so the pose is that of the levelled
+        sensor frame.  With ``cfg.deskew`` each scan is de-skewed with the predicted
+        motion when one is given, else with the velocity of the last few estimates.
+        """
+        cfg = self.cfg
+        given = None if prediction_delta_xyt is None else _as_delta(prediction_delta_xyt)
+        roll, pitch = (0.0, 0.0) if roll_pitch_rad is None else (float(roll_pitch_rad[0]), float(roll_pitch_rad[1]))
+        dt = scan.stamp_s - self._last_stamp_s
+        twist = None
+        if cfg.deskew and self._started and math.isfinite(dt) and dt > 0.0:
+            twist = given / dt if given is not None else self._twist(scan.stamp_s, None)
+
+        def points(tw: FloatArray | None) -> FloatArray:
+            return scan_points(scan, cfg.range_max_m, roll_rad=roll, pitch_rad=pitch, twist_xyt_per_s=tw)
+
+        pts = points(twist)
+        if not self._started:
+            n = int(thin_points(pts, cfg.point_min_spacing_m).shape[0]) if pts.shape[0] else 0
+            if n < cfg.min_points or pts.shape[0] < cfg.min_points:
+                return ScanMatchEstimate(
+                    scan.stamp_s,
+                    np.zeros(3),
+                    np.zeros(3),
+                    np.zeros((3, 3)),
+                    0.0,
+                    False,
+                    f"{FAIL_FEW_POINTS}: {n} < min_points {cfg.min_points}",
+                )
+            self._started = True
+            self._pose = np.zeros(3)
+            self._last_delta = np.zeros(3)
+            self._last_stamp_s = scan.stamp_s
+            self._history.append((scan.stamp_s, self._pose.copy()))
+            self._add_keyframe(self._pose, pts)
+            return ScanMatchEstimate(scan.stamp_s, np.zeros(3), np.zeros(3), np.zeros((3, 3)), 1.0, True)
+        if given is not None:
+            pred = given
+        else:
+            pred = self._last_delta.copy() if cfg.prediction == "constant_velocity" else np.zeros(3)
+        predicted = se2_compose(self._pose, pred)
+        assert self._table is not None
+        if pts.shape[0] == 0:
+            window = SearchWindow.from_config(predicted, cfg)
+            res = _failed(predicted, cfg, 0, f"{FAIL_FEW_POINTS}: 0 < min_points {cfg.min_points}", window)
+        else:
+            res = match_table(self._table, pts, predicted, cfg)
+            if not res.ok and res.failure.startswith(FAIL_LOW_SCORE) and cfg.retry_window_scale > 1.0:
+                res = match_table(self._table, pts, predicted, cfg, cfg.retry_window_scale)
+        self.last_result = res
+        previous = self._pose
+        if res.ok:
+            pose = res.pose_xyt.copy()
+            self._fails = 0
+        else:
+            pose = predicted
+            self._fails += 1
+        delta = se2_relative(previous, pose)
+        self._pose = pose
+        self._last_delta = delta
+        self._last_stamp_s = scan.stamp_s
+        if res.ok:
+            last_kf = self._keyframes[-1][0]
+            moved = se2_relative(last_kf, pose)
+            if (
+                cfg.keyframe_policy == "previous"
+                or math.hypot(moved[0], moved[1]) > cfg.keyframe_distance_m
+                or abs(float(wrap_angle(moved[2]))) > cfg.keyframe_angle_rad
+            ):
+                if twist is not None and given is None:
+                    # The reference outlives this scan: de-skew it with the velocity including this match.
+                    pts = points(self._twist(scan.stamp_s, pose))
+                self._add_keyframe(pose, pts)
+        elif self._fails >= cfg.reset_after_failures and pts.shape[0] >= cfg.min_points:
+            # Lost: restart the local map from this scan at the predicted pose.
+            self._keyframes = []
+            self._add_keyframe(pose, pts)
+            self._fails = 0
+        self._history.append((scan.stamp_s, pose.copy()))
+        return ScanMatchEstimate(
+            stamp_s=scan.stamp_s,
+            pose_xyt=pose.copy(),
+            delta_xyt=delta,
+            covariance=res.covariance,
+            score=res.score_per_point,
+            ok=res.ok,
+            failure=res.failure,
+        )
