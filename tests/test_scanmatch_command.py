@@ -92,6 +92,13 @@ def test_cli_scanmatch_smoke(tmp_path: Path) -> None:
     assert len(traj) == 30 and np.allclose(traj.positions_m[0], 0.0)
     bad = CliRunner().invoke(app, ["scanmatch", str(log), "--out", str(out), "--strategy", "greedy"])
     assert bad.exit_code == 2 and "must be one of ['multires', 'exhaustive']" in bad.output
+    wide = CliRunner().invoke(app, ["scanmatch", str(log), "--out", str(tmp_path / "wide"), "--preset", "wide"])
+    assert wide.exit_code == 0, wide.output
+    cfg = (tmp_path / "wide" / "config.yaml").read_text()
+    assert "window_theta_rad: 1.39" in cfg  # the wide preset's +-80 degrees reached the matcher
+    assert json.loads((tmp_path / "wide" / "metrics.json").read_text())["failed_scans"] <= 1
+    bad = CliRunner().invoke(app, ["scanmatch", str(log), "--out", str(out), "--preset", "huge"])
+    assert bad.exit_code == 2 and "--preset 'huge'" in bad.output
 
 
 def test_malformed_log_fails_cleanly(tmp_path: Path) -> None:

@@ -156,6 +156,14 @@ def scanmatch(
         str | None, typer.Option("--strategy", help="Search: multires or exhaustive (default: the config's).")
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
+    preset: Annotated[
+        str,
+        typer.Option(
+            "--preset",
+            help="default (the config's matcher: 40 Hz logs) or wide (±1.6 m ±80°, for sparse logs such as "
+            "GMapping's corrected logs, about one scan per metre).",
+        ),
+    ] = "default",
 ) -> None:
     """Laser-only odometry over a log, ignoring every pose in it; scored against the log's reference."""
     from hoverfly.commands.scanmatch import run_scanmatch
@@ -165,7 +173,15 @@ def scanmatch(
 
     if strategy is not None and strategy not in ("multires", "exhaustive"):
         _fail(f"--strategy {strategy!r}: must be one of ['multires', 'exhaustive']")
+    if preset not in ("default", "wide"):
+        _fail(f"--preset {preset!r}: must be 'default' or 'wide'")
     cfg = _load_cfg(config_file)
+    if preset == "wide":
+        import dataclasses
+
+        from hoverfly.scan_matching.matcher import wide_window_config
+
+        cfg = dataclasses.replace(cfg, scan_matcher=wide_window_config(cfg.scan_matcher))
     run = make_run_dir("scanmatch", out)
     try:
         m = run_scanmatch(log, run, cfg, fov_deg=fov_deg, strategy=strategy, max_scans=max_scans)
