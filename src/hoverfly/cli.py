@@ -145,7 +145,8 @@ def simulate(
 @app.command()
 def scanmatch(
     log: Annotated[
-        Path, typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz) or a hoverfly flight log.")
+        Path,
+        typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz), a hoverfly flight log or a ROS 1 bag."),
     ],
     out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/scanmatch-<time>).")] = None,
     config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,

@@ -76,11 +76,36 @@ def _first_line(path: Path) -> str:
 
 
 def load_scan_log(path: str | Path, fov_deg: float | None = None) -> ScanLog:
-    """A hoverfly flight log (detected by its first line) or a CARMEN log (FLASER / ROBOTLASER1)."""
+    """A hoverfly flight log or a ROS 1 bag (both detected by their first line), or a CARMEN log (FLASER / ROBOTLASER1).
+
+    A ROS bag gives the scans of its only sensor_msgs/LaserScan topic and has no reference
+    (``reference_kind`` "none"); it carries its own scan geometry, so ``fov_deg`` must be None.
+    """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such log")
-    if _first_line(p).startswith(FLIGHT_LOG_MAGIC):
+    first = _first_line(p)
+    if first.startswith("#ROSBAG"):  # the bag reader takes "#ROSBAG V2.0" and names any other version
+        from hoverfly.io.rosbag1 import bag_topics, read_rosbag_laserscans
+
+        if fov_deg is not None:
+            raise ValueError(f"{p}: fov_deg = {fov_deg}: a ROS bag's scans carry their own geometry; leave it unset")
+        bag_scans = read_rosbag_laserscans(p)
+        if not bag_scans:
+            raise ValueError(f"{p}: ROS bag holds no laser scan")
+        topic = next(t for t, ty in bag_topics(p).items() if ty == "sensor_msgs/LaserScan")
+        t = np.array([s.stamp_s for s in bag_scans])
+        usable = bool(np.all(np.isfinite(t)) and np.all(t > 0.0) and np.unique(t).size >= 0.9 * t.size)
+        return ScanLog(
+            p,
+            f"ROS bag {topic} (sensor_msgs/LaserScan)",
+            bag_scans,
+            None,
+            "none",
+            usable,
+            float(t.max() - t.min()) if usable else math.nan,
+        )
+    if first.startswith(FLIGHT_LOG_MAGIC):
         fl = read_flight_log(p)
         if not fl.scans:
             raise ValueError(f"{p}: flight log holds no laser scan")
