@@ -197,6 +197,59 @@ def scanmatch(
 
 
 @app.command()
+def replay(
+    log: Annotated[Path, typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz).")],
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/replay-<time>).")] = None,
+    odometry: Annotated[
+        bool, typer.Option("--odometry/--no-odometry", help="Use the raw wheel odometry (default: laser only).")
+    ] = False,
+    relations: Annotated[
+        Path | None, typer.Option("--relations", help="Kümmerle relations file (default: sampled from the reference).")
+    ] = None,
+    time_offset: Annotated[
+        float, typer.Option("--time-offset", help="Relations (and JSON) time minus log time, s.")
+    ] = 0.0,
+    gfs_json: Annotated[
+        Path | None,
+        typer.Option("--gfs-json", help="GMapping JSON export with raw odometry and exact stamps per scan."),
+    ] = None,
+    particles: Annotated[int | None, typer.Option("--particles", help="Number of particles (default 30).")] = None,
+    max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
+) -> None:
+    """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
+    from hoverfly.commands.replay import default_replay_config, run_replay
+    from hoverfly.eval.relations import RelationsFormatError
+    from hoverfly.io.carmen import CarmenFormatError
+    from hoverfly.io.gfs import GfsFormatError
+    from hoverfly.rundir import make_run_dir
+
+    try:
+        cfg = default_replay_config(particles)
+    except ConfigError as e:
+        _fail(str(e))
+    run = make_run_dir("replay", out)
+    try:
+        m = run_replay(
+            log,
+            run,
+            cfg,
+            odometry=odometry,
+            relations_path=relations,
+            time_offset_s=time_offset,
+            gfs_json=gfs_json,
+            max_scans=max_scans,
+        )
+    except (CarmenFormatError, RelationsFormatError, GfsFormatError, FileNotFoundError, ValueError) as e:
+        _fail(str(e))
+    keys = ["ended", "scans", "trans_error_mean_m", "rot_error_mean_deg", "relations_used", "realtime_factor"]
+    written = json.loads((run / "metrics.json").read_text())
+    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
+    typer.echo(f"run folder: {run}")
+    if m.get("ended") == "interrupted":
+        raise typer.Exit(130)
+
+
+@app.command()
 def sysid(
     out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/sysid-<time>).")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,

@@ -1,0 +1,323 @@
+"""``hoverfly replay``: particle-filter SLAM (:mod:`hoverfly.mapping.rbpf`) over a recorded CARMEN log.
+
+Inputs.  Laser-only (``odometry=False``, the flying case): every pose in the log is ignored;
+the motion between scans comes from scan matching.  With odometry: the raw wheel odometry.
+For GMapping's corrected logs (every FLASER pose is the corrected one) the raw odometry is
+
+* from a GMapping JSON export (``gfs_json``: ``intel_gfs.json.gz``, raw odometry pose per scan
+  keyed by exact unix time; scans are matched by time, log time + ``time_offset_s``, nearest
+  within 0.05 s), which also gives each scan its exact stamp; or
+* from the log's ODOM lines: they restart from the corrected pose right after each scan and
+  then advance, and the last ODOM line before the next scan is taken at that scan's time, so
+  the motion from scan i to scan i+1 is corrected_i^-1 (+) odom_before_(i+1) -- the raw
+  odometry increment (checked on Intel against the JSON export: identical).
+
+For an ordinary (uncorrected) log the increments are those of the FLASER odometry fields.
+Scans are processed in file order (the order GMapping processed them).
+
+Scoring.  With ``relations`` (Kümmerle et al. 2009 file; its stamps minus ``time_offset_s``
+are log times) the error is taken over the relations whose both ends are among the processed
+scans (within 1e-4 s with exact stamps, else 5 ms, half the logs' printed precision), using
+those poses as estimated: ``trans_error_*``, ``rot_error_*``, ``relations_used``, kind "file".
+The relations inside the span, scored by interpolating the trajectory between scans, are
+reported as ``interp_*`` (the logs keep about one scan a metre, so the interpolation's own
+error dominates: the reference itself scores 0.126 m / 4.1° on Intel that way).  Without a
+relations file the relations are sampled from the log's corrected trajectory (scan pairs
+(i, i + k), k in :data:`hoverfly.eval.relations.DEFAULT_OFFSETS`), kind "sampled from the
+reference"; ``trans_error_short_mean_m`` / ``rot_error_short_mean_deg`` average the pairs with
+k <= 10 (local consistency), ``*_long_*`` those with k >= 20 (global bending).  ``ate_m`` is
+the absolute error after SE(2) alignment to the corrected poses.
+
+Run folder: ``config.yaml`` (first), ``trajectory.tum`` (best particle, laser pose per
+processed scan), ``reference.tum``, ``map.pgm`` + ``map.yaml`` (map_server), ``map.png`` (map
+with the best trajectory in red), ``metrics.json``.  Ctrl-C stops after the current scan and
+writes everything for the scans done (``ended`` "interrupted").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import gzip
+import io
+import math
+import resource
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from hoverfly.config import to_dict
+from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
+from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
+from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
+from hoverfly.io.tum import Trajectory, write_tum
+from hoverfly.mapping.grid import GridConfig
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.rundir import write_metrics
+from hoverfly.transform import se2_relative
+
+FloatArray = NDArray[np.float64]
+JSON_MATCH_S = 0.05
+
+
+def _open_text(p: Path) -> IO[str]:
+    with open(p, "rb") as f:
+        magic = f.read(2)
+    if magic == b"\x1f\x8b":
+        return io.TextIOWrapper(gzip.open(p, "rb"), errors="replace")
+    return open(p, errors="replace")
+
+
+def odom_before_scans(path: str | Path) -> FloatArray:
+    """(N, 3) the pose of the last ODOM line before each laser line (NaN where there is none), file order."""
+    out: list[list[float]] = []
+    last = [math.nan, math.nan, math.nan]
+    with _open_text(Path(path)) as f:
+        for line in f:
+            if line.startswith("ODOM"):
+                parts = line.split()
+                try:
+                    last = [float(parts[1]), float(parts[2]), float(parts[3])]
+                except (IndexError, ValueError):
+                    last = [math.nan, math.nan, math.nan]
+            elif line.startswith(("FLASER", "ROBOTLASER1")):
+                out.append(list(last))
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
+
+def odometry_increments(log: CarmenLog) -> FloatArray:
+    """Raw odometry motion (N, 3) from scan i - 1 to scan i in scan i - 1's frame (row 0 zero); see the module doc."""
+    n = len(log)
+    d = np.zeros((n, 3))
+    if n < 2:
+        return d
+    if log.corrected:
+        before = odom_before_scans(log.path)
+        if before.shape[0] != n or not np.all(np.isfinite(before[1:])):
+            raise ValueError(f"{log.path}: corrected log without an ODOM line before every scan: no raw odometry")
+        d[1:] = se2_relative(log.laser_pose_xyt[:-1], before[1:])
+    else:
+        d[1:] = se2_relative(log.odom_pose_xyt[:-1], log.odom_pose_xyt[1:])
+    return d
+
+
+def _match_json(log_stamps_s: FloatArray, json_stamps_s: FloatArray, where: str) -> NDArray[np.int64]:
+    hi = np.clip(np.searchsorted(json_stamps_s, log_stamps_s), 0, json_stamps_s.size - 1)
+    lo = np.clip(hi - 1, 0, json_stamps_s.size - 1)
+    j = np.where(np.abs(json_stamps_s[lo] - log_stamps_s) <= np.abs(json_stamps_s[hi] - log_stamps_s), lo, hi)
+    gap = np.abs(json_stamps_s[j] - log_stamps_s)
+    if np.any(gap > JSON_MATCH_S):
+        k = int(np.argmax(gap))
+        raise ValueError(
+            f"{where}: scan {k} (log time + offset {log_stamps_s[k]:.3f} s) has no JSON entry within "
+            f"{JSON_MATCH_S} s (nearest {gap[k]:.3f} s away); check --time-offset"
+        )
+    return j.astype(np.int64)
+
+
+def _write_tum(path: Path, stamps_s: FloatArray, xyt: FloatArray) -> None:
+    n = xyt.shape[0]
+    order = np.argsort(stamps_s, kind="stable")
+    pos = np.column_stack([xyt[:, 0], xyt[:, 1], np.zeros(n)])[order]
+    rpy = np.column_stack([np.zeros(n), np.zeros(n), xyt[:, 2]])[order]
+    write_tum(path, Trajectory(stamps_s[order], pos, rpy))
+
+
+def _progress(n_total: int, quiet: bool, every_s: float = 2.0) -> Any:
+    tty = sys.stderr.isatty()
+    state = {"last": -math.inf, "t0": time.perf_counter()}
+
+    def report(i: int, f: Rbpf, final: bool = False) -> None:
+        now = time.perf_counter()
+        if quiet or (not final and now - state["last"] < every_s):
+            return
+        state["last"] = now
+        el = now - state["t0"]
+        msg = (
+            f"  scans {i:6d} / {n_total}  {el:7.1f} s  {1e3 * el / max(i, 1):6.1f} ms/scan  "
+            f"N_eff {f.neff:5.1f}  resampled {f.resamples}"
+        )
+        print(("\r" + msg) if tty else msg, end="\n" if (final or not tty) else "", file=sys.stderr, flush=True)
+
+    return report
+
+
+def run_replay(
+    log_path: str | Path,
+    out: Path,
+    cfg: RbpfConfig | None = None,
+    odometry: bool = False,
+    relations_path: str | Path | None = None,
+    time_offset_s: float = 0.0,
+    gfs_json: str | Path | None = None,
+    max_scans: int | None = None,
+    grid_cfg: GridConfig | None = None,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Run SLAM over ``log_path`` into run folder ``out``; returns the metrics written to ``out/metrics.json``.
+
+    ``cfg`` defaults to :class:`RbpfConfig` processing every scan (``linear_update_m`` =
+    ``angular_update_rad`` = 0, right for GMapping's corrected logs).  See the module
+    docstring for ``odometry``, ``relations_path``, ``time_offset_s`` and ``gfs_json``.
+    ``ended`` is "complete", "interrupted" or "crashed".
+    """
+    from hoverfly.io.gfs import read_gfs_json
+    from hoverfly.io.mapfiles import write_map_png, write_map_server
+
+    cfg = cfg or RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0)
+    grid_cfg = grid_cfg or GridConfig()
+    if max_scans is not None and max_scans < 1:
+        raise ValueError(f"max_scans = {max_scans}: must be >= 1")
+    if not math.isfinite(time_offset_s):
+        raise ValueError(f"time_offset_s = {time_offset_s}: must be finite")
+    out.mkdir(parents=True, exist_ok=True)
+    options = {
+        "log": str(log_path),
+        "odometry": odometry,
+        "relations": None if relations_path is None else str(relations_path),
+        "time_offset_s": time_offset_s,
+        "gfs_json": None if gfs_json is None else str(gfs_json),
+        "max_scans": max_scans,
+    }
+    (out / "config.yaml").write_text(
+        yaml.safe_dump({"replay": options, "rbpf": to_dict(cfg), "grid": to_dict(grid_cfg)}, sort_keys=False)
+    )
+    metrics: dict[str, Any] = {
+        "log": str(log_path),
+        "ended": "crashed",
+        "mode": "odometry" if odometry else "laser-only",
+    }
+    try:
+        log = read_carmen_log(log_path)
+        rels = read_relations(relations_path).shifted(time_offset_s) if relations_path is not None else None
+        exact = False
+        stamps_all = log.raw_stamps_s.copy() if log.stamps_from_log else np.arange(len(log), dtype=np.float64)
+        increments = None
+        if gfs_json is not None:
+            js = read_gfs_json(gfs_json)
+            j = _match_json(log.raw_stamps_s + time_offset_s, js.stamps_s, str(gfs_json))
+            stamps_all = js.stamps_s[j] - time_offset_s
+            exact = True
+            if odometry:
+                increments = np.zeros((len(log), 3))
+                increments[1:] = se2_relative(js.pose_xyt[j[:-1]], js.pose_xyt[j[1:]])
+        if odometry and increments is None:
+            increments = odometry_increments(log)
+    except BaseException as e:
+        metrics["ended"] = "interrupted" if isinstance(e, KeyboardInterrupt) else "crashed"
+        write_metrics(out, metrics)
+        raise
+    n = len(log) if max_scans is None else min(len(log), max_scans)
+    metrics.update({"scans_in_log": len(log), "beams": log.scans[0].n_beams, "particles": cfg.particles})
+    if not quiet:
+        mode = "with odometry" if odometry else "laser-only"
+        print(
+            f"hoverfly: SLAM ({mode}, {cfg.particles} particles) over {n} scans of {log.path} -> {out}", file=sys.stderr
+        )
+    f = Rbpf(cfg)
+    report = _progress(n, quiet)
+    processed: list[int] = []
+    ended = "complete"
+    t_wall = time.perf_counter()
+    try:
+        for i in range(n):
+            d = increments[i] if (increments is not None and i > 0) else None
+            if f.process(log.scans[i], d):
+                processed.append(i)
+            report(i + 1, f)
+    except KeyboardInterrupt:
+        ended = "interrupted"
+    except Exception:
+        (out / "error.txt").write_text(traceback.format_exc())
+        metrics["scans"] = f.n_processed
+        write_metrics(out, metrics)
+        raise
+    wall_s = time.perf_counter() - t_wall
+    report(len(processed), f, final=True)
+
+    idx = np.array(processed, dtype=np.int64)
+    _, est = f.best_trajectory()
+    est = est[: idx.size]
+    stamps = stamps_all[idx]
+    k = int(idx.size)
+    metrics.update(
+        {
+            "ended": ended,
+            "scans": k,
+            "scans_seen": f.scans_seen,
+            "resamples": f.resamples,
+            "failed_matches": f.failed_matches,
+            "matches": f.matches,
+            "final_neff": f.neff,
+            "wall_s": wall_s,
+            "ms_per_scan": 1e3 * wall_s / max(k, 1),
+            "stamps": "exact (JSON)" if exact else ("log" if log.stamps_from_log else "index"),
+            "filter_state_mb": f.memory_bytes() / 2**20,
+        }
+    )
+    if log.stamps_from_log and k > 1:
+        dur = float(np.max(stamps_all[: idx.max() + 1]) - np.min(stamps_all[: idx.max() + 1]))
+        metrics["log_duration_s"] = dur
+        metrics["realtime_factor"] = dur / wall_s if wall_s > 0 else math.nan
+    if k > 0:
+        _write_tum(out / "trajectory.tum", stamps, est)
+    ref = log.laser_pose_xyt[idx] if log.corrected else None
+    if ref is not None and k > 0:
+        _write_tum(out / "reference.tum", stamps, ref)
+    if k > 1:
+        if rels is not None:
+            tol = 1e-4 if exact else 0.005
+            metrics.update(relation_errors(stamps, est, rels, match_tolerance_s=tol).summary())
+            interp = relation_errors(stamps, est, rels).summary()
+            for key in ("trans_error_mean_m", "trans_error_std_m", "rot_error_mean_deg", "rot_error_std_deg"):
+                metrics["interp_" + key] = interp[key]
+            metrics["interp_relations_used"] = interp["relations_used"]
+            if ref is not None:
+                metrics["reference_trans_error_mean_m"] = relation_errors(
+                    stamps, ref, rels, match_tolerance_s=tol
+                ).summary()["trans_error_mean_m"]
+        elif ref is not None:
+            pairs = np.array([(a, a + o) for o in DEFAULT_OFFSETS for a in range(k - o)], dtype=np.int64).reshape(-1, 2)
+            if pairs.shape[0]:
+                t_err, r_err = relative_errors(est, ref, pairs)
+                r_deg = np.degrees(r_err)
+                metrics.update(
+                    {
+                        "trans_error_mean_m": float(np.mean(t_err)),
+                        "trans_error_std_m": float(np.std(t_err)),
+                        "rot_error_mean_deg": float(np.mean(r_deg)),
+                        "rot_error_std_deg": float(np.std(r_deg)),
+                        "relations_used": int(t_err.size),
+                        "relations_kind": "sampled from the reference",
+                    }
+                )
+                # Short pairs (k <= 10 scans, local consistency) apart from long ones (k >= 20, global bending).
+                gap = pairs[:, 1] - pairs[:, 0]
+                for name, sel in (("short", gap <= 10), ("long", gap >= 20)):
+                    if sel.any():
+                        metrics[f"trans_error_{name}_mean_m"] = float(np.mean(t_err[sel]))
+                        metrics[f"rot_error_{name}_mean_deg"] = float(np.mean(r_deg[sel]))
+        if ref is not None:
+            metrics["ate_m"] = ate_se2(est, ref)[0]
+            metrics["path_length_m"] = path_length_m(ref)
+    if k > 0:
+        grid = f.best_map(grid_cfg)
+        if grid.shape != (0, 0):
+            write_map_server(out / "map.yaml", grid)
+            write_map_png(out / "map.png", grid, est[:, :2], scale=2 if max(grid.shape) < 2000 else 1)
+            metrics["map_cells"] = int(grid.shape[0] * grid.shape[1])
+            metrics["map_memory_mb"] = grid.memory_bytes() / 2**20
+    metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    write_metrics(out, metrics)
+    return metrics
+
+
+def default_replay_config(particles: int | None = None) -> RbpfConfig:
+    """The RBPF configuration of ``hoverfly replay``: every scan processed, ``particles`` if given."""
+    cfg = RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0)
+    return cfg if particles is None else dataclasses.replace(cfg, particles=particles)

@@ -1,0 +1,582 @@
+"""Rao-Blackwellized particle filter SLAM on laser scans, after Grisetti, Stachniss and Burgard,
+"Improved techniques for grid mapping with Rao-Blackwellized particle filters", IEEE Transactions
+on Robotics 23(1), 2007 (GMapping), with the changes of Bachrach, He and Roy (§5.3) for a vehicle
+without wheel odometry.
+
+Each particle is a trajectory hypothesis; its map is the map of the scans along that trajectory
+(the Rao-Blackwellization p(x_1:t, m | z, u) = p(m | x_1:t, z) p(x_1:t | z, u)).
+
+Per scan (processed once the motion since the last processed scan exceeds ``linear_update_m``
+or ``angular_update_rad``):
+
+1. Motion model.  The motion d (3,) since the last processed scan, in its frame, with
+   covariance Sigma_d (3, 3): from wheel odometry when given (``odometry_delta_xyt``, with
+   ``odometry_cov`` or the odometry noise model of the config), otherwise -- the flying case
+   -- from the scan matcher: the new scan matched against the previous processed one
+   (``cfg.laser_odometry``, by default :func:`~hoverfly.scan_matching.matcher.wide_window_config`
+   for logs with a metre between scans), its relative pose and covariance (paper §5.3).
+   Sigma_d is scaled by ``motion_cov_scale`` and floored by ``motion_floor_*``.
+2. Improved proposal (Grisetti 2007 §III).  For each particle i at pose x_i: predicted pose
+   x_i (+) d; the new scan is matched against the particle's own local map around it (see
+   below) with :func:`~hoverfly.scan_matching.matcher.match_table`, in a window of 3 sigma
+   of the motion (clipped to ``window_xy_min_m``..``window_xy_max_m`` and likewise in
+   angle).  The proposal is the Gaussian product of the match (mean and covariance from
+   the matcher) and the motion prediction, and the new pose is sampled from it.
+3. Weights.  log w_i += (n_eff / n) L_i + log N(mu_match; mu_pred, Sigma_match + Sigma_pred),
+   with L_i the match's log-likelihood (nats, n thinned points) and n_eff =
+   ``weight_effective_points``: the points of one scan are far from independent, and
+   counting every one of them would make the weights collapse onto one particle after each
+   scan (GMapping's ``lsigma``/``ogain`` smoothing plays the same role).  The second term is
+   the Gaussian approximation of the proposal's normaliser (Grisetti 2007 eq. 19).  A failed
+   match samples from the motion model and adds the score floor of every point.
+4. Selective resampling (Grisetti 2007 §IV): when N_eff / N = 1 / (N sum w^2) falls below
+   ``resample_threshold``, low-variance (systematic) resampling.
+
+The local map of a particle.  GMapping scan-matches against the particle's occupancy grid.
+Here the same map is represented by what determines it: the particle's poses of the scans
+processed so far (one (K, 3) array per particle; resampling copies these few kilobytes, not
+grids: memory is bounded by particles x scans x 24 bytes) and the scans themselves, shared by
+all particles.  The matching is done in two stages, both with the scan matcher's likelihood
+table (piece-wise linear contours, Olson's exp(-d / sigma) likelihood, §5.1), the reference
+points cropped to the bounding box of the new scan at the search centre:
+
+* local: the particle's last ``ref_recent_scans`` scans, window from the motion covariance;
+  if the motion itself failed (laser odometry without a match) the window is the wide one of
+  ``cfg.laser_odometry``;
+* loop closing: the particle's scans older than ``loop_gap_scans`` whose pose lies within
+  ``ref_radius_m`` of the best particle's prediction (the ``ref_max_old_scans`` nearest, at
+  least ``loop_min_old_scans``), matched in a window of ``loop_window_xy_m`` /
+  ``loop_window_theta_rad`` around the local match.  It replaces the local match when it
+  scores at least ``loop_accept_ratio`` times the local score per point with an inlier
+  fraction of at least ``loop_min_inlier_fraction``; the proposal is then the loop match's
+  Gaussian alone (the motion model would pull the pose back to the drifted prediction).
+  Particles with the same history of those old scans (copies made by resampling) share one
+  table, which keeps this stage cheap.  With ``loop_motion_penalty`` (default) the weight of a
+  particle that closed a loop also pays for the jump from its prediction, -0.5 j^T S^-1 j
+  with S = Sigma_pred + diag((window / 3)^2), and neither case adds the Gaussian normaliser's
+  log-determinant (the two cases' covariances differ by orders of magnitude, which would
+  otherwise decide between them): a particle that jumps where the others do not loses weight.
+  On Intel (10 particles, 3 runs) this took the relation error from 0.088-0.32 m to 0.071-0.075 m.
+
+Deviation from GMapping: the per-particle map used for matching is this scan-based map rather
+than the grid; the occupancy grid (:mod:`hoverfly.mapping.grid`, capped log-odds, §5.3) of the
+best particle is built on demand by :meth:`Rbpf.best_map` from the scans along its trajectory.
+The two-stage match is ours: with proposals as narrow as a scan matcher's, particles alone do
+not spread enough to cover the drift accumulated around a loop.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hoverfly.config import ConfigError, ScanMatcherConfig
+from hoverfly.mapping.grid import GridConfig, OccupancyGrid
+from hoverfly.messages import LaserScan
+from hoverfly.scan_matching.likelihood import LikelihoodTable, build_likelihood_table, chain_starts
+from hoverfly.scan_matching.matcher import ScanMatcher, match_table, wide_window_config
+from hoverfly.scan_matching.points import scan_points, thin_points
+from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+__all__ = ["Rbpf", "RbpfConfig", "default_proposal_matcher", "systematic_resample"]
+
+
+def default_proposal_matcher() -> ScanMatcherConfig:
+    """The matcher of the proposal: 5 cm table and steps (the grid's cells), sigma 5 cm, 0.5° steps, 20 effective
+    points, beams to 12 m.  On Intel (10 particles, laser only) this runs 1.6 times faster than a 4 cm table with
+    beams to 15 m at the same relation error (0.088 against 0.075-0.093 m over seeds)."""
+    return dataclasses.replace(
+        wide_window_config(),
+        table_resolution_m=0.05,
+        step_xy_m=0.05,
+        cov_half_steps=3,
+        step_theta_rad=math.radians(0.5),
+        sigma_m=0.05,
+        window_xy_m=0.25,
+        window_theta_rad=math.radians(5.0),
+        multires_levels=3,
+        point_min_spacing_m=0.1,
+        min_score_per_point=0.15,
+        range_max_m=12.0,
+        max_std_xy_m=0.3,
+        max_std_theta_rad=math.radians(5.0),
+    )
+
+
+def _positive(name: str, v: float, lo: float = 0.0, hi: float = math.inf, closed: bool = False) -> None:
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    ok = ok and (v >= lo if closed else v > lo) and v <= hi
+    if not ok:
+        rng = f"[{lo}, {hi}]" if closed else f"({lo}, {hi}]"
+        raise ConfigError(f"RbpfConfig.{name} = {v!r}: must be a finite number in {rng}")
+
+
+@dataclass(frozen=True)
+class RbpfConfig:
+    """The particle filter (see the module docstring for what each group of fields does).
+
+    Odometry noise model (used when odometry is given without a covariance, GMapping's
+    srr/srt/str/stt): sigma_xy = ``odom_trans_per_m`` |d_xy| + ``odom_trans_per_rad`` |d_theta|,
+    sigma_theta = ``odom_rot_per_rad`` |d_theta| + ``odom_rot_per_m`` |d_xy|, plus the floors.
+    The defaults cover the raw odometry of the Intel and ACES logs against their corrected
+    poses (per scan step of 0.7-1 m: median 5 cm / 0.7-2.6°, 95th percentile 13 cm / 5-7°).
+    """
+
+    particles: int = 30
+    linear_update_m: float = 0.5
+    angular_update_rad: float = 0.25
+    resample_threshold: float = 0.5
+    motion_cov_scale: float = 1.0
+    motion_floor_xy_m: float = 0.02
+    motion_floor_theta_rad: float = math.radians(1.0)
+    odom_trans_per_m: float = 0.15
+    odom_trans_per_rad: float = 0.05
+    odom_rot_per_rad: float = 0.2
+    odom_rot_per_m: float = 0.1
+    window_xy_min_m: float = 0.12
+    window_xy_max_m: float = 0.6
+    window_theta_min_rad: float = math.radians(3.0)
+    window_theta_max_rad: float = math.radians(15.0)
+    weight_effective_points: float = 3.0
+    ref_recent_scans: int = 5
+    ref_max_old_scans: int = 20
+    ref_radius_m: float = 8.0
+    loop_gap_scans: int = 15
+    loop_min_old_scans: int = 3
+    loop_window_xy_m: float = 1.0
+    loop_window_theta_rad: float = math.radians(10.0)
+    loop_accept_ratio: float = 0.9
+    loop_min_inlier_fraction: float = 0.5
+    loop_motion_penalty: bool = True
+    ref_point_spacing_m: float = 0.05
+    seed: int = 0
+    proposal: ScanMatcherConfig = field(default_factory=default_proposal_matcher)
+    laser_odometry: ScanMatcherConfig = field(default_factory=wide_window_config)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.particles, int) or isinstance(self.particles, bool) or not 1 <= self.particles <= 10000:
+            raise ConfigError(f"RbpfConfig.particles = {self.particles!r}: must be an integer in [1, 10000]")
+        _positive("linear_update_m", self.linear_update_m, 0.0, 100.0, closed=True)
+        _positive("angular_update_rad", self.angular_update_rad, 0.0, 2 * math.pi, closed=True)
+        _positive("resample_threshold", self.resample_threshold, 0.0, 1.0, closed=True)
+        _positive("motion_cov_scale", self.motion_cov_scale, 0.0, 1e6)
+        for name in (
+            "motion_floor_xy_m",
+            "motion_floor_theta_rad",
+            "odom_trans_per_m",
+            "odom_trans_per_rad",
+            "odom_rot_per_rad",
+            "odom_rot_per_m",
+        ):
+            _positive(name, getattr(self, name), 0.0, 100.0, closed=True)
+        _positive("window_xy_min_m", self.window_xy_min_m, 0.0, 20.0)
+        _positive("window_xy_max_m", self.window_xy_max_m, self.window_xy_min_m, 20.0, closed=True)
+        _positive("window_theta_min_rad", self.window_theta_min_rad, 0.0, math.pi)
+        _positive("window_theta_max_rad", self.window_theta_max_rad, self.window_theta_min_rad, math.pi, closed=True)
+        _positive("weight_effective_points", self.weight_effective_points, 0.0, 1e6)
+        _positive("loop_window_xy_m", self.loop_window_xy_m, 0.0, 20.0)
+        _positive("loop_window_theta_rad", self.loop_window_theta_rad, 0.0, math.pi)
+        _positive("loop_accept_ratio", self.loop_accept_ratio, 0.0, 10.0, closed=True)
+        _positive("loop_min_inlier_fraction", self.loop_min_inlier_fraction, 0.0, 1.0, closed=True)
+        for name in ("ref_recent_scans", "ref_max_old_scans", "loop_gap_scans", "loop_min_old_scans"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 1000:
+                raise ConfigError(f"RbpfConfig.{name} = {v!r}: must be an integer in [0, 1000]")
+        if self.ref_recent_scans < 1:
+            raise ConfigError(f"RbpfConfig.ref_recent_scans = {self.ref_recent_scans}: must be >= 1")
+        _positive("ref_radius_m", self.ref_radius_m, 0.0, 1000.0)
+        _positive("ref_point_spacing_m", self.ref_point_spacing_m, 0.0, 1.0, closed=True)
+
+
+def systematic_resample(weights: ArrayLike, rng: np.random.Generator) -> IntArray:
+    """Low-variance (systematic) resampling: N indices drawn for normalised ``weights`` (N,).
+
+    One uniform offset u in [0, 1/N); index i is drawn once for every point u + k/N that
+    falls in its slice of the cumulative weights, so particle i is drawn floor(N w_i) or
+    ceil(N w_i) times.
+    """
+    w = np.asarray(weights, dtype=np.float64)
+    if w.ndim != 1 or w.size == 0 or not np.all(np.isfinite(w)) or np.any(w < 0.0) or not w.sum() > 0.0:
+        raise ValueError("systematic_resample: weights must be a non-empty 1-D array of finite numbers >= 0, sum > 0")
+    n = w.size
+    c = np.cumsum(w / w.sum())
+    c[-1] = 1.0
+    u = (rng.random() + np.arange(n)) / n
+    return np.searchsorted(c, u, side="right").astype(np.int64)
+
+
+@dataclass
+class _ScanData:
+    stamp_s: float
+    points: FloatArray  # (M, 2) thinned, sensor frame, for the reference
+    starts: NDArray[np.bool_]  # (M,) contour chain starts
+    query: FloatArray  # (Q, 2) sensor frame, for matching
+    scan: LaserScan
+
+
+def _rot_cov(cov: FloatArray, theta: float) -> FloatArray:
+    c, s = math.cos(theta), math.sin(theta)
+    j = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(j @ cov @ j.T)
+
+
+class Rbpf:
+    """GMapping-style SLAM: feed scans in time order to :meth:`process` (see the module docstring)."""
+
+    def __init__(self, cfg: RbpfConfig | None = None, initial_pose_xyt: ArrayLike | None = None) -> None:
+        self.cfg = cfg or RbpfConfig()
+        self._rng = np.random.default_rng(self.cfg.seed)
+        n = self.cfg.particles
+        p0 = np.zeros(3) if initial_pose_xyt is None else np.asarray(initial_pose_xyt, dtype=np.float64)
+        if p0.shape != (3,) or not np.all(np.isfinite(p0)):
+            raise ValueError(f"Rbpf: initial_pose_xyt must be 3 finite numbers, got {initial_pose_xyt!r}")
+        self._p0 = p0
+        self._cap = 256
+        self._poses = np.zeros((n, self._cap, 3))  # per particle, pose of each processed scan
+        self._k = 0  # processed scans
+        self._logw = np.zeros(n)
+        self._acc = np.zeros(n)  # accumulated log weight, kept through resampling: picks the best particle
+        self._scans: list[_ScanData] = []
+        self._pending = np.zeros(3)  # motion since the last processed scan, its frame
+        self._pending_cov = np.zeros((3, 3))
+        self._odom_matcher: ScanMatcher | None = None
+        self.resamples = 0
+        self.failed_matches = 0
+        self.matches = 0
+        self.loop_matches = 0
+        self.loop_accepted = 0
+        self._motion_ok = True
+        self.scans_seen = 0
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def n_processed(self) -> int:
+        return self._k
+
+    @property
+    def weights(self) -> FloatArray:
+        """Normalised particle weights (N,)."""
+        w = np.exp(self._logw - self._logw.max())
+        return np.asarray(w / w.sum())
+
+    @property
+    def neff(self) -> float:
+        """Effective sample size 1 / sum(w^2) of the normalised weights (1..N)."""
+        w = self.weights
+        return float(1.0 / np.sum(w * w))
+
+    def _best(self) -> int:
+        return int(np.argmax(self._acc))
+
+    def best_pose(self) -> FloatArray:
+        """Pose (3,) of the best particle at the last processed scan (the initial pose before any)."""
+        if self._k == 0:
+            return self._p0.copy()
+        return np.asarray(self._poses[self._best(), self._k - 1].copy())
+
+    def best_trajectory(self) -> tuple[FloatArray, FloatArray]:
+        """(stamps (K,) s, poses (K, 3)) of the best particle at the K processed scans."""
+        stamps = np.array([s.stamp_s for s in self._scans], dtype=np.float64)
+        return stamps, np.asarray(self._poses[self._best(), : self._k].copy())
+
+    def particle_poses(self) -> FloatArray:
+        """Poses (N, 3) of every particle at the last processed scan."""
+        if self._k == 0:
+            return np.tile(self._p0, (self.cfg.particles, 1))
+        return np.asarray(self._poses[:, self._k - 1].copy())
+
+    def memory_bytes(self) -> int:
+        """Bytes held by the trajectories and the stored scans (the filter's state)."""
+        b = int(self._poses.nbytes)
+        for s in self._scans:
+            b += s.points.nbytes + s.starts.nbytes + s.query.nbytes + s.scan.ranges_m.nbytes
+        return b
+
+    def best_map(self, grid_cfg: GridConfig | None = None) -> OccupancyGrid:
+        """The best particle's occupancy grid (capped log-odds, ``grid_cfg`` or the defaults),
+        built from the scans along its trajectory."""
+        gcfg = grid_cfg or GridConfig()
+        grid = OccupancyGrid(gcfg, (float(self._p0[0]), float(self._p0[1])))
+        _, poses = self.best_trajectory()
+        for sd, pose in zip(self._scans, poses, strict=True):
+            sc = sd.scan
+            grid.insert_ranges(pose, sc.ranges_m, sc.angles_rad(), sc.range_max_m * 0.99)
+        return grid
+
+    # ------------------------------------------------------------------ filter
+
+    def _grow(self) -> None:
+        if self._k < self._cap:
+            return
+        self._cap *= 2
+        p = np.zeros((self.cfg.particles, self._cap, 3))
+        p[:, : self._k] = self._poses[:, : self._k]
+        self._poses = p
+
+    def _scan_data(self, scan: LaserScan) -> _ScanData:
+        pc = self.cfg.proposal
+        pts = scan_points(scan, pc.range_max_m)
+        starts = chain_starts(pts, pc.contour_gap_m, pc.contour_gap_ratio)
+        if self.cfg.ref_point_spacing_m > 0.0 and pts.shape[0]:
+            # Thin but keep chain breaks: a point starts a chain if it did or its kept predecessor is not adjacent.
+            keep = np.zeros(pts.shape[0], dtype=bool)
+            last = -1
+            sp2 = self.cfg.ref_point_spacing_m**2
+            for i in range(pts.shape[0]):
+                if starts[i] or last < 0 or float(np.sum((pts[i] - pts[last]) ** 2)) >= sp2:
+                    keep[i] = True
+                    last = i
+            idx = np.flatnonzero(keep)
+            new_starts = starts[idx].copy()
+            pts = pts[idx]
+            starts = new_starts
+        query = thin_points(scan_points(scan, pc.range_max_m), pc.point_min_spacing_m)
+        return _ScanData(scan.stamp_s, pts, starts, query, scan)
+
+    def _motion_cov_from_odometry(self, d: FloatArray) -> FloatArray:
+        c = self.cfg
+        dxy = math.hypot(d[0], d[1])
+        dth = abs(float(wrap_angle(d[2])))
+        s_xy = c.odom_trans_per_m * dxy + c.odom_trans_per_rad * dth
+        s_t = c.odom_rot_per_rad * dth + c.odom_rot_per_m * dxy
+        return np.diag([s_xy**2, s_xy**2, s_t**2])
+
+    def _laser_motion(self, scan: LaserScan) -> tuple[FloatArray, FloatArray, bool]:
+        if self._odom_matcher is None:
+            self._odom_matcher = ScanMatcher(self.cfg.laser_odometry)
+        prev = self._odom_matcher.pose_xyt
+        est = self._odom_matcher.process(scan)
+        cov = np.asarray(est.covariance, dtype=np.float64)
+        # The matcher's covariance is of the pose in its odometry frame; the motion's is in the previous frame.
+        cov = _rot_cov(cov, -float(prev[2]))
+        return np.asarray(est.delta_xyt, dtype=np.float64), cov, bool(est.ok)
+
+    def process(
+        self,
+        scan: LaserScan,
+        odometry_delta_xyt: ArrayLike | None = None,
+        odometry_cov: ArrayLike | None = None,
+    ) -> bool:
+        """Feed one scan; returns True if it was processed (enough motion since the last, or the first).
+
+        ``odometry_delta_xyt`` (3,): the wheel-odometry motion since the previous scan given to
+        this method, in the previous scan's frame (dx m, dy m, dtheta rad); ``odometry_cov``
+        (3, 3) its covariance (default: the config's odometry noise model).  Without odometry
+        the motion comes from matching this scan against the previous one (laser odometry).
+        """
+        self.scans_seen += 1
+        if odometry_delta_xyt is not None:
+            d = np.asarray(odometry_delta_xyt, dtype=np.float64)
+            if d.shape != (3,) or not np.all(np.isfinite(d)):
+                raise ValueError(
+                    f"Rbpf.process: odometry_delta_xyt must be 3 finite numbers, got {odometry_delta_xyt!r}"
+                )
+            if odometry_cov is None:
+                cov = self._motion_cov_from_odometry(d)
+            else:
+                cov = np.asarray(odometry_cov, dtype=np.float64)
+                if cov.shape != (3, 3) or not np.all(np.isfinite(cov)):
+                    raise ValueError(f"Rbpf.process: odometry_cov must be a finite (3, 3) array, got {cov.shape}")
+        elif odometry_cov is not None:
+            raise ValueError("Rbpf.process: odometry_cov given without odometry_delta_xyt")
+        else:
+            d, cov, ok = self._laser_motion(scan)
+            self._motion_ok = self._motion_ok and ok
+        # Accumulate the motion (and, to first order, its covariance) since the last processed scan.
+        prev = self._pending
+        rc = _rot_cov(cov, float(prev[2]))
+        self._pending = se2_compose(prev, d)
+        self._pending_cov = self._pending_cov + rc
+        if self._k > 0:
+            moved = self._pending
+            if (
+                math.hypot(moved[0], moved[1]) < self.cfg.linear_update_m
+                and abs(float(wrap_angle(moved[2]))) < self.cfg.angular_update_rad
+            ):
+                return False
+        sd = self._scan_data(scan)
+        self._grow()
+        if self._k == 0:
+            self._poses[:, 0] = self._p0
+        else:
+            self._step(sd, self._pending, self._pending_cov, self._motion_ok)
+        self._scans.append(sd)
+        self._k += 1
+        self._pending = np.zeros(3)
+        self._pending_cov = np.zeros((3, 3))
+        self._motion_ok = True
+        return True
+
+    def _gather(
+        self, i: int, chosen: list[int], box: tuple[float, float, float, float]
+    ) -> tuple[list[FloatArray], list[NDArray[np.bool_]]]:
+        """World-frame points and chain starts of particle i's scans ``chosen``, cropped to ``box`` (x0, y0, x1, y1)."""
+        poses = self._poses[i]
+        pts_out: list[FloatArray] = []
+        st_out: list[NDArray[np.bool_]] = []
+        for j in chosen:
+            sd = self._scans[j]
+            if sd.points.shape[0] == 0:
+                continue
+            pj = poses[j]
+            cs, sn = math.cos(pj[2]), math.sin(pj[2])
+            w = sd.points @ np.array([[cs, sn], [-sn, cs]]) + pj[:2]
+            m = (w[:, 0] >= box[0]) & (w[:, 0] <= box[2]) & (w[:, 1] >= box[1]) & (w[:, 1] <= box[3])
+            if not m.any():
+                continue
+            prev_kept = np.concatenate([[False], m[:-1]])
+            pts_out.append(np.ascontiguousarray(w[m]))
+            st_out.append((sd.starts | ~prev_kept)[m])
+        return pts_out, st_out
+
+    def _old_scans(self, i: int, center: FloatArray) -> list[int]:
+        """Particle i's scans older than ``loop_gap_scans`` within ``ref_radius_m`` of ``center``, nearest first
+        (at most ``ref_max_old_scans``), returned in index order."""
+        c = self.cfg
+        old_n = self._k - c.loop_gap_scans
+        if old_n <= 0 or c.ref_max_old_scans == 0:
+            return []
+        poses = self._poses[i, :old_n]
+        d = np.hypot(poses[:, 0] - center[0], poses[:, 1] - center[1])
+        near = np.flatnonzero(d < c.ref_radius_m)
+        if near.size > c.ref_max_old_scans:
+            near = near[np.argsort(d[near], kind="stable")[: c.ref_max_old_scans]]
+        return sorted(int(v) for v in near)
+
+    def _box(self, q: FloatArray, center: FloatArray, margin_m: float) -> tuple[float, float, float, float]:
+        """Bounding box (x0, y0, x1, y1) of the query points (Q, 2) placed at ``center``, grown by ``margin_m``."""
+        cs, sn = math.cos(center[2]), math.sin(center[2])
+        w = q @ np.array([[cs, sn], [-sn, cs]]) + center[:2]
+        lo = w.min(axis=0) - margin_m
+        hi = w.max(axis=0) + margin_m
+        return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def _step(self, sd: _ScanData, d: FloatArray, cov_d: FloatArray, motion_ok: bool) -> None:
+        c = self.cfg
+        pc = c.proposal
+        n = c.particles
+        k = self._k
+        cov_d = cov_d * c.motion_cov_scale + np.diag(
+            [c.motion_floor_xy_m**2, c.motion_floor_xy_m**2, c.motion_floor_theta_rad**2]
+        )
+        q = sd.query
+        new_poses = np.zeros((n, 3))
+        dlogw = np.zeros(n)
+        floor_nats = math.log(pc.score_floor)
+        dsat = -pc.sigma_m * math.log(pc.score_floor)
+        wide = c.laser_odometry
+        # Loop-closing reference: the old scans near the best particle's prediction, one table per
+        # distinct history of those scans (resampled particles share their old poses exactly).
+        best = self._best()
+        center_best = se2_compose(self._poses[best, k - 1], d)
+        loop_cache: dict[bytes, LikelihoodTable] = {}
+        loop_box = self._box(q, center_best, c.loop_window_xy_m + c.window_xy_max_m + dsat + 0.5) if q.size else None
+        recent = list(range(max(0, k - c.ref_recent_scans), k))
+        for i in range(n):
+            x_prev = self._poses[i, k - 1]
+            pred = se2_compose(x_prev, d)
+            cov_pred = _rot_cov(cov_d, float(x_prev[2]))
+            s_xy = math.sqrt(max(cov_pred[0, 0], cov_pred[1, 1]))
+            s_t = math.sqrt(cov_pred[2, 2])
+            if motion_ok:
+                win_xy = min(max(3.0 * s_xy, c.window_xy_min_m), c.window_xy_max_m)
+                win_t = min(max(3.0 * s_t, c.window_theta_min_rad), c.window_theta_max_rad)
+            else:
+                win_xy, win_t = wide.window_xy_m, wide.window_theta_rad
+            wcfg = dataclasses.replace(pc, window_xy_m=win_xy, window_theta_rad=win_t)
+            res = None
+            if q.shape[0] >= pc.min_points:
+                ref, starts = self._gather(i, recent, self._box(q, pred, win_xy + dsat + 0.3))
+                if sum(r.shape[0] for r in ref) >= pc.min_points:
+                    table = build_likelihood_table(ref, wcfg, starts=starts)
+                    res = match_table(table, q, pred, wcfg)
+                    self.matches += 1
+            loop = None
+            if res is not None and res.ok and loop_box is not None:
+                old = self._old_scans(i, center_best)
+                if len(old) >= c.loop_min_old_scans:
+                    key = np.asarray(old, dtype=np.int64).tobytes() + self._poses[i, old].tobytes()
+                    lcfg = dataclasses.replace(
+                        pc, window_xy_m=c.loop_window_xy_m, window_theta_rad=c.loop_window_theta_rad
+                    )
+                    ltable = loop_cache.get(key)
+                    if ltable is None:
+                        lref, lst = self._gather(i, old, loop_box)
+                        if sum(r.shape[0] for r in lref) >= pc.min_points:
+                            ltable = build_likelihood_table(lref, lcfg, starts=lst)
+                            loop_cache[key] = ltable
+                    if ltable is not None:
+                        lres = match_table(ltable, q, res.pose_xyt, lcfg)
+                        self.loop_matches += 1
+                        if (
+                            lres.ok
+                            and lres.score_per_point >= c.loop_accept_ratio * res.score_per_point
+                            and lres.inlier_fraction >= c.loop_min_inlier_fraction
+                        ):
+                            loop = lres
+                            self.loop_accepted += 1
+            if loop is not None:
+                mean = loop.pose_xyt.copy()
+                cov_prop = loop.covariance
+                dlogw[i] = c.weight_effective_points / max(loop.n_points, 1) * loop.score
+                if c.loop_motion_penalty:
+                    # How far the closure moved the pose from the prediction, against a drift of a third
+                    # of the loop window: a particle that jumps where the others do not loses weight.
+                    jump = loop.pose_xyt - pred
+                    jump[2] = float(wrap_angle(jump[2]))
+                    s_l = cov_pred + np.diag(
+                        [
+                            (c.loop_window_xy_m / 3) ** 2,
+                            (c.loop_window_xy_m / 3) ** 2,
+                            (c.loop_window_theta_rad / 3) ** 2,
+                        ]
+                    )
+                    dlogw[i] -= 0.5 * float(jump @ np.linalg.solve(s_l, jump))
+            elif res is not None and res.ok:
+                diff = res.pose_xyt - pred
+                diff[2] = float(wrap_angle(diff[2]))
+                cov_m = res.covariance
+                info_m = np.linalg.inv(cov_m)
+                cov_prop = np.linalg.inv(info_m + np.linalg.inv(cov_pred))
+                mean = pred + cov_prop @ (info_m @ diff)
+                s_tot = cov_m + cov_pred
+                log_norm = -0.5 * float(diff @ np.linalg.solve(s_tot, diff))
+                if not c.loop_motion_penalty:
+                    log_norm -= 0.5 * math.log(max(float(np.linalg.det(s_tot)), 1e-300))
+                dlogw[i] = c.weight_effective_points / max(res.n_points, 1) * res.score + log_norm
+            else:
+                self.failed_matches += 1
+                mean = pred
+                cov_prop = cov_pred
+                dlogw[i] = c.weight_effective_points * floor_nats
+            cov_prop = 0.5 * (cov_prop + cov_prop.T)
+            try:
+                chol = np.linalg.cholesky(cov_prop)
+            except np.linalg.LinAlgError:
+                chol = np.diag(np.sqrt(np.maximum(np.diag(cov_prop), 0.0)))
+            x = mean + chol @ self._rng.standard_normal(3)
+            x[2] = float(wrap_angle(x[2]))
+            new_poses[i] = x
+        self._poses[:, k] = new_poses
+        self._logw = self._logw + dlogw
+        self._logw -= self._logw.max()
+        self._acc = self._acc + dlogw
+        if self.neff < c.resample_threshold * n:
+            idx = systematic_resample(self.weights, self._rng)
+            self._poses[:, : k + 1] = self._poses[idx, : k + 1]
+            self._logw = np.zeros(n)
+            self._acc = self._acc[idx]
+            self.resamples += 1
+
+
+def relative_motion(a_xyt: ArrayLike, b_xyt: ArrayLike) -> FloatArray:
+    """The motion (3,) from pose a to pose b in a's frame (for odometry deltas between scans)."""
+    return np.asarray(se2_relative(a_xyt, b_xyt))

@@ -1,0 +1,158 @@
+"""The Rao-Blackwellized particle filter: resampling, and a loop closed better than odometry."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from hoverfly.config import ConfigError
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig, systematic_resample
+from hoverfly.messages import LaserScan
+from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+
+
+def _segments() -> np.ndarray:
+    def box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
+        return [[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]]
+
+    segs = box(-6, -6, 6, 6) + box(-2, -2, 2, 2) + box(-5, 3.5, -4.5, 4) + box(4.2, -5, 4.8, -4.4)
+    segs += box(3.0, 4.6, 3.6, 5.4) + box(-5.2, -4.0, -4.6, -3.6) + [[-6, 0.5, -5, 1.5], [5, -1, 6, 0]]
+    return np.array(segs, dtype=float)
+
+
+def _scan(pose: np.ndarray, segs: np.ndarray, stamp: float, n: int = 360) -> LaserScan:
+    a = pose[2] + np.linspace(-math.pi, math.pi, n, endpoint=False)
+    d = np.column_stack([np.cos(a), np.sin(a)])
+    p = segs[:, 0:2]
+    e = segs[:, 2:4] - p
+    o = pose[:2]
+    # Solve o + t d = p + u e for every ray x segment.
+    den = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+    w = p[None, :, :] - o[None, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
+        u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
+    t = np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
+    r = t.min(axis=1)
+    return LaserScan(stamp, -math.pi, 2 * math.pi / n, 0.0, 20.0, r, np.zeros(n, dtype=bool))
+
+
+def _loop_poses() -> np.ndarray:
+    pts: list[np.ndarray] = []
+    corners = [(-4.0, -4.0), (4.0, -4.0), (4.0, 4.0), (-4.0, 4.0), (-4.0, -4.0)]
+    for (x0, y0), (x1, y1) in itertools.pairwise(corners):
+        th = math.atan2(y1 - y0, x1 - x0)
+        # Turn at the corner in two 45 deg steps (a matcher without prediction searches +-80 deg).
+        pts.append(np.array([x0, y0, th - math.pi / 4]))
+        for s in np.arange(0.0, 8.0, 0.5):
+            pts.append(np.array([x0 + s * math.cos(th), y0 + s * math.sin(th), th]))
+    return np.array(pts)
+
+
+def test_systematic_resampling_counts_follow_the_weights() -> None:
+    rng = np.random.default_rng(1)
+    w = rng.random(50) ** 3
+    w /= w.sum()
+    for _ in range(20):
+        idx = systematic_resample(w, rng)
+        counts = np.bincount(idx, minlength=w.size)
+        assert counts.sum() == w.size
+        # Low-variance resampling: each count is floor(N w) or ceil(N w).
+        assert np.all(counts >= np.floor(w.size * w) - 1e-9)
+        assert np.all(counts <= np.ceil(w.size * w) + 1e-9)
+    with pytest.raises(ValueError, match="weights"):
+        systematic_resample(np.array([0.0, 0.0]), rng)
+    with pytest.raises(ValueError, match="weights"):
+        systematic_resample(np.array([1.0, -0.5]), rng)
+
+
+def test_config_errors() -> None:
+    with pytest.raises(ConfigError, match="particles"):
+        RbpfConfig(particles=0)
+    with pytest.raises(ConfigError, match="resample_threshold"):
+        RbpfConfig(resample_threshold=2.0)
+    with pytest.raises(ConfigError, match="window_xy_max_m"):
+        RbpfConfig(window_xy_min_m=0.5, window_xy_max_m=0.2)
+    with pytest.raises(ConfigError, match="ref_recent_scans"):
+        RbpfConfig(ref_recent_scans=0)
+
+
+def test_process_errors() -> None:
+    f = Rbpf(RbpfConfig(particles=2))
+    s = _scan(np.zeros(3), _segments(), 0.0)
+    with pytest.raises(ValueError, match="odometry_delta_xyt"):
+        f.process(s, np.array([0.0, math.nan, 0.0]))
+    with pytest.raises(ValueError, match="odometry_cov given without"):
+        f.process(s, None, np.eye(3))
+    with pytest.raises(ValueError, match="initial_pose_xyt"):
+        Rbpf(RbpfConfig(particles=2), initial_pose_xyt=[0.0, 1.0])
+
+
+def test_a_loop_closes_better_than_odometry() -> None:
+    segs = _segments()
+    truth = _loop_poses()
+    rng = np.random.default_rng(3)
+    cfg = RbpfConfig(particles=8, linear_update_m=0.0, angular_update_rad=0.0, seed=2)
+    f = Rbpf(cfg, initial_pose_xyt=truth[0])
+    odo = [truth[0]]
+    for i, pose in enumerate(truth):
+        scan = _scan(pose, segs, float(i))
+        if i == 0:
+            assert f.process(scan)
+            continue
+        d = se2_relative(truth[i - 1], pose)
+        # Biased, noisy wheel odometry: 3 % scale error, 1.5 deg per step of heading drift.
+        d_odo = np.array([d[0] * 1.03, d[1], d[2] + math.radians(1.5)]) + rng.normal(0, [0.01, 0.01, 0.005])
+        odo.append(se2_compose(odo[-1], d_odo))
+        assert f.process(scan, d_odo)
+    stamps, est = f.best_trajectory()
+    assert est.shape == truth.shape and stamps.shape == (truth.shape[0],)
+    odo_arr = np.array(odo)
+    end_odo = float(np.hypot(*(odo_arr[-1, :2] - truth[-1, :2])))
+    end_slam = float(np.hypot(*(est[-1, :2] - truth[-1, :2])))
+    assert end_odo > 1.0
+    assert end_slam < 0.1
+    assert abs(float(wrap_angle(est[-1, 2] - truth[-1, 2]))) < math.radians(2.0)
+    assert 1.0 <= f.neff <= cfg.particles + 1e-9
+    assert f.memory_bytes() > 0
+    grid = f.best_map()
+    occ = grid.occupied_points_xy()
+    assert occ.shape[0] > 100
+    # The map's occupied cells lie on the true walls, within two 5 cm cells (the true poses give
+    # half a cell; sampling each pose from the proposal adds a random walk of a few cm).
+    p, e = segs[:, 0:2], segs[:, 2:4] - segs[:, 0:2]
+    rel = occ[:, None, :] - p[None]
+    t = np.clip((rel * e[None]).sum(-1) / (e * e).sum(-1)[None], 0, 1)
+    dist = np.hypot(*(rel - t[..., None] * e[None]).transpose(2, 0, 1)).min(axis=1)
+    assert float(np.median(dist)) < 0.1
+
+
+def test_skips_scans_until_it_has_moved_enough() -> None:
+    segs = _segments()
+    f = Rbpf(RbpfConfig(particles=3, linear_update_m=0.4, angular_update_rad=1.0))
+    pose = np.array([-4.0, -4.0, 0.0])
+    assert f.process(_scan(pose, segs, 0.0))
+    assert not f.process(_scan(pose + np.array([0.2, 0, 0]), segs, 1.0), np.array([0.2, 0.0, 0.0]))
+    assert f.process(_scan(pose + np.array([0.45, 0, 0]), segs, 2.0), np.array([0.25, 0.0, 0.0]))
+    assert f.n_processed == 2 and f.scans_seen == 3
+    # The accumulated motion (0.45 m) moved the particles there.
+    assert np.all(np.abs(f.particle_poses()[:, 0] - 0.45) < 0.1)
+
+
+def test_laser_only_loop_closes() -> None:
+    """Without odometry the motion comes from matching consecutive scans (the paper's change)."""
+    segs = _segments()
+    truth = _loop_poses()
+    cfg = RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0, seed=1)
+    f = Rbpf(cfg, initial_pose_xyt=truth[0])
+    for i, pose in enumerate(truth):
+        assert f.process(_scan(pose, segs, float(i)))
+    _, est = f.best_trajectory()
+    # Without odometry every pose is sampled from a proposal a few cm wide: over 36 m the end
+    # error stays within 0.2 m (0.02-0.15 m over seeds 0-3), and no match fails.
+    assert float(np.hypot(*(est[-1, :2] - truth[-1, :2]))) < 0.2
+    assert f.failed_matches == 0
+    assert f.loop_matches > 0

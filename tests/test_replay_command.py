@@ -1,0 +1,162 @@
+"""``hoverfly replay`` on a small synthetic GMapping-style corrected log."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from hoverfly.cli import app
+from hoverfly.commands.replay import odometry_increments, run_replay
+from hoverfly.io.carmen_log import read_carmen_log
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.transform import se2_compose, se2_relative
+
+
+def _segments() -> np.ndarray:
+    def box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
+        return [[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]]
+
+    segs = box(-6, -6, 6, 6) + box(-2, -2, 2, 2) + box(3.5, 3.5, 4.0, 5.0) + [[-6, 0.5, -5, 1.5], [5, -1, 6, 0]]
+    return np.array(segs, dtype=float)
+
+
+def _ranges(pose: np.ndarray, segs: np.ndarray, n: int = 180) -> np.ndarray:
+    a = pose[2] + np.linspace(-math.pi / 2, math.pi / 2, n)
+    d = np.column_stack([np.cos(a), np.sin(a)])
+    p, e = segs[:, 0:2], segs[:, 2:4] - segs[:, 0:2]
+    den = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
+    w = p[None] - pose[None, None, :2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
+        u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
+    t = np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
+    return np.minimum(t.min(axis=1), 81.91)
+
+
+def _poses(n: int = 14) -> np.ndarray:
+    s = np.arange(n) * 0.6
+    return np.column_stack([-4.0 + s, np.full(n, -4.0) + 0.05 * np.sin(s), 0.03 * np.sin(s)])
+
+
+def _write_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A corrected log: FLASER with the true pose, ODOM reset after each scan, raw odometry steps between."""
+    segs = _segments()
+    truth = _poses()
+    raw_steps = []
+    lines = ["# synthetic", "PARAM robot_frontlaser_offset 0.0 nohost 0"]
+    for i, pose in enumerate(truth):
+        t = 10.0 + 2.0 * i
+        if i > 0:
+            d = se2_relative(truth[i - 1], pose)
+            d_raw = np.array([d[0] * 1.05, d[1], d[2] + 0.02])
+            raw_steps.append(d_raw)
+            for a in (0.5, 1.0):  # ODOM advancing from the previous corrected pose
+                q = se2_compose(truth[i - 1], d_raw * a)
+                lines.append(f"ODOM {q[0]:.6f} {q[1]:.6f} {q[2]:.6f} 0 0 0 {t - 2 + 2 * a:.3f} nohost 0")
+        r = " ".join(f"{v:.3f}" for v in _ranges(pose, segs))
+        p = f"{pose[0]:.6f} {pose[1]:.6f} {pose[2]:.6f}"
+        lines.append(f"FLASER 180 {r} {p} {p} {t:.3f} nohost {t:.3f}")
+        lines.append(f"ODOM {p} 0 0 0 0 nohost 0")
+        lines.append("NEFF 10")
+    path.write_text("\n".join(lines) + "\n")
+    return truth, np.array(raw_steps)
+
+
+def _cfg() -> RbpfConfig:
+    return RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0)
+
+
+def test_odometry_increments_of_a_corrected_log(tmp_path: Path) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _, raw = _write_log(p)
+    log = read_carmen_log(p)
+    assert log.corrected
+    d = odometry_increments(log)
+    np.testing.assert_allclose(d[1:], raw, atol=2e-5)
+    np.testing.assert_array_equal(d[0], 0.0)
+
+
+@pytest.mark.parametrize("odometry", [False, True])
+def test_replay_writes_a_consistent_run_folder(tmp_path: Path, odometry: bool) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+    out = tmp_path / "run"
+    m = run_replay(p, out, _cfg(), odometry=odometry, quiet=True)
+    for name in ("config.yaml", "metrics.json", "trajectory.tum", "reference.tum", "map.pgm", "map.yaml", "map.png"):
+        assert (out / name).exists(), name
+    written = json.loads((out / "metrics.json").read_text())
+    assert written["ended"] == "complete" and written["scans"] == 14
+    assert written["relations_kind"] == "sampled from the reference"
+    for key in (
+        "trans_error_mean_m",
+        "trans_error_std_m",
+        "rot_error_mean_deg",
+        "rot_error_std_deg",
+        "relations_used",
+        "log_duration_s",
+        "wall_s",
+        "realtime_factor",
+        "peak_memory_mb",
+    ):
+        assert key in written, key
+    assert m["trans_error_mean_m"] < 0.1
+    assert written["mode"] == ("odometry" if odometry else "laser-only")
+    assert written["trans_error_short_mean_m"] <= written["trans_error_mean_m"] + 0.05
+
+
+def test_replay_with_a_relations_file_and_offset(tmp_path: Path) -> None:
+    p = tmp_path / "syn-corrected.log"
+    truth, _ = _write_log(p)
+    rel = tmp_path / "syn.relations"
+    offset = 1000.0
+    rows = []
+    for i, j in ((0, 3), (2, 7), (5, 13), (1, 40)):
+        if j >= len(truth):
+            rows.append(f"{offset + 10 + 2 * i} {offset + 10 + 2 * j} 0 0 0 0 0 0")
+            continue
+        d = se2_relative(truth[i], truth[j])
+        rows.append(f"{offset + 10 + 2 * i}  {offset + 10 + 2 * j} {d[0]} {d[1]} 0 0 0 {d[2]}")
+    rel.write_text("\n".join(rows) + "\n")
+    m = run_replay(p, tmp_path / "run", _cfg(), relations_path=rel, time_offset_s=offset, quiet=True)
+    assert m["relations_kind"] == "file"
+    assert m["relations_used"] == 3 and m["relations_skipped"] == 1
+    assert m["trans_error_mean_m"] < 0.1
+    assert m["reference_trans_error_mean_m"] < 1e-3
+
+
+def test_ctrl_c_leaves_a_consistent_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+    original = Rbpf.process
+
+    def interrupting(self: Rbpf, *args: object, **kwargs: object) -> bool:
+        if self.scans_seen >= 5:
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(Rbpf, "process", interrupting)
+    out = tmp_path / "run"
+    m = run_replay(p, out, _cfg(), quiet=True)
+    assert m["ended"] == "interrupted" and m["scans"] == 5
+    assert json.loads((out / "metrics.json").read_text())["scans"] == 5
+    assert (out / "map.pgm").exists() and (out / "trajectory.tum").exists()
+
+
+def test_cli_replay_smoke_and_errors(tmp_path: Path) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+    runner = CliRunner()
+    res = runner.invoke(app, ["replay", str(p), "--out", str(tmp_path / "r"), "--particles", "2", "--max-scans", "6"])
+    assert res.exit_code == 0, res.output
+    assert '"scans": 6' in res.output
+    res = runner.invoke(app, ["replay", str(tmp_path / "missing.log"), "--out", str(tmp_path / "r2")])
+    assert res.exit_code == 2 and "no such CARMEN log" in res.output
+    res = runner.invoke(app, ["replay", str(p), "--out", str(tmp_path / "r3"), "--particles", "0"])
+    assert res.exit_code == 2 and "particles" in res.output
+    with pytest.raises(ValueError, match="max_scans"):
+        run_replay(p, tmp_path / "r4", _cfg(), max_scans=0, quiet=True)
