@@ -11,10 +11,22 @@ import pytest
 from scipy.stats import chi2
 
 from hoverfly.config import ConfigError, ImuConfig
-from hoverfly.estimation.ekf import I_YAW, N_STATE, Ekf, EkfConfig, EkfSnapshot
+from hoverfly.estimation import _kernels
+from hoverfly.estimation.ekf import (
+    I_ANCHOR,
+    I_ODOM_BIAS,
+    I_YAW,
+    N_STATE,
+    Ekf,
+    EkfConfig,
+    EkfSnapshot,
+    check_covariance,
+    joseph_update_reference,
+    propagate_reference,
+)
 from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate
 from hoverfly.sim.vehicle import rotation_world_body
-from hoverfly.transform import wrap_angle
+from hoverfly.transform import se2_compose, se2_inverse, se2_relative, wrap_angle
 from test_estimation_flight import CFG, RunResult, SyntheticFlight, make_flight, new_ekf, run, synth_poses
 
 G = CFG.vehicle.gravity_mps2
@@ -188,7 +200,14 @@ def test_the_odometry_frame_is_anchored_at_the_first_pose() -> None:
     assert ekf.odom_anchor_xyt is None
     assert ekf.update_pose((0.0, np.zeros(3), np.zeros((3, 3))))
     assert ekf.odom_anchor_xyt == pytest.approx([2.0, 1.0, 1.0])
-    # 10 cm forward in the matcher's frame is 10 cm along yaw = 1 rad in the world.
+    # The anchor is the pose then: as uncertain as it, and fully correlated with it.
+    P = ekf.P
+    pose, anchor = [0, 1, I_YAW], list(range(I_ANCHOR.start, I_ANCHOR.stop))
+    np.testing.assert_allclose(P[np.ix_(anchor, anchor)], P[np.ix_(pose, pose)], atol=1e-9)
+    np.testing.assert_allclose(P[np.ix_(anchor, pose)], P[np.ix_(pose, pose)], atol=1e-9)
+    # With a known anchor, 10 cm forward in the matcher's frame is 10 cm along yaw = 1 rad in the world.
+    ekf = Ekf(cfg, ImuConfig(), np.array([2.0, 1.0, 1.0]), 1.0, 0.0)
+    ekf.set_odom_anchor([2.0, 1.0, 1.0])
     assert ekf.update_pose((0.0, np.array([0.1, 0.0, 0.0]), 1e-10 * np.eye(3)))
     assert ekf.x[0:2] == pytest.approx([2.0 + 0.1 * math.cos(1.0), 1.0 + 0.1 * math.sin(1.0)], abs=1e-6)
     # The covariance turns with the frame: uncertain only along the odometry x axis.
@@ -307,3 +326,246 @@ def test_bad_inputs_raise_clear_errors() -> None:
         ekf.set_state(ekf.x)  # type: ignore[arg-type]
     # None of the refused inputs changed the filter.
     assert ekf.stamp_s == 1.0 and np.array_equal(ekf.x, fresh().x) and ekf.x.shape == (N_STATE,)
+
+
+# ------------------------------------------------------------------ kernels against their references
+
+
+def _random_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    x = rng.normal(size=N_STATE) * 0.1
+    x[I_YAW] = rng.uniform(-math.pi, math.pi)
+    A = rng.normal(size=(N_STATE, N_STATE)) * 0.01
+    return x, A @ A.T + 1e-6 * np.eye(N_STATE)
+
+
+def test_the_prediction_kernel_matches_its_numpy_reference() -> None:
+    rng = np.random.default_rng(3)
+    ekf = Ekf(EkfConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0)
+    q = ekf._q
+    for k in range(20):
+        x, P = _random_state(rng)
+        roll, pitch = rng.uniform(-0.3, 0.3, size=2)
+        f = np.array([0.3, -0.2, G]) + rng.normal(size=3) * 0.5
+        w = rng.normal(size=3) * 0.5
+        has = k % 5 != 0
+        xr, Pr, rr, pr = propagate_reference(x, P, roll, pitch, 0.005, f if has else None, w if has else None, G, q)
+        xk, Pk = x.copy(), P.copy()
+        rk, pk = _kernels.propagate(xk, Pk, roll, pitch, 0.005, f, w, has, G, q)
+        np.testing.assert_allclose(xk, xr, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(Pk, Pr, rtol=0.0, atol=1e-12 * float(np.max(np.abs(Pr))))
+        assert np.array_equal(Pk, Pk.T)
+        assert (rk, pk) == pytest.approx((rr, pr), abs=1e-14)
+
+
+def test_the_update_kernel_matches_its_numpy_reference_and_gates() -> None:
+    rng = np.random.default_rng(4)
+    for m in (1, 3):
+        x, P = _random_state(rng)
+        H = rng.normal(size=(m, N_STATE))
+        Rm = np.diag(rng.uniform(1e-4, 1e-3, size=m))
+        y = rng.normal(size=m) * 0.01
+        ok_r, d2_r, xr, Pr = joseph_update_reference(x, P, y, H, Rm, math.inf)
+        xk, Pk = x.copy(), P.copy()
+        ok_k, d2_k = _kernels.joseph_update(xk, Pk, y, H, Rm, math.inf)
+        assert ok_r and ok_k and d2_k == pytest.approx(d2_r, rel=1e-9)
+        np.testing.assert_allclose(xk, xr, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(Pk, Pr, rtol=0.0, atol=1e-12 * float(np.max(np.abs(Pr))))
+        # A gate below the distance leaves the state untouched.
+        xg, Pg = x.copy(), P.copy()
+        ok_g, d2_g = _kernels.joseph_update(xg, Pg, y, H, Rm, 0.5 * d2_r)
+        assert not ok_g and d2_g == pytest.approx(d2_r, rel=1e-9)
+        assert np.array_equal(xg, x) and np.array_equal(Pg, P)
+
+
+def test_the_estimate_covariance_is_the_jacobian_product() -> None:
+    ekf = Ekf(EkfConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0)
+    rng = np.random.default_rng(5)
+    _, P = _random_state(rng)
+    ekf._P = P
+    ekf.set_attitude(AttitudeSample(0.0, 0.2, -0.1))
+    J = np.zeros((8, N_STATE))
+    J[0, 0] = J[1, 1] = J[2, 2] = J[3, I_YAW] = J[4, 3] = J[5, 4] = J[6, 5] = 1.0
+    J[7, 10] = -math.cos(0.2) / math.cos(-0.1)
+    np.testing.assert_allclose(ekf.estimate().covariance, J @ P @ J.T, rtol=0.0, atol=1e-15)
+
+
+def test_covariance_checks_accept_psd_and_refuse_the_rest() -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(300):
+        A = rng.normal(size=(3, 3)) * rng.choice([1e-4, 1e-2, 1.0])
+        C = A @ A.T
+        if rng.random() < 0.3:
+            w, V = np.linalg.eigh(C)
+            w[0] = -abs(w[-1]) * rng.uniform(1e-6, 1.0)
+            C = V @ np.diag(w) @ V.T
+        psd = np.linalg.eigvalsh(C)[0] >= -1e-9 * np.max(np.abs(C))
+        if psd:
+            assert np.allclose(check_covariance(C, 3, "c"), C)
+        else:
+            with pytest.raises(ValueError, match=r"c: must be positive semi-definite"):
+                check_covariance(C, 3, "c")
+    assert np.array_equal(check_covariance(np.zeros((3, 3)), 3, "c"), np.zeros((3, 3)))
+
+
+# ------------------------------------------------------------------ the odometry's drift model
+
+DRIFT = EkfConfig(
+    laser_offset_body_m=(0.0, 0.0, 0.0),
+    odom_bias_std_m=0.002,
+    odom_bias_std_rad=0.001,
+    odom_bias_length_m=2.0,
+    odom_bias_yaw_length_m=1.0,
+    odom_keyframe_std_m=0.003,
+    odom_keyframe_std_rad=0.002,
+)
+
+
+def test_the_odometry_bias_is_gauss_markov_in_the_distance_moved() -> None:
+    ekf = Ekf(DRIFT, ImuConfig(), np.zeros(3), 0.0, 0.0)
+    ekf.set_odom_anchor(np.zeros(3))
+    ib = list(range(I_ODOM_BIAS.start, I_ODOM_BIAS.stop))
+    assert np.all(np.diag(ekf.P)[ib] < 1e-11)  # zero at the odometry's origin
+    # Huge measurement noise: the poses carry no information, only their motion drives the bias.
+    big = np.diag([1e6, 1e6, 1e6])
+    assert ekf.update_pose((0.0, np.zeros(3), big))
+    assert ekf.update_pose((0.0, np.array([1.0, 0.0, 0.0]), big))
+    phi_xy, phi_t = math.exp(-1.0 / 2.0), math.exp(-1.0 / 1.0)
+    P = ekf.P
+    assert P[ib[0], ib[0]] == pytest.approx(0.002**2 * (1.0 - phi_xy**2), rel=1e-6)
+    assert P[ib[2], ib[2]] == pytest.approx(0.001**2 * (1.0 - phi_t**2), rel=1e-6)
+    # Far away, it reaches its stationary variance; standing still changes nothing.
+    assert ekf.update_pose((0.0, np.array([50.0, 0.0, 0.0]), big))
+    before = ekf.P
+    assert ekf.update_pose((0.0, np.array([50.0, 0.0, 0.0]), big))
+    assert np.diag(before)[ib] == pytest.approx([0.002**2, 0.002**2, 0.001**2], rel=1e-6)
+    assert np.diag(ekf.P)[ib] == pytest.approx(np.diag(before)[ib], rel=1e-9)
+
+
+def test_a_keyframe_turns_the_odometry_frame_about_the_vehicle() -> None:
+    cfg = dataclasses.replace(DRIFT, odom_keyframe_std_m=0.0, odom_bias_std_m=0.0, odom_bias_std_rad=0.0)
+    ekf = Ekf(cfg, ImuConfig(), np.array([3.0, 1.0, 1.0]), 0.0, 0.0)
+    ekf.set_odom_anchor(np.zeros(3))
+    big = np.diag([1e6, 1e6, 1e6])
+    assert ekf.update_pose((0.0, np.array([3.0, 1.0, 0.0]), big), new_keyframe=True)
+    assert ekf.stats.keyframes == 1
+    ia = list(range(I_ANCHOR.start, I_ANCHOR.stop))
+    A = ekf.P[np.ix_(ia, ia)]
+    # T_world_odom (+) z for the vehicle's own odometry pose z = (3, 1, 0): its world position does not move
+    # with a pure yaw error of the keyframe (the map turned about the vehicle), its heading does.
+    z = np.array([3.0, 1.0, 0.0])
+    Jz = np.array([[1.0, 0.0, -z[1]], [0.0, 1.0, z[0]], [0.0, 0.0, 1.0]])  # d (a (+) z) / d a at a = 0
+    W = Jz @ A @ Jz.T
+    assert np.all(np.abs(W[:2, :2]) < 1e-9) and W[2, 2] == pytest.approx(0.002**2, rel=1e-6)
+    # ... while the odometry's origin swings on a 3.2 m lever arm.
+    assert A[0, 0] + A[1, 1] == pytest.approx(0.002**2 * 10.0, rel=1e-6)
+
+
+def test_nees_stays_consistent_when_the_odometry_drifts_as_modelled(flight: SyntheticFlight) -> None:
+    """Poses from an odometry whose frame steps at 'keyframes' and whose error wanders as a Gauss-Markov
+    process in the distance moved (the EKF's drift model): the filter's NEES stays in its bounds."""
+    rng = np.random.default_rng(8)
+    cfg = dataclasses.replace(DRIFT, laser_offset_body_m=CFG.laser.offset_body_m)
+    white = np.diag([0.002**2, 0.002**2, math.radians(0.05) ** 2])
+    Lw = np.linalg.cholesky(white)
+    poses, kf_flags = [], []
+    anchor = flight.laser_xyt[0].copy()
+    b = np.zeros(3)
+    last = flight.laser_xyt[0]
+    for j, t in enumerate(flight.scan_t_s):
+        true = flight.laser_xyt[j]
+        new_kf = j > 0 and j % 200 == 0
+        if new_kf:  # the map's new keyframe, misplaced in its own frame
+            d = rng.normal(size=3) * [0.003, 0.003, 0.002]
+            anchor = se2_compose(se2_compose(true, se2_compose(d, se2_inverse(true))), anchor)
+        s = math.hypot(*(true[:2] - last[:2]))
+        last = true
+        f = np.exp(-s / np.array([2.0, 2.0, 1.0]))
+        b = f * b + np.sqrt(1.0 - f * f) * rng.normal(size=3) * [0.002, 0.002, 0.001]
+        z = se2_compose(se2_inverse(anchor), true + b)
+        if j > 0:
+            z = z + Lw @ rng.normal(size=3)
+        poses.append((float(t), z, white))
+        kf_flags.append(new_kf)
+    ekf = new_ekf(flight, cfg)
+    r = run(flight, _KeyframeFeeder(ekf, kf_flags), poses)
+    _, _, nees = errors(flight, r)
+    frac = float(np.mean((nees > NEES_LO) & (nees < NEES_HI)))
+    print(f"drifting odometry: NEES mean {nees.mean():.2f}, in bounds {frac:.3f}")
+    assert frac >= 0.9 and 4.0 < nees.mean() < 8.5
+    assert ekf.stats.keyframes == sum(kf_flags)
+    # Without the drift model the same poses make the filter overconfident.
+    plain = new_ekf(flight)
+    _, _, nees_plain = errors(flight, run(flight, plain, poses))
+    assert np.mean(nees_plain > NEES_HI) > 0.2
+
+
+class _KeyframeFeeder:
+    """An Ekf driven through ``run``'s estimator interface, with each pose's keyframe flag passed on."""
+
+    def __init__(self, ekf: Ekf, flags: list[bool]) -> None:
+        self.ekf = ekf
+        self.flags = flags
+        self.j = 0
+        self.imu = ekf.predict_imu
+        self.attitude = ekf.set_attitude
+        self.height = ekf.update_height
+
+    def pose(self, m: tuple[float, np.ndarray, np.ndarray]) -> bool:
+        out = self.ekf.update_pose(m, new_keyframe=self.flags[self.j])
+        self.j += 1
+        return out
+
+
+def test_the_attitude_bias_keeps_the_height_consistent_when_tilted() -> None:
+    """A hover tilted back and forth whose roll and pitch read (0.01, -0.008) rad off: the tilt-corrected laser
+    height is then off by -d (sin(roll) b_roll + sin(pitch) b_pitch), the same error in every scan at a given
+    tilt.  With the attitude-bias states the filter's z covers it; without them it claims too much."""
+    bias = np.array([0.01, -0.008])
+    out = {}
+    for std in (0.01, 0.0):
+        cfg = EkfConfig(attitude_bias_std_rad=std, accel_unmodelled_vertical_density_mps2_per_sqrt_hz=0.0005)
+        ekf = Ekf(cfg, ImuConfig(), np.array([0.0, 0.0, 1.0]), 0.0, 0.0)
+        nz = []
+        for k in range(1, 3001):
+            t = 0.005 * k
+            roll_t, pitch_t = 0.15 * math.sin(1.5 * t), 0.12 * math.sin(1.1 * t + 1.0)
+            ekf.set_attitude(AttitudeSample(t, roll_t + bias[0], pitch_t + bias[1]))
+            R = rotation_world_body(roll_t, pitch_t, 0.0)
+            ekf.predict_imu(ImuSample(t, R.T @ np.array([0.0, 0.0, G]), np.zeros(3)))
+            if k % 5 == 0:
+                # The height the deflected beams give with the biased attitude (floor distance d = 1 / (cos cos)).
+                d = 1.0 / (math.cos(roll_t) * math.cos(pitch_t))
+                assert ekf.update_height(t, d * math.cos(roll_t + bias[0]) * math.cos(pitch_t + bias[1]), 0.002**2)
+                nz.append((float(ekf.x[2]) - 1.0) ** 2 / float(ekf.P[2, 2]))
+        out[std] = float(np.mean(nz[100:]))
+    print(f"mean z NEES with the attitude-bias states {out[0.01]:.2f}, without {out[0.0]:.2f}")
+    assert out[0.01] < 1.5 < 2.0 < out[0.0]
+
+
+def test_the_predicted_odometry_pose_is_the_measurement_model() -> None:
+    ekf = Ekf(EkfConfig(laser_offset_body_m=(0.0, 0.0, 0.0)), ImuConfig(), np.array([2.0, 1.0, 1.0]), 0.5, 0.0)
+    assert ekf.predicted_odom_pose() is None
+    ekf.set_odom_anchor([1.0, 0.0, 0.25])
+    pred = ekf.predicted_odom_pose()
+    assert pred is not None
+    z, C = pred
+    np.testing.assert_allclose(z, se2_relative(np.array([1.0, 0.0, 0.25]), np.array([2.0, 1.0, 0.5])), atol=1e-12)
+    assert C.shape == (3, 3) and np.linalg.eigvalsh(C)[0] > 0.0
+    # A pose measurement equal to the prediction changes nothing but the covariance.
+    x = ekf.x
+    assert ekf.update_pose((0.0, z, 1e-4 * np.eye(3)))
+    np.testing.assert_allclose(ekf.x, x, atol=1e-12)
+    assert ekf.last_pose_mahalanobis2 == pytest.approx(0.0, abs=1e-12)
+
+
+def test_drift_config_validation_names_the_field() -> None:
+    with pytest.raises(ConfigError, match=r"EkfConfig.odom_bias_length_m = 0.0: must be in \(0.0, 1000.0\]"):
+        EkfConfig(odom_bias_length_m=0.0)
+    with pytest.raises(ConfigError, match=r"EkfConfig.pose_covariance_scale = -1.0: must be in \(0.0, 1000.0\]"):
+        EkfConfig(pose_covariance_scale=-1.0)
+    with pytest.raises(ConfigError, match=r"EkfConfig.odom_keyframe_std_rad = 2.0: must be in \[0.0, 1.0\]"):
+        EkfConfig(odom_keyframe_std_rad=2.0)
+    with pytest.raises(ConfigError, match=r"EkfConfig.accel_unmodelled_vertical_density_mps2_per_sqrt_hz"):
+        EkfConfig(accel_unmodelled_vertical_density_mps2_per_sqrt_hz=math.inf)
+    with pytest.raises(ValueError, match=r"odom anchor covariance: must be symmetric"):
+        Ekf(EkfConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0).set_odom_anchor(np.zeros(3), np.triu(np.ones((3, 3))))

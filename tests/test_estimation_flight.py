@@ -168,11 +168,25 @@ def synth_poses(
     return out
 
 
-def new_ekf(flight: SyntheticFlight, cfg: EkfConfig | None = None) -> Ekf:
-    """An EKF started at the flight's true start pose, with the laser mount of the simulator."""
+SYNTH_EKF = EkfConfig(
+    laser_offset_body_m=CFG.laser.offset_body_m,
+    odom_keyframe_std_m=0.0,
+    odom_keyframe_std_rad=0.0,
+    odom_bias_std_m=0.0,
+    odom_bias_std_rad=0.0,
+)
+"""The filter for :func:`synth_poses`: their odometry does not drift (no keyframes, no bias)."""
+
+
+def new_ekf(flight: SyntheticFlight, cfg: EkfConfig | None = None, anchored: bool = True) -> Ekf:
+    """An EKF started at the flight's true start pose, with the laser mount of the simulator; with
+    ``anchored`` its odometry frame is the first scan's true laser pose, known exactly (as
+    :func:`synth_poses` make it), else it is set by the first pose, with the start's uncertainty."""
     s = flight.start_xyz_yaw
-    cfg = cfg or EkfConfig(laser_offset_body_m=CFG.laser.offset_body_m)
-    return Ekf(cfg, CFG.imu, np.array(s[:3]), s[3], float(flight.t_s[0]))
+    ekf = Ekf(cfg or SYNTH_EKF, CFG.imu, np.array(s[:3]), s[3], float(flight.t_s[0]))
+    if anchored and len(flight.laser_xyt):
+        ekf.set_odom_anchor(flight.laser_xyt[0])
+    return ekf
 
 
 @dataclass

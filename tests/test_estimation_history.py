@@ -271,3 +271,61 @@ def test_estimator_on_a_simulated_flight_log_with_scans_arriving_after_their_swe
     assert p_err.mean() < 0.015 and v_err.mean() < 0.02 and v_err.std() < 0.025
     st = est.ekf.stats
     assert st.heights_rejected <= 2 and st.poses_rejected <= 3
+
+
+def test_a_scans_pose_and_height_go_in_together_with_one_re_run(flight: SyntheticFlight, inputs: tuple) -> None:
+    """``Estimator.scan``: the pose and the height of a late scan inserted with one re-run give the filter
+    that inserting them one after the other gives (the same inputs in the same order)."""
+    poses, heights = inputs
+    until = 3.0
+    one_by_one, together = Estimator(new_ekf(flight)), Estimator(new_ekf(flight))
+    pending: list[int] = []
+    for t, kind, payload in flight.events:
+        if t > until:
+            break
+        while pending and flight.scan_t_s[pending[0]] + 0.025 <= t:
+            j = pending.pop(0)
+            h = heights[j]
+            assert h is not None
+            assert one_by_one.pose(poses[j]) and one_by_one.height(h.stamp_s, h.height_m, h.var_m2)
+            assert together.scan(poses[j], (h.stamp_s, h.height_m, h.var_m2)) == (True, True)
+        if kind == IMU_EV:
+            one_by_one.imu(payload)
+            together.imu(payload)
+        elif kind == SCAN_EV:
+            pending.append(payload)
+        else:
+            one_by_one.attitude(payload)
+            together.attitude(payload)
+    np.testing.assert_allclose(together.ekf.x, one_by_one.ekf.x, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(together.ekf.P, one_by_one.ekf.P, rtol=0.0, atol=1e-15)
+    assert together.late_inputs == one_by_one.late_inputs
+    # One re-run per scan instead of two: about half the inputs re-run.
+    assert together.replayed_inputs < 0.6 * one_by_one.replayed_inputs
+    # Either part may be missing; nothing at all is a no-op.
+    assert together.scan(None, None) == (False, False)
+    t_now = together.stamp_s
+    assert together.scan(None, (t_now, float(together.ekf.x[2]), 1e-4)) == (False, True)
+
+
+def test_the_odometry_prediction_at_a_past_stamp_leaves_the_filter_alone(
+    flight: SyntheticFlight, inputs: tuple
+) -> None:
+    poses, heights = inputs
+    est = Estimator(new_ekf(flight))
+    run(flight, est, poses, heights, until_s=2.0)
+    j, t_scan = scan_near(flight, 1.5)
+    x, P = est.ekf.x, est.ekf.P
+    pred = est.odom_pose_at(t_scan)
+    assert pred is not None
+    z, C = pred
+    # The synthetic odometry is the truth relative to the first scan (plus noise): the prediction is close,
+    # and as close as its covariance says.
+    truth = se2_relative(flight.laser_xyt[0], flight.laser_xyt[j])
+    e = z - truth
+    assert C.shape == (3, 3) and np.all(np.linalg.eigvalsh(C) > 0.0)
+    assert np.linalg.norm(e[:2]) < 0.02 and float(e @ np.linalg.solve(C, e)) < 16.27
+    assert np.array_equal(est.ekf.x, x) and np.array_equal(est.ekf.P, P)
+    assert est.odom_pose_at(-1.0) is None
+    now = est.odom_pose_at(est.stamp_s + 1.0)
+    assert now is not None and np.array_equal(now[0], est.ekf.predicted_odom_pose()[0])  # type: ignore[index]

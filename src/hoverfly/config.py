@@ -215,7 +215,13 @@ class ScanMatcherConfig:
     max-pooled tables) or "exhaustive"; both return the same best candidate.
 
     Query points: beams beyond ``range_max_m`` are dropped and the remaining points are
-    thinned along the scan to at least ``point_min_spacing_m`` apart (0 keeps all).
+    thinned along the scan to at least ``point_min_spacing_m`` apart (0 keeps all); with
+    ``thinning_smoothing_points`` > 0 the thinning decides on the points smoothed by a moving
+    average of that many neighbours each side (plain thinning of noisy points biases yaw,
+    see ``matcher.thin_points_debiased``).
+
+    Refinement: the best grid candidate is refined continuously by ``refine_iterations``
+    Gauss-Newton steps with L1 reweighting.
 
     Covariance: the candidates within +-``cov_half_steps`` steps of the best (the support
     is widened where the likelihood has not decayed at its edge) weighted by
@@ -236,7 +242,11 @@ class ScanMatcherConfig:
     With ``deskew`` the motion during each sweep (the predicted motion over the time
     since the previous scan) is removed from the points before matching.
     After ``reset_after_failures`` failures in a row the local map restarts from the
-    current scan at the predicted pose.
+    current scan at the predicted pose.  ``keyframe_min_inlier_fraction`` > 0 also takes a
+    new keyframe when fewer than that fraction of a matched scan's points lie within the
+    table's saturation distance of the map (the scan sees what the map does not), so in a
+    room whose walls stay in view a keyframe is kept as long as it still explains the
+    scan.
     """
 
     range_max_m: float = 30.0
@@ -267,6 +277,9 @@ class ScanMatcherConfig:
     deskew: bool = True
     retry_window_scale: float = 1.0
     reset_after_failures: int = 3
+    keyframe_min_inlier_fraction: float = 0.0
+    thinning_smoothing_points: int = 0
+    refine_iterations: int = 10
 
     STRATEGIES = ("multires", "exhaustive")
     KEYFRAME_POLICIES = ("local_map", "previous")
@@ -315,6 +328,9 @@ class ScanMatcherConfig:
             raise ConfigError(f"{n}.deskew = {self.deskew!r}: must be true or false")
         _check(n, "retry_window_scale", self.retry_window_scale, 1.0, 20.0)
         _check_int(n, "reset_after_failures", self.reset_after_failures, 1, 1000000)
+        _check(n, "keyframe_min_inlier_fraction", self.keyframe_min_inlier_fraction, 0.0, 1.0)
+        _check_int(n, "thinning_smoothing_points", self.thinning_smoothing_points, 0, 100)
+        _check_int(n, "refine_iterations", self.refine_iterations, 1, 100)
 
 
 def _check_int(cls_name: str, name: str, value: int, lo: int, hi: int) -> None:

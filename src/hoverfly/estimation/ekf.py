@@ -10,17 +10,24 @@ deviation from the paper's "accelerations as states", chosen because the truth n
 dynamics model then: the accelerometer measures every acceleration the vehicle sees, air
 disturbance included, while an acceleration state needs a made-up jerk model):
 
-* state x (11,): p_world (3) m, v_world (3) m/s, yaw rad, accelerometer bias b_a (3,
-  body) m/s^2, gyro z bias b_gz rad/s.  Index constants ``I_P``, ``I_V``, ``I_YAW``,
-  ``I_BA``, ``I_BGZ``.
+* state x (19,): p_world (3) m, v_world (3) m/s, yaw rad, accelerometer bias b_a (3,
+  body) m/s^2, gyro z bias b_gz rad/s, the odometry anchor T_world_odom (3) and the
+  odometry bias b_odom (3) (below), and the attitude sensor's constant bias b_att
+  (roll, pitch) rad as the laser height sees it (below).  Index constants ``I_P``,
+  ``I_V``, ``I_YAW``, ``I_BA``, ``I_BGZ``, ``I_ANCHOR``, ``I_ODOM_BIAS``, ``I_ATT_BIAS``.
 * roll and pitch are inputs, not states: the last :class:`AttitudeSample` (the onboard
   attitude estimate), carried forward between samples with the gyro's Euler rates.
-* predict with one IMU sample held over the interval that ends at its stamp (its
-  readings describe the motion just before it): with the roll, pitch and yaw at the
-  interval's midpoint, a_world = R_world_body (f - b_a) - g e_z, p += v dt + a dt^2 / 2,
-  v += a dt; the yaw rate comes from the bias-corrected body rates through the ZYX
-  Euler-rate map, yaw' = (q sin(roll) + (r - b_gz) cos(roll)) / cos(pitch).  The
-  "acceleration" of the estimate is this a_world of the latest sample.
+* predict with one IMU sample per interval: its specific force held over the interval
+  that ends at its stamp (it describes the motion just before it), its body rates
+  averaged with the previous sample's (the gyro samples the rate at its stamp; holding it
+  over the interval before it puts the yaw ahead by the change of rate times dt / 2 across
+  every turn: 2.5 mrad, 0.14°, for a turn to 1 rad/s, several times a match's yaw noise,
+  which gated every pose after it and left the filter on dead reckoning for 2 s in one
+  flight); with the roll, pitch and yaw at the interval's midpoint, a_world =
+  R_world_body (f - b_a) - g e_z, p += v dt + a dt^2 / 2, v += a dt; the yaw rate comes
+  from the bias-corrected body rates through the ZYX Euler-rate map, yaw' = (q sin(roll)
+  + (r - b_gz) cos(roll)) / cos(pitch).  The "acceleration" of the estimate is this
+  a_world of the latest sample.
 * process noise: the IMU's white noise (Kalibr densities, held over the step, so the
   velocity variance grows by density^2 dt), the attitude samples' white noise (each tilt
   error of sigma tips the measured specific force by g sigma for one attitude period),
@@ -30,18 +37,45 @@ disturbance included, while an acceleration state needs a made-up jerk model):
 * updates: the scan-matcher pose of the laser (x, y, yaw) with its covariance, through
   the laser's mount offset (the laser sits ``laser_offset_body_m`` from the body origin;
   with tilt a vertical offset moves the laser sideways by up to offset_z sin(tilt)); the
-  laser height (p_z - floor_z_m); each gated by its Mahalanobis distance against the
-  chi-square quantile ``gate_probability``, applied with the Joseph form.
+  laser height (p_z - floor_z_m, plus the effect of the attitude bias: the height is
+  tilt-corrected with the biased roll and pitch, which is off by -d (sin(roll) cos(pitch)
+  b_roll + cos(roll) sin(pitch) b_pitch) for a floor distance d along the beams, 1.4 mm at
+  0.15 rad of tilt and a 0.0095 rad bias, the same in every scan); each gated by its
+  Mahalanobis distance against the chi-square quantile ``gate_probability``, applied with
+  the Joseph form.  The attitude bias also tips gravity into the accelerometer; that part
+  stays absorbed in b_a (above): modelling one physical bias by two independent states
+  ignores a constraint between them, which loses a little information but claims none.
+* the prediction runs in a numba kernel (:mod:`hoverfly.estimation._kernels`) that uses
+  the structure of F; :func:`propagate_reference` is its plain-numpy reference.
 
-The scan matcher reports poses in its own odometry frame (origin = its first scan).  The
-EKF keeps ``T_world_odom`` (an SE(2) anchor, not a state): a pose measurement is mapped
-to the world as T_world_odom (+) pose_odom, its covariance rotated with it.  Unless set
-with :meth:`Ekf.set_odom_anchor`, the first pose measurement sets the anchor so that it
-agrees with the filter's prediction (with the filter started at the true start pose and
-the matcher's first scan there, that is the start pose) and is not also used as an update.
-A late SLAM correction (:meth:`Ekf.replace_pose`) replaces the pose and shifts the anchor by
-the same rigid motion, so the later odometry poses agree with the correction instead of
-pulling the estimate back (paper §5.3; see :mod:`hoverfly.estimation.history`).
+The scan matcher reports poses in its own odometry frame (origin = its first scan), and
+that frame drifts: each new keyframe of its local map is placed with the error of the
+match that placed it, and a match against the map has an error that depends on where
+the vehicle is (map noise, 3D effects), correlated over metres.  Both are states:
+
+* ``T_world_odom`` (``I_ANCHOR``: x, y, theta), the odometry frame in the world, a
+  random walk: every new keyframe adds ``odom_keyframe_std_*`` (in the laser frame at the
+  keyframe, so a yaw error turns the map about the vehicle, not about the odometry
+  origin).
+* ``b_odom`` (``I_ODOM_BIAS``: x, y, theta, world), the error of the matched pose
+  against the world beyond the anchor's: a first-order Gauss-Markov process in the
+  distance the matcher moves, stationary std ``odom_bias_std_*``, correlation lengths
+  ``odom_bias_length_m`` and ``odom_bias_yaw_length_m`` (a turn of 1 rad counts as
+  ``odom_bias_turn_m_per_rad`` metres), zero at the first scan (the odometry origin).
+* the measurement: z_odom = T_world_odom^-1 (+) (laser pose + b_odom) + white noise of the
+  matcher's covariance (times ``pose_covariance_scale``).
+
+Neither state is observable from the matcher alone: the world covariance of the pose
+grows with the drift, which is what keeps the filter consistent (NEES) when the
+odometry is off by more than its per-scan covariance says.  Unless set with
+:meth:`Ekf.set_odom_anchor`, the first pose measurement sets the anchor so that it agrees
+with the filter's prediction (with the filter started at the true start pose and the
+matcher's first scan there, that is the start pose), with the covariance of that
+prediction (the anchor is a function of the state then); that first pose is not also
+used as an update.  A late SLAM correction (:meth:`Ekf.replace_pose`) replaces the pose
+and re-anchors the odometry frame at it, so the later odometry poses agree with the
+correction instead of pulling the estimate back (paper §5.3; see
+:mod:`hoverfly.estimation.history`).
 
 Time: the filter's clock is the stamp of the last input.  Every input must be at or after
 it (a ``ValueError`` otherwise); a measurement between IMU samples is reached by holding the
@@ -58,19 +92,30 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
 from hoverfly.config import ConfigError, ImuConfig
+from hoverfly.estimation import _kernels
 from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate, StateEstimate
 
 FloatArray = NDArray[np.float64]
 
-N_STATE = 11
+N_STATE = 19
 I_P = slice(0, 3)
 I_V = slice(3, 6)
 I_YAW = 6
 I_BA = slice(7, 10)
 I_BGZ = 10
+I_ANCHOR = slice(11, 14)
+I_ODOM_BIAS = slice(14, 17)
+I_ATT_BIAS = slice(17, 19)
+N_MOTION = 11
+"""The states the IMU prediction moves (p, v, yaw, b_a, b_gz); the odometry states stay constant in it."""
 _POSE_IDX = np.array([0, 1, I_YAW])
+_EST_SEL = np.array([0, 1, 2, I_YAW, 3, 4, 5])
+_EST_ROWS, _EST_COLS = _EST_SEL[:, None], _EST_SEL[None, :]
 STAMP_TOLERANCE_S = 1e-9
 """Inputs this much before the filter's clock count as simultaneous with it (float round-off of stamps)."""
+VARIANCE_FLOOR = 1e-12
+"""Variance (m^2, rad^2) kept on states that are known exactly (an unset anchor, the odometry bias at its
+origin), so that P stays positive definite: 1 micrometre, 1 microradian."""
 
 _COUNTERS = (
     "imu_samples",
@@ -81,6 +126,7 @@ _COUNTERS = (
     "heights_accepted",
     "heights_rejected",
     "pose_replacements",
+    "keyframes",
 )
 
 
@@ -124,13 +170,24 @@ class EkfConfig:
     """Noise model and options of :class:`Ekf` (the IMU's own noise comes from its ImuConfig).
 
     ``attitude_*``: the onboard roll/pitch estimate's white noise std, constant bias std
-    and sample rate.  ``accel_unmodelled_density_mps2_per_sqrt_hz`` and
+    and sample rate.  ``accel_unmodelled_density_mps2_per_sqrt_hz`` (horizontal),
+    ``accel_unmodelled_vertical_density_mps2_per_sqrt_hz`` and
     ``yaw_unmodelled_density_radps_per_sqrt_hz`` add white process noise for what the
     model leaves out (sampling of a changing acceleration, the unestimated gyro x/y
     biases).  ``laser_offset_body_m`` is the laser's mount in the body frame (FLU);
     ``floor_z_m`` the world height of the floor the height beams see.  A measurement
     whose squared Mahalanobis distance exceeds the chi-square quantile
     ``gate_probability`` (for its degrees of freedom) is rejected; 1.0 disables gating.
+
+    The scan-matcher odometry's drift (module docstring): ``odom_keyframe_std_m`` /
+    ``_rad`` per new keyframe (anchor random walk), ``odom_bias_std_m`` / ``_rad`` the
+    stationary std of the odometry bias, ``odom_bias_length_m`` (x, y) and
+    ``odom_bias_yaw_length_m`` (theta) its correlation lengths in metres moved
+    (``odom_bias_turn_m_per_rad`` metres per radian turned); a std of 0 turns that part
+    off.  ``pose_covariance_scale`` multiplies the matcher's covariance.  The defaults
+    are an odometry that does not drift, with the matcher's covariance as it is; the
+    values calibrated for hoverfly's matcher in flight are
+    :func:`hoverfly.runtime.onboard.flight_ekf_config` (docs/estimation.md).
     """
 
     gravity_mps2: float = 9.81
@@ -141,10 +198,19 @@ class EkfConfig:
     attitude_bias_std_rad: float = 0.005
     attitude_rate_hz: float = 100.0
     accel_unmodelled_density_mps2_per_sqrt_hz: float = 0.002
+    accel_unmodelled_vertical_density_mps2_per_sqrt_hz: float = 0.002
     yaw_unmodelled_density_radps_per_sqrt_hz: float = 1.0e-4
     laser_offset_body_m: tuple[float, float, float] = (0.0, 0.0, 0.08)
     floor_z_m: float = 0.0
     gate_probability: float = 0.999
+    odom_keyframe_std_m: float = 0.0
+    odom_keyframe_std_rad: float = 0.0
+    odom_bias_std_m: float = 0.0
+    odom_bias_std_rad: float = 0.0
+    odom_bias_length_m: float = 2.5
+    odom_bias_yaw_length_m: float = 0.8
+    odom_bias_turn_m_per_rad: float = 0.0
+    pose_covariance_scale: float = 1.0
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -159,6 +225,13 @@ class EkfConfig:
             n, "accel_unmodelled_density_mps2_per_sqrt_hz", self.accel_unmodelled_density_mps2_per_sqrt_hz, 0.0, 10.0
         )
         _check_number(
+            n,
+            "accel_unmodelled_vertical_density_mps2_per_sqrt_hz",
+            self.accel_unmodelled_vertical_density_mps2_per_sqrt_hz,
+            0.0,
+            10.0,
+        )
+        _check_number(
             n, "yaw_unmodelled_density_radps_per_sqrt_hz", self.yaw_unmodelled_density_radps_per_sqrt_hz, 0.0, 10.0
         )
         if len(self.laser_offset_body_m) != 3:
@@ -170,6 +243,14 @@ class EkfConfig:
         object.__setattr__(self, "laser_offset_body_m", tuple(float(v) for v in self.laser_offset_body_m))
         _check_number(n, "floor_z_m", self.floor_z_m, -1000.0, 1000.0)
         _check_number(n, "gate_probability", self.gate_probability, 0.5, 1.0)
+        _check_number(n, "odom_keyframe_std_m", self.odom_keyframe_std_m, 0.0, 10.0)
+        _check_number(n, "odom_keyframe_std_rad", self.odom_keyframe_std_rad, 0.0, 1.0)
+        _check_number(n, "odom_bias_std_m", self.odom_bias_std_m, 0.0, 10.0)
+        _check_number(n, "odom_bias_std_rad", self.odom_bias_std_rad, 0.0, 1.0)
+        _check_number(n, "odom_bias_length_m", self.odom_bias_length_m, 0.0, 1000.0, lo_open=True)
+        _check_number(n, "odom_bias_yaw_length_m", self.odom_bias_yaw_length_m, 0.0, 1000.0, lo_open=True)
+        _check_number(n, "odom_bias_turn_m_per_rad", self.odom_bias_turn_m_per_rad, 0.0, 100.0)
+        _check_number(n, "pose_covariance_scale", self.pose_covariance_scale, 0.0, 1000.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -184,6 +265,7 @@ class EkfStats:
     heights_accepted: int
     heights_rejected: int
     pose_replacements: int
+    keyframes: int
 
 
 @dataclass(frozen=True)
@@ -197,8 +279,95 @@ class EkfSnapshot:
     pitch_rad: float
     imu_accel_mps2: FloatArray | None
     imu_gyro_radps: FloatArray | None
-    anchor_world_odom_xyt: FloatArray | None
+    anchored: bool
+    last_odom_xyt: FloatArray | None
     counters: tuple[int, ...]
+
+
+def propagate_reference(
+    x: FloatArray,
+    P: FloatArray,
+    roll: float,
+    pitch: float,
+    dt: float,
+    f_meas: FloatArray | None,
+    w_meas: FloatArray | None,
+    gravity_mps2: float,
+    q: FloatArray,
+) -> tuple[FloatArray, FloatArray, float, float]:
+    """Plain-numpy reference of the prediction kernel: the state (N,) and covariance (N, N) (N >= 11, the
+    first 11 entries p, v, yaw, b_a, b_gz) after dt with the IMU sample (f, w) held over it (None: no
+    sample yet, hold still), and the new roll and pitch.  ``q`` (7,) as :func:`_kernels.propagate` takes
+    it.  Returns new arrays; the inputs are not changed."""
+    x = x.copy()
+    n = x.shape[0]
+    yaw = float(x[I_YAW])
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp = math.cos(pitch)
+    h2 = 0.5 * dt * dt
+    if f_meas is None or w_meas is None:
+        dyaw = 0.0
+        a = np.zeros(3)
+        B = np.zeros((3, 5))
+        B[:, 1:4] = -_rotation(roll, pitch, yaw)
+        f_yaw_bg = 0.0
+    else:
+        wp, wq, wr = float(w_meas[0]), float(w_meas[1]), float(w_meas[2]) - float(x[I_BGZ])
+        qs_rc = wq * sr + wr * cr
+        droll = (wp + qs_rc * math.tan(pitch)) * dt
+        dpitch = (wq * cr - wr * sr) * dt
+        dyaw = qs_rc / cp * dt
+        R = _rotation(roll + 0.5 * droll, pitch + 0.5 * dpitch, yaw + 0.5 * dyaw)
+        Rf = R @ (f_meas - x[I_BA])
+        a = Rf - (0.0, 0.0, gravity_mps2)
+        # Columns yaw, b_a (3), b_gz of d a / d x: d a / d yaw = e_z x (R f); the midpoint yaw moves with b_gz.
+        dady0, dady1 = -float(Rf[1]), float(Rf[0])
+        dym_db = -0.5 * cr / cp * dt
+        B = np.empty((3, 5))
+        B[:, 0] = (dady0, dady1, 0.0)
+        B[:, 1:4] = -R
+        B[:, 4] = (dady0 * dym_db, dady1 * dym_db, 0.0)
+        f_yaw_bg = -cr / cp * dt
+        roll, pitch = roll + droll, pitch + dpitch
+    F = np.eye(n)
+    F[0, 3] = F[1, 4] = F[2, 5] = dt
+    F[0:3, 6:11] = B * h2
+    F[3:6, 6:11] = B * dt
+    F[I_YAW, I_BGZ] = f_yaw_bg
+    x[I_P] += x[I_V] * dt + a * h2
+    x[I_V] += a * dt
+    x[I_YAW] = _wrap(yaw + dyaw)
+    Q = np.zeros((n, n))
+    for i in range(3):
+        Q[i, i] = q[i] * h2 * h2 / dt
+        Q[i, 3 + i] = Q[3 + i, i] = q[i] * h2
+        Q[3 + i, 3 + i] = q[i] * dt
+    # The gyro's share of the yaw noise grows as 1 / cos(pitch)^2 (the Euler-rate map).
+    Q[I_YAW, I_YAW] = (q[3] + q[4]) * dt + q[3] * (1.0 / (cp * cp) - 1.0) * dt
+    Q[7, 7] = Q[8, 8] = Q[9, 9] = q[5] * dt
+    Q[I_BGZ, I_BGZ] = q[6] * dt
+    Pn = F @ P @ F.T + Q
+    return x, 0.5 * (Pn + Pn.T), roll, pitch
+
+
+def joseph_update_reference(
+    x: FloatArray, P: FloatArray, y: FloatArray, H: FloatArray, Rm: FloatArray, gate: float
+) -> tuple[bool, float, FloatArray, FloatArray]:
+    """Plain-numpy reference of the update kernel: (applied, squared Mahalanobis distance, new x (N,),
+    new P (N, N)) of the gated Joseph-form update with innovation y (M,), Jacobian H (M, N), noise Rm (M, M)."""
+    PHt = P @ H.T
+    S = H @ PHt + Rm
+    try:
+        Sinv = np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        return False, math.inf, x.copy(), P.copy()
+    d2 = float(y @ Sinv @ y)
+    if not d2 <= gate:
+        return False, d2, x.copy(), P.copy()
+    K = PHt @ Sinv
+    A = np.eye(x.shape[0]) - K @ H
+    Pn = A @ P @ A.T + K @ Rm @ K.T
+    return True, d2, x + K @ y, 0.5 * (Pn + Pn.T)
 
 
 # ------------------------------------------------------------------ input checks
@@ -211,7 +380,9 @@ def _vec(v: ArrayLike, shape: tuple[int, ...], what: str) -> FloatArray:
         raise ValueError(f"{what}: expected a numeric array of shape {shape}, got {v!r}") from None
     if a.shape != shape:
         raise ValueError(f"{what}: expected shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    # Every IMU sample is checked: for 3-vectors plain floats are several times faster than np.isfinite.
+    finite = all(math.isfinite(u) for u in a.tolist()) if a.size <= 3 else bool(np.all(np.isfinite(a)))
+    if not finite:
         raise ValueError(f"{what}: must be finite, got {a.tolist()}")
     return a
 
@@ -226,13 +397,30 @@ def check_covariance(cov: ArrayLike, n: int, what: str) -> FloatArray:
     """A finite, symmetric, positive semi-definite (n, n) covariance (symmetrized copy), else ValueError."""
     c = _vec(cov, (n, n), what)
     scale = float(np.max(np.abs(c))) if c.size else 0.0
-    if not np.allclose(c, c.T, rtol=0.0, atol=1e-9 * scale + 1e-15):
+    if float(np.max(np.abs(c - c.T))) > 1e-9 * scale + 1e-15:
         raise ValueError(f"{what}: must be symmetric, got {c.tolist()}")
     c = 0.5 * (c + c.T)
+    tol = 1e-9 * max(scale, 1e-300)
+    if n == 3 and _ldl_positive(c.tolist(), tol):
+        return c  # every scan's covariance: a 3 x 3 LDL in floats is several times cheaper than eigvalsh
     w = np.linalg.eigvalsh(c)
-    if w[0] < -1e-9 * max(scale, 1e-300):
+    if w[0] < -tol:
         raise ValueError(f"{what}: must be positive semi-definite, smallest eigenvalue {w[0]:.3g}")
     return c
+
+
+def _ldl_positive(c: list[list[float]], tol: float) -> bool:
+    """Whether the symmetric 3 x 3 ``c`` + tol I is positive definite (then c's eigenvalues exceed -tol)."""
+    (a, b, d), (_, e, f), (_, _, g) = c
+    d1 = a + tol
+    if not d1 > 0.0:
+        return False
+    l21, l31 = b / d1, d / d1
+    d2 = e + tol - l21 * b
+    if not d2 > 0.0:
+        return False
+    l32 = (f - l31 * b) / d2
+    return bool(g + tol - l31 * d - l32 * l32 * d2 > 0.0)
 
 
 def check_imu(s: ImuSample) -> tuple[float, FloatArray, FloatArray]:
@@ -312,7 +500,7 @@ def check_height(stamp_s: float, height_m: float, var_m2: float) -> tuple[float,
 
 
 class Ekf:
-    """EKF over p, v, yaw and the IMU biases (see the module docstring), started at rest.
+    """EKF over p, v, yaw, the IMU biases and the odometry's drift (see the module docstring), started at rest.
 
     ``initial_position_m`` (3,) world and ``initial_yaw_rad`` are the start pose (the
     matcher's odometry frame is anchored there unless :meth:`set_odom_anchor` says
@@ -332,6 +520,7 @@ class Ekf:
         self.imu_cfg = imu_cfg
         self._g = cfg.gravity_mps2
         self._offset = np.array(cfg.laser_offset_body_m)
+        self._offset_t = tuple(float(v) for v in cfg.laser_offset_body_m)
         self._x = np.zeros(N_STATE)
         self._x[I_P] = p0
         self._x[I_YAW] = _wrap(yaw0)
@@ -343,29 +532,40 @@ class Ekf:
             + [ba_xy**2, ba_xy**2, imu_cfg.accel_bias_initial_std_mps2**2]
             + [imu_cfg.gyro_bias_initial_std_radps**2]
         )
-        # A zero prior (a config with zero bias std) would make P singular: keep a floor.
-        self._P = np.diag(np.maximum(var, 1e-18))
+        # A zero prior (a config with zero bias std) would make P singular: keep a floor.  The odometry
+        # states are known until the first pose: the anchor is set then, the bias is zero at the origin.
+        odom = np.full(6, VARIANCE_FLOOR)
+        att = np.full(2, max(cfg.attitude_bias_std_rad**2, VARIANCE_FLOOR))
+        self._P = np.diag(np.concatenate([np.maximum(var, 1e-18), odom, att]))
         self._stamp = _stamp(stamp_s, "Ekf stamp_s")
         self._roll = 0.0
         self._pitch = 0.0
         self._imu_f: FloatArray | None = None
         self._imu_w: FloatArray | None = None
-        self._anchor: FloatArray | None = None
+        self._anchored = False
+        self._last_odom: FloatArray | None = None
         self._counts = [0] * len(_COUNTERS)
         # Process-noise densities (variance per second) of the acceleration in x, y (with the tilt noise) and z.
-        q_acc = imu_cfg.accel_noise_density_mps2_per_sqrt_hz**2 + cfg.accel_unmodelled_density_mps2_per_sqrt_hz**2
+        q_imu = imu_cfg.accel_noise_density_mps2_per_sqrt_hz**2
+        q_acc = q_imu + cfg.accel_unmodelled_density_mps2_per_sqrt_hz**2
+        q_acc_z = q_imu + cfg.accel_unmodelled_vertical_density_mps2_per_sqrt_hz**2
         q_tilt = (self._g * cfg.attitude_noise_std_rad) ** 2 / cfg.attitude_rate_hz
-        self._q_acc = np.array([q_acc + q_tilt, q_acc + q_tilt, q_acc])
         self._q_gyro = imu_cfg.gyro_noise_density_radps_per_sqrt_hz**2
-        self._q_yaw_extra = cfg.yaw_unmodelled_density_radps_per_sqrt_hz**2
-        self._q_ba = imu_cfg.accel_random_walk_mps3_per_sqrt_hz**2
-        self._q_bg = imu_cfg.gyro_random_walk_radps2_per_sqrt_hz**2
+        self._q = np.array(
+            [
+                q_acc + q_tilt,
+                q_acc + q_tilt,
+                q_acc_z,
+                self._q_gyro,
+                cfg.yaw_unmodelled_density_radps_per_sqrt_hz**2,
+                imu_cfg.accel_random_walk_mps3_per_sqrt_hz**2,
+                imu_cfg.gyro_random_walk_radps2_per_sqrt_hz**2,
+            ]
+        )
+        self._zero3 = np.zeros(3)
         p = cfg.gate_probability
         self._gate3 = math.inf if p >= 1.0 else float(chi2.ppf(p, 3))
         self._gate1 = math.inf if p >= 1.0 else float(chi2.ppf(p, 1))
-        self._F = np.eye(N_STATE)
-        self._F_dt = math.nan
-        self._Q = np.zeros((N_STATE, N_STATE))
         self._eye = np.eye(N_STATE)
         self._H_height = np.zeros((1, N_STATE))
         self._H_height[0, 2] = 1.0
@@ -381,12 +581,12 @@ class Ekf:
 
     @property
     def x(self) -> FloatArray:
-        """State mean (11,) (a copy); layout in the module docstring."""
+        """State mean (19,) (a copy); layout in the module docstring."""
         return self._x.copy()
 
     @property
     def P(self) -> FloatArray:
-        """State covariance (11, 11) (a copy)."""
+        """State covariance (19, 19) (a copy)."""
         return self._P.copy()
 
     @property
@@ -407,17 +607,34 @@ class Ekf:
     @property
     def odom_anchor_xyt(self) -> FloatArray | None:
         """T_world_odom (x m, y m, theta rad), or None until the first pose measurement."""
-        return None if self._anchor is None else self._anchor.copy()
+        return self._x[I_ANCHOR].copy() if self._anchored else None
+
+    @property
+    def attitude_bias_rad(self) -> FloatArray:
+        """The attitude sensor's bias (roll, pitch) rad as the laser height sees it."""
+        return self._x[I_ATT_BIAS].copy()
+
+    @property
+    def odom_bias_xyt(self) -> FloatArray:
+        """The odometry bias b_odom (x m, y m, theta rad), world frame."""
+        return self._x[I_ODOM_BIAS].copy()
 
     @property
     def stats(self) -> EkfStats:
         return EkfStats(**dict(zip(_COUNTERS, self._counts, strict=True)))
 
-    def set_odom_anchor(self, T_world_odom_xyt: ArrayLike) -> None:
-        """Set T_world_odom, the scan matcher's odometry frame (its first scan) in the world."""
+    def set_odom_anchor(self, T_world_odom_xyt: ArrayLike, cov: ArrayLike | None = None) -> None:
+        """Set T_world_odom, the scan matcher's odometry frame (its first scan) in the world, with its
+        covariance (3, 3) (default: known exactly) and no correlation with the rest of the state."""
         a = _vec(T_world_odom_xyt, (3,), "T_world_odom_xyt")
+        C = np.zeros((3, 3)) if cov is None else check_covariance(cov, 3, "odom anchor covariance")
         a[2] = _wrap(float(a[2]))
-        self._anchor = a
+        self._x[I_ANCHOR] = a
+        P = self._P
+        P[I_ANCHOR, :] = 0.0
+        P[:, I_ANCHOR] = 0.0
+        P[I_ANCHOR, I_ANCHOR] = C + VARIANCE_FLOOR * np.eye(3)
+        self._anchored = True
 
     def get_state(self) -> EkfSnapshot:
         return EkfSnapshot(
@@ -428,7 +645,8 @@ class Ekf:
             pitch_rad=self._pitch,
             imu_accel_mps2=self._imu_f,
             imu_gyro_radps=self._imu_w,
-            anchor_world_odom_xyt=None if self._anchor is None else self._anchor.copy(),
+            anchored=self._anchored,
+            last_odom_xyt=self._last_odom,
             counters=tuple(self._counts),
         )
 
@@ -437,14 +655,17 @@ class Ekf:
         if not isinstance(s, EkfSnapshot):
             raise ValueError(f"set_state: expected an EkfSnapshot, got {type(s).__name__}")
         if s.x.shape != (N_STATE,) or s.P.shape != (N_STATE, N_STATE):
-            raise ValueError(f"set_state: snapshot has x {s.x.shape}, P {s.P.shape}; expected (11,), (11, 11)")
+            raise ValueError(
+                f"set_state: snapshot has x {s.x.shape}, P {s.P.shape}; expected ({N_STATE},), ({N_STATE}, {N_STATE})"
+            )
         self._stamp = s.stamp_s
         self._x = s.x.copy()
         self._P = s.P.copy()
         self._roll, self._pitch = s.roll_rad, s.pitch_rad
-        # The IMU arrays are never written in place, so sharing them with the snapshot is safe.
+        # The IMU and odometry arrays are never written in place, so sharing them with the snapshot is safe.
         self._imu_f, self._imu_w = s.imu_accel_mps2, s.imu_gyro_radps
-        self._anchor = None if s.anchor_world_odom_xyt is None else s.anchor_world_odom_xyt.copy()
+        self._anchored = s.anchored
+        self._last_odom = s.last_odom_xyt
         self._counts = list(s.counters)
 
     # -------------------------------------------------------------- prediction
@@ -474,74 +695,21 @@ class Ekf:
             )
         dt = t - self._stamp
         if dt > 0.0:
-            self._propagate(dt, f, w)
+            # The gyro samples the rate at its stamp: integrate the mean of this and the last sample (a
+            # backward hold would put the yaw ahead by (change of rate) dt / 2 across every turn).
+            w_mid = w if self._imu_w is None else 0.5 * (self._imu_w + w)
+            self._propagate(dt, f, w_mid)
             self._stamp = t
         self._imu_f, self._imu_w = f, w
         self._counts[0] += 1
 
     def _propagate(self, dt: float, f_meas: FloatArray | None, w_meas: FloatArray | None) -> None:
-        x, F = self._x, self._F
-        roll, pitch, yaw = self._roll, self._pitch, float(x[I_YAW])
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp = math.cos(pitch)
-        h2 = 0.5 * dt * dt
-        if f_meas is None or w_meas is None:
-            # No IMU yet: hold still (the vehicle starts at rest).
-            dyaw = 0.0
-            a = np.zeros(3)
-            B = np.zeros((3, 5))
-            B[:, 1:4] = -_rotation(roll, pitch, yaw)
-            f_yaw_bg = 0.0
-        else:
-            wp, wq, wr = float(w_meas[0]), float(w_meas[1]), float(w_meas[2]) - float(x[I_BGZ])
-            qs_rc = wq * sr + wr * cr
-            droll = (wp + qs_rc * math.tan(pitch)) * dt
-            dpitch = (wq * cr - wr * sr) * dt
-            dyaw = qs_rc / cp * dt
-            R = _rotation(roll + 0.5 * droll, pitch + 0.5 * dpitch, yaw + 0.5 * dyaw)
-            Rf = R @ (f_meas - x[I_BA])
-            a = Rf - (0.0, 0.0, self._g)
-            # Columns yaw, b_a (3), b_gz of d a / d x: d a / d yaw = e_z x (R f); the midpoint yaw moves with b_gz.
-            dady0, dady1 = -float(Rf[1]), float(Rf[0])
-            dym_db = -0.5 * cr / cp * dt
-            B = np.empty((3, 5))
-            B[:, 0] = (dady0, dady1, 0.0)
-            B[:, 1:4] = -R
-            B[:, 4] = (dady0 * dym_db, dady1 * dym_db, 0.0)
-            f_yaw_bg = -cr / cp * dt
-            self._roll = roll + droll
-            self._pitch = pitch + dpitch
-        if dt != self._F_dt:
-            F[0, 3] = F[1, 4] = F[2, 5] = dt
-            self._F_dt = dt
-            self._Q = self._process_noise(dt)
-        F[0:3, 6:11] = B * h2
-        F[3:6, 6:11] = B * dt
-        F[I_YAW, I_BGZ] = f_yaw_bg
-        # Mean.
-        x[I_P] += x[I_V] * dt + a * h2
-        x[I_V] += a * dt
-        x[I_YAW] = _wrap(yaw + dyaw)
-        P = F @ self._P @ F.T
-        P += self._Q
-        # The gyro's share of the yaw noise grows as 1 / cos(pitch)^2 (the Euler-rate map).
-        P[I_YAW, I_YAW] += self._q_gyro * (1.0 / (cp * cp) - 1.0) * dt
-        self._P = 0.5 * (P + P.T)
-
-    def _process_noise(self, dt: float) -> FloatArray:
-        """Discrete process noise (11, 11) of a step of dt at zero tilt."""
-        Q = np.zeros((N_STATE, N_STATE))
-        h2 = 0.5 * dt * dt
-        qa = self._q_acc
-        for i in range(3):
-            # Acceleration noise held over the step maps through [dt^2/2, dt].
-            Q[i, i] = qa[i] * h2 * h2 / dt
-            Q[i, 3 + i] = Q[3 + i, i] = qa[i] * h2
-            Q[3 + i, 3 + i] = qa[i] * dt
-        Q[I_YAW, I_YAW] = (self._q_gyro + self._q_yaw_extra) * dt
-        Q[7, 7] = Q[8, 8] = Q[9, 9] = self._q_ba * dt
-        Q[I_BGZ, I_BGZ] = self._q_bg * dt
-        return Q
+        has = f_meas is not None and w_meas is not None
+        f = f_meas if f_meas is not None else self._zero3
+        w = w_meas if w_meas is not None else self._zero3
+        self._roll, self._pitch = _kernels.propagate(
+            self._x, self._P, self._roll, self._pitch, dt, f, w, has, self._g, self._q
+        )
 
     # -------------------------------------------------------------- inputs and updates
 
@@ -556,64 +724,159 @@ class Ekf:
         self._counts[1] += 1
 
     def _laser_pose(self) -> tuple[FloatArray, FloatArray]:
-        """Predicted laser pose (3,) world and its Jacobian (3, 11)."""
+        """Predicted laser pose (3,) world and its Jacobian (3, 19)."""
         x = self._x
-        R = _rotation(self._roll, self._pitch, float(x[I_YAW]))
-        o = R @ self._offset
-        h = np.array([x[0] + o[0], x[1] + o[1], x[I_YAW]])
+        o0, o1 = self._laser_offset_xy(float(x[I_YAW]))
+        h = np.array([x[0] + o0, x[1] + o1, x[I_YAW]])
         H = np.zeros((3, N_STATE))
         H[0, 0] = H[1, 1] = H[2, I_YAW] = 1.0
-        H[0, I_YAW] = -o[1]
-        H[1, I_YAW] = o[0]
+        H[0, I_YAW] = -o1
+        H[1, I_YAW] = o0
         return h, H
 
-    def _update(self, y: FloatArray, H: FloatArray, Rm: FloatArray, gate: float) -> tuple[bool, float]:
-        """Gated Joseph-form update with innovation y (m,), Jacobian H (m, 11), noise Rm (m, m)."""
-        P = self._P
-        PHt = P @ H.T
-        S = H @ PHt + Rm
-        try:
-            Sinv = np.linalg.inv(S)
-        except np.linalg.LinAlgError:
-            return False, math.inf
-        d2 = float(y @ Sinv @ y)
-        if not d2 <= gate:
-            return False, d2
-        K = PHt @ Sinv
-        self._x += K @ y
-        self._x[I_YAW] = _wrap(float(self._x[I_YAW]))
-        A = self._eye - K @ H
-        P = A @ P @ A.T + K @ Rm @ K.T
-        self._P = 0.5 * (P + P.T)
-        return True, d2
+    def _laser_offset_xy(self, yaw: float) -> tuple[float, float]:
+        """The horizontal part (m, world) of the laser's mount offset rotated by R_world_body."""
+        ox, oy, oz = self._offset_t
+        cr, sr = math.cos(self._roll), math.sin(self._roll)
+        cp, sp = math.cos(self._pitch), math.sin(self._pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        # First two rows of Rz(yaw) Ry(pitch) Rx(roll) times the offset.
+        bx = cp * ox + sp * sr * oy + sp * cr * oz
+        by = cr * oy - sr * oz
+        return cy * bx - sy * by, sy * bx + cy * by
 
-    def update_pose(self, m: PoseInput) -> bool:
+    def _update(self, y: FloatArray, H: FloatArray, Rm: FloatArray, gate: float) -> tuple[bool, float]:
+        """Gated Joseph-form update with innovation y (m,), Jacobian H (m, 19), noise Rm (m, m)
+        (the kernel :func:`_kernels.joseph_update`; :func:`joseph_update_reference` is its reference)."""
+        ok, d2 = _kernels.joseph_update(self._x, self._P, y, H, Rm, gate)
+        if ok:
+            x = self._x
+            x[I_YAW] = _wrap(float(x[I_YAW]))
+            x[I_ANCHOR.start + 2] = _wrap(float(x[I_ANCHOR.start + 2]))
+        return ok, float(d2)
+
+    def _anchor_from(self, M: FloatArray, anchor: FloatArray) -> None:
+        """Set the anchor to ``anchor`` (3,) as a function of the other states with Jacobian M (3, 19)
+        (zero in the anchor's columns): its covariance and cross-covariances follow from M."""
+        P = self._P
+        MP = M @ P
+        P[I_ANCHOR, :] = MP
+        P[:, I_ANCHOR] = MP.T
+        P[I_ANCHOR, I_ANCHOR] = MP @ M.T + VARIANCE_FLOOR * np.eye(3)
+        self._P = 0.5 * (P + P.T)
+        anchor[2] = _wrap(float(anchor[2]))
+        self._x[I_ANCHOR] = anchor
+        self._anchored = True
+
+    @staticmethod
+    def _compose_jacobian(w: FloatArray, u: FloatArray) -> FloatArray:
+        """d (w (+) u) / d w (3, 3) for planar poses w, u (3,)."""
+        c, s = math.cos(w[2]), math.sin(w[2])
+        rux, ruy = c * u[0] - s * u[1], s * u[0] + c * u[1]
+        return np.array([[1.0, 0.0, -ruy], [0.0, 1.0, rux], [0.0, 0.0, 1.0]])
+
+    def _odometry_moved(self, z: FloatArray) -> None:
+        """The Gauss-Markov step of the odometry bias for the matcher's motion since its last pose."""
+        cfg = self.cfg
+        last = self._last_odom
+        if last is None or (cfg.odom_bias_std_m == 0.0 and cfg.odom_bias_std_rad == 0.0):
+            return
+        s = math.hypot(z[0] - last[0], z[1] - last[1]) + cfg.odom_bias_turn_m_per_rad * abs(_wrap(z[2] - last[2]))
+        if not s > 0.0:
+            return
+        phi_xy = math.exp(-s / cfg.odom_bias_length_m) if cfg.odom_bias_std_m > 0.0 else 1.0
+        phi_t = math.exp(-s / cfg.odom_bias_yaw_length_m) if cfg.odom_bias_std_rad > 0.0 else 1.0
+        x, P = self._x, self._P
+        for i, f, var in (
+            (14, phi_xy, cfg.odom_bias_std_m**2),
+            (15, phi_xy, cfg.odom_bias_std_m**2),
+            (16, phi_t, cfg.odom_bias_std_rad**2),
+        ):
+            if f == 1.0:
+                continue
+            x[i] *= f
+            P[i, :] *= f
+            P[:, i] *= f
+            P[i, i] += (1.0 - f * f) * var
+
+    def _keyframe_added(self, h: FloatArray) -> None:
+        """The anchor's random-walk step of a new keyframe at the laser pose h (3,) world: an error of the
+        keyframe's placement in its own frame moves the odometry frame about the keyframe."""
+        cfg = self.cfg
+        a = self._x[I_ANCHOR]
+        g = np.array([h[1] - a[1], a[0] - h[0], 1.0])
+        Q = cfg.odom_keyframe_std_m**2 * np.diag([1.0, 1.0, 0.0]) + cfg.odom_keyframe_std_rad**2 * np.outer(g, g)
+        self._P[I_ANCHOR, I_ANCHOR] += Q
+        self._counts[8] += 1
+
+    def _odom_measurement(self, laser: tuple[FloatArray, FloatArray] | None = None) -> tuple[FloatArray, FloatArray]:
+        """The predicted scan-matcher pose z_hat (3,) in the odometry frame and its Jacobian (3, 19), from
+        the laser pose and its Jacobian (:meth:`_laser_pose`, computed if not given)."""
+        h, Hh = laser if laser is not None else self._laser_pose()
+        x = self._x
+        a0, a1, a2 = float(x[11]), float(x[12]), float(x[13])
+        b = x[I_ODOM_BIAS]
+        w0, w1, w2 = float(h[0] + b[0]), float(h[1] + b[1]), float(h[2] + b[2])
+        ca, sa = math.cos(a2), math.sin(a2)
+        dx, dy = w0 - a0, w1 - a1
+        zhat = np.array([ca * dx + sa * dy, -sa * dx + ca * dy, w2 - a2])
+        # D = d z_hat / d w = blockdiag(R(-a_theta), 1); the laser pose depends on x, y and yaw only.
+        H = np.zeros((3, N_STATE))
+        l0, l1 = float(Hh[0, I_YAW]), float(Hh[1, I_YAW])
+        H[0, 0], H[0, 1], H[0, I_YAW] = ca, sa, ca * l0 + sa * l1
+        H[1, 0], H[1, 1], H[1, I_YAW] = -sa, ca, -sa * l0 + ca * l1
+        H[2, I_YAW] = 1.0
+        H[0, 14], H[0, 15] = ca, sa
+        H[1, 14], H[1, 15] = -sa, ca
+        H[2, 16] = 1.0
+        H[0, 11], H[0, 12], H[0, 13] = -ca, -sa, -sa * dx + ca * dy
+        H[1, 11], H[1, 12], H[1, 13] = sa, -ca, -ca * dx - sa * dy
+        H[2, 13] = -1.0
+        return zhat, H
+
+    def predicted_odom_pose(self) -> tuple[FloatArray, FloatArray] | None:
+        """The scan-matcher pose (3,) the filter predicts now, in the odometry frame (what a match would
+        report, its bias included), and that prediction's covariance (3, 3); None before the anchor is set."""
+        if not self._anchored:
+            return None
+        zhat, H = self._odom_measurement()
+        zhat[2] = _wrap(float(zhat[2]))
+        return zhat, H @ self._P @ H.T
+
+    def update_pose(self, m: PoseInput, new_keyframe: bool = False) -> bool:
         """Fuse a scan-matcher pose of the laser in the odometry frame; True if accepted.
 
         ``m`` is a :class:`ScanMatchEstimate` (``ok`` False: ignored, counted) or
-        (stamp_s, pose_xyt (3,) odom, covariance (3, 3)).  The first pose sets the odometry
-        anchor if none is set (returns True without an update).
+        (stamp_s, pose_xyt (3,) odom, covariance (3, 3)).  ``new_keyframe``: the matcher took a
+        keyframe since its previous pose (the anchor's random walk steps).  The first pose sets
+        the odometry anchor if none is set (returns True without an update).
         """
-        return self.update_pose_checked(*check_pose(m))
+        return self.update_pose_checked(*check_pose(m), new_keyframe)
 
-    def update_pose_checked(self, t: float, z_odom: FloatArray, C_odom: FloatArray, ok: bool) -> bool:
+    def update_pose_checked(
+        self, t: float, z_odom: FloatArray, C_odom: FloatArray, ok: bool, new_keyframe: bool = False
+    ) -> bool:
         """:meth:`update_pose` with the measurement already checked by :func:`check_pose`."""
         self._advance_to(t, "pose stamp_s")
         if not ok:
             self._counts[4] += 1
             return False
-        h, H = self._laser_pose()
-        if self._anchor is None:
-            self._anchor = _se2_compose(h, _se2_inverse(z_odom))
+        h, Hh = self._laser_pose()
+        if not self._anchored:
+            u = _se2_inverse(z_odom)
+            self._anchor_from(self._compose_jacobian(h, u) @ Hh, _se2_compose(h, u))
+            self._last_odom = z_odom
             self._counts[2] += 1
             return True
-        z = _se2_compose(self._anchor, z_odom)
-        c, s = math.cos(self._anchor[2]), math.sin(self._anchor[2])
-        J = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        C = J @ C_odom @ J.T
-        y = z - h
+        self._odometry_moved(z_odom)
+        if new_keyframe:
+            self._keyframe_added(h)
+        self._last_odom = z_odom
+        zhat, H = self._odom_measurement((h, Hh))
+        y = z_odom - zhat
         y[2] = _wrap(float(y[2]))
-        ok_, d2 = self._update(y, H, C, self._gate3)
+        R = C_odom * self.cfg.pose_covariance_scale
+        ok_, d2 = self._update(y, H, R, self._gate3)
         self.last_pose_mahalanobis2 = d2
         self._counts[2 if ok_ else 3] += 1
         return ok_
@@ -625,8 +888,15 @@ class Ekf:
     def update_height_checked(self, t: float, height_m: float, var_m2: float) -> bool:
         """:meth:`update_height` with the arguments already checked by :func:`check_height`."""
         self._advance_to(t, "height stamp_s")
-        y = np.array([height_m - (float(self._x[2]) - self.cfg.floor_z_m)])
-        ok, d2 = self._update(y, self._H_height, np.array([[var_m2]]), self._gate1)
+        x = self._x
+        cr, sr = math.cos(self._roll), math.sin(self._roll)
+        cp, sp = math.cos(self._pitch), math.sin(self._pitch)
+        d = max(height_m, 0.0) / max(cr * cp, 0.1)  # the beams' floor distance
+        H = self._H_height
+        H[0, I_ATT_BIAS] = (-d * sr * cp, -d * cr * sp)
+        pred = float(x[2]) - self.cfg.floor_z_m + float(H[0, I_ATT_BIAS] @ x[I_ATT_BIAS])
+        y = np.array([height_m - pred])
+        ok, d2 = self._update(y, H, np.array([[var_m2]]), self._gate1)
         self.last_height_mahalanobis2 = d2
         self._counts[5 if ok else 6] += 1
         return ok
@@ -637,8 +907,11 @@ class Ekf:
         Predicts to ``stamp_s``, sets the body x, y, yaw so the laser sits at ``pose_xyt``
         (3,) world and their covariance block to ``cov`` (3, 3) (carried to the body, no
         cross-covariance with the other states), rotates the velocity with the yaw change,
-        and moves the odometry anchor by the same rigid motion.  Returns that motion
-        delta_xyt (3,) (the correction composed with the inverse of the old laser pose).
+        and re-anchors the odometry frame at the corrected pose: the anchor becomes the one
+        under which the odometry pose the filter predicted at ``stamp_s`` lands on the
+        correction (a rigid motion of the old anchor, about delta below), with the
+        covariance that follows from the corrected pose.  Returns delta_xyt (3,): the
+        correction composed with the inverse of the old laser pose.
         """
         return self.replace_pose_checked(*check_correction(stamp_s, pose_xyt, cov))
 
@@ -647,8 +920,13 @@ class Ekf:
         self._advance_to(t, "correction stamp_s")
         h_old, _ = self._laser_pose()
         delta = _se2_compose(z, _se2_inverse(h_old))
-        o = _rotation(self._roll, self._pitch, float(z[2])) @ self._offset
         x = self._x
+        b = x[I_ODOM_BIAS].copy()
+        zhat_inv = None
+        if self._anchored:
+            # The odometry pose the filter predicts now: it stays where the re-anchored frame puts it.
+            zhat_inv = _se2_inverse(_se2_compose(_se2_inverse(x[I_ANCHOR]), h_old + b))
+        o = _rotation(self._roll, self._pitch, float(z[2])) @ self._offset
         x[0], x[1], x[I_YAW] = z[0] - o[0], z[1] - o[1], _wrap(float(z[2]))
         c, s = math.cos(delta[2]), math.sin(delta[2])
         T = np.eye(N_STATE)
@@ -658,10 +936,23 @@ class Ekf:
         J = np.array([[1.0, 0.0, o[1]], [0.0, 1.0, -o[0]], [0.0, 0.0, 1.0]])  # laser pose -> body pose
         P[_POSE_IDX, :] = 0.0
         P[:, _POSE_IDX] = 0.0
-        P[np.ix_(_POSE_IDX, _POSE_IDX)] = J @ C @ J.T
+        Cb = J @ C @ J.T
+        P[np.ix_(_POSE_IDX, _POSE_IDX)] = Cb
+        # The horizontal velocity turned with the yaw, so it is as uncertain in direction as the new yaw:
+        # v = R(yaw - yaw_old) v_old, d v / d yaw = (-v_y, v_x).  (Without this the filter would take the
+        # velocity's direction as known and use it to pull the yaw.)
+        u = np.array([-x[4], x[3]])
+        P[3:5, _POSE_IDX] = np.outer(u, Cb[2])
+        P[_POSE_IDX, 3:5] = P[3:5, _POSE_IDX].T
+        P[3:5, 3:5] += np.outer(u, u) * Cb[2, 2]
         self._P = 0.5 * (P + P.T)
-        if self._anchor is not None:
-            self._anchor = _se2_compose(delta, self._anchor)
+        if zhat_inv is not None:
+            h_new, H_new = self._laser_pose()
+            w = h_new + b
+            Jw = self._compose_jacobian(w, zhat_inv)
+            M = Jw @ H_new
+            M[:, I_ODOM_BIAS] = Jw
+            self._anchor_from(M, _se2_compose(w, zhat_inv))
         self._counts[7] += 1
         return delta
 
@@ -683,12 +974,15 @@ class Ekf:
     def estimate(self) -> StateEstimate:
         """The state now, with its covariance over (x, y, z, yaw, vx, vy, vz, yaw_rate)."""
         x = self._x
+        P = self._P
         cr, sr = math.cos(self._roll), math.sin(self._roll)
         cp = math.cos(self._pitch)
-        J = np.zeros((8, N_STATE))
-        J[0, 0] = J[1, 1] = J[2, 2] = J[3, I_YAW] = J[4, 3] = J[5, 4] = J[6, 5] = 1.0
-        J[7, I_BGZ] = -cr / cp
-        cov = J @ self._P @ J.T
+        # (x, y, z, yaw, vx, vy, vz) are states; the yaw rate's uncertainty is -cos(roll) / cos(pitch) b_gz's.
+        k = -cr / cp
+        cov = np.empty((8, 8))
+        cov[:7, :7] = P[_EST_ROWS, _EST_COLS]
+        cov[7, :7] = cov[:7, 7] = k * P[I_BGZ, _EST_SEL]
+        cov[7, 7] = k * k * P[I_BGZ, I_BGZ]
         if self._imu_w is None:
             yaw_rate = 0.0
         else:

@@ -209,32 +209,62 @@ class Estimator:
 
     def _run(self, record: Record) -> tuple[Any, int]:
         """Apply ``record`` now or at its stamp in the past; (its result, inputs re-run)."""
+        outs, n = self._run_many([record])
+        return outs[0], n
+
+    def _run_many(self, records: list[Record]) -> tuple[list[Any], int]:
+        """Apply ``records`` at their stamps with at most one re-run of the later inputs; (their results in
+        the given order, inputs re-run).  A record goes after every stored record stamped at or before it."""
         ekf = self.ekf
         h = self.history
-        if record.stamp_s >= ekf.stamp_s - STAMP_TOLERANCE_S:
-            out = _apply(ekf, record)
-            h.append(record, ekf.get_state())
+        if len(records) == 1 and records[0].stamp_s >= ekf.stamp_s - STAMP_TOLERANCE_S:
+            # The common case (every IMU sample): no re-run.
+            out = _apply(ekf, records[0])
+            h.append(records[0], ekf.get_state())
             h.prune(ekf.stamp_s)
-            return out, 0
+            return [out], 0
+        order = sorted(range(len(records)), key=lambda k: records[k].stamp_s)
+        recs = [records[k] for k in order]
+        outs: list[Any] = [None] * len(records)
+        if recs[0].stamp_s >= ekf.stamp_s - STAMP_TOLERANCE_S:
+            for k, r in zip(order, recs, strict=True):
+                outs[k] = _apply(ekf, r)
+                h.append(r, ekf.get_state())
+            h.prune(ekf.stamp_s)
+            return outs, 0
         t0 = time.perf_counter()
-        i = h.insertion_index(record.stamp_s)
+        i = h.insertion_index(recs[0].stamp_s)
         later = h.records_from(i)
+        merged: list[Record] = []
+        slot: list[int] = []  # index into ``records`` of each merged entry, -1 for a stored one
+        j = 0
+        for k, r in zip(order, recs, strict=True):
+            while j < len(later) and later[j].stamp_s <= r.stamp_s:
+                merged.append(later[j])
+                slot.append(-1)
+                j += 1
+            merged.append(r)
+            slot.append(k)
+        merged += later[j:]
+        slot += [-1] * (len(later) - j)
         live = ekf.get_state()
         ekf.set_state(h.snapshot(i - 1))
+        snaps = []
         try:
-            out = _apply(ekf, record)
-            snaps = [ekf.get_state()]
-            for r in later:
-                _apply(ekf, r)
+            for r, k in zip(merged, slot, strict=True):
+                out = _apply(ekf, r)
                 snaps.append(ekf.get_state())
+                if k >= 0:
+                    outs[k] = out
         except Exception:
             ekf.set_state(live)
             raise
-        h.splice(i, [record, *later], snaps)
-        self.late_inputs += 1
+        h.splice(i, merged, snaps)
+        h.prune(ekf.stamp_s)
+        self.late_inputs += len(records)
         self.replayed_inputs += len(later)
         self.last_replay_s = time.perf_counter() - t0
-        return out, len(later)
+        return outs, len(later)
 
     def _late_reason(self, stamp_s: float) -> str:
         """Why an input at ``stamp_s`` cannot be applied ('' if it can)."""
@@ -275,13 +305,37 @@ class Estimator:
         self._run(Record(ATTITUDE, args[0], args))
         return True
 
-    def pose(self, m: PoseInput) -> bool:
+    def pose(self, m: PoseInput, new_keyframe: bool = False) -> bool:
         """Fuse a scan-matcher pose (see :meth:`Ekf.update_pose`); True if accepted."""
-        args = check_pose(m)
+        args = (*check_pose(m), bool(new_keyframe))
         if not self._late_ok(args[0]):
             return False
         out, _ = self._run(Record(POSE, args[0], args))
         return bool(out)
+
+    def scan(
+        self,
+        pose: PoseInput | None,
+        height: tuple[float, float, float] | None,
+        new_keyframe: bool = False,
+    ) -> tuple[bool, bool]:
+        """A scan's results together: its scan-matcher pose (as :meth:`pose`) and its laser height
+        (stamp_s, height_m, var_m2) (as :meth:`height`), either may be None, inserted at their stamps
+        with one re-run of the later inputs instead of one each; (pose accepted, height accepted)."""
+        records: list[Record] = []
+        if pose is not None:
+            pa = (*check_pose(pose), bool(new_keyframe))
+            if self._late_ok(pa[0]):
+                records.append(Record(POSE, pa[0], pa))
+        if height is not None:
+            ha = check_height(*height)
+            if self._late_ok(ha[0]):
+                records.append(Record(HEIGHT, ha[0], ha))
+        if not records:
+            return False, False
+        outs, _ = self._run_many(records)
+        got = {r.kind: bool(o) for r, o in zip(records, outs, strict=True)}
+        return got.get(POSE, False), got.get(HEIGHT, False)
 
     def height(self, stamp_s: float, height_m: float, var_m2: float) -> bool:
         """Fuse a laser height (see :meth:`Ekf.update_height`); True if accepted."""
@@ -322,6 +376,24 @@ class Estimator:
         i = max(self.history.insertion_index(stamp_s) - 1, 0)
         s = self.history.snapshot(i)
         return s.roll_rad, s.pitch_rad
+
+    def odom_pose_at(self, stamp_s: float) -> tuple[FloatArray, FloatArray] | None:
+        """The filter's prediction of the scan-matcher pose (3,) odometry frame and its covariance (3, 3)
+        at the stored state at or just before ``stamp_s`` (now if ``stamp_s`` is now or later), as
+        :meth:`Ekf.predicted_odom_pose`; None before the odometry frame is anchored or if nothing is stored
+        that early."""
+        ekf = self.ekf
+        if stamp_s >= ekf.stamp_s:
+            return ekf.predicted_odom_pose()
+        i = self.history.insertion_index(stamp_s) - 1
+        if i < 0:
+            return None
+        live = ekf.get_state()
+        ekf.set_state(self.history.snapshot(i))
+        try:
+            return ekf.predicted_odom_pose()
+        finally:
+            ekf.set_state(live)
 
     def estimate(self) -> StateEstimate:
         return self.ekf.estimate()

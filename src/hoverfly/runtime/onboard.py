@@ -2,23 +2,30 @@
 
 It sees only sensor messages, never the simulator's truth.  IMU samples drive the
 EKF's prediction; each laser scan goes to the scan matcher (levelled with the attitude
-the EKF has for the scan's time, predicted with the EKF's own motion since the last
-scan) and its result reaches the EKF after the matcher's latency, inserted at the
-scan's time through the estimator's history; the deflected beams give the height.
+the EKF has for the scan's time, its search centred on the EKF's own motion since the
+last scan) and its result reaches the EKF after the matcher's latency, inserted at the
+scan's time through the estimator's history together with the scan's laser height (one
+re-run for both); a new keyframe of the matcher steps the EKF's odometry-drift model.
 The controller runs at the control rate on the latest estimate and never waits for
 anything: results that are not ready yet simply are not used yet.  SLAM corrections
 (later issues) enter through :meth:`OnboardStack.correction`.
+
+The scan matcher runs with :func:`flight_matcher_config`: settings for a matcher whose
+search centre comes from the EKF (see there).
 """
 
 from __future__ import annotations
 
+import bisect
+import dataclasses
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import HoverflyConfig, ScanMatcherConfig, SimConfig
 from hoverfly.control.controller import PositionController, ProportionalController
 from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import LinearModel
@@ -34,18 +41,192 @@ from hoverfly.transform import se2_relative
 FloatArray = NDArray[np.float64]
 
 
+def flight_matcher_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConfig:
+    """The scan matcher's settings in flight, where every search is centred on the EKF's prediction.
+
+    * Window +-5 cm, +-2° (a 13 x 13 x 27 grid, against +-30 cm, +-10° by default): the
+      EKF predicts the 25 ms between scans to a few millimetres; a match that still fails
+      on its score is retried once in a 6x wider window (``retry_window_scale``).
+    * Keyframes for overlap only: a new one when fewer than 80% of the scan's points lie
+      near the map (``keyframe_min_inlier_fraction``), none for distance or angle.  Every
+      keyframe is placed with its match's error, so in a room whose walls stay in view
+      (paper §5.2) this takes 3 keyframes in 60 s instead of ~100 at 0.25 m, and the
+      odometry's error stays at a few millimetres instead of random-walking (measured:
+      docs/estimation.md).
+    * Thinning decided on smoothed points (``thinning_smoothing_points`` 2): plain
+      thinning of noisy points biased the yaw by ~0.05°.
+    * 5 refinement iterations instead of 10 (``refine_iterations``): the L1 reweighting
+      never meets its convergence test in 10 anyway, and 5 cost a third of a match while
+      changing its error by less than 10%.
+    * The covariance counts every point as independent (``cov_effective_points`` 1000):
+      the EKF models the correlated part of the odometry's error itself (its odometry
+      anchor and bias states), so the measurement covariance should be the white part;
+      its grid is +-3 steps (343 candidates, 2.2x cheaper than +-4, the same spread).
+    """
+    b = base or ScanMatcherConfig()
+    return dataclasses.replace(
+        b,
+        window_xy_m=0.05,
+        window_theta_rad=math.radians(2.0),
+        retry_window_scale=6.0,
+        keyframe_policy="local_map",
+        keyframe_distance_m=100.0,
+        keyframe_angle_rad=2.0 * math.pi,
+        keyframe_min_inlier_fraction=0.8,
+        thinning_smoothing_points=2,
+        refine_iterations=5,
+        cov_effective_points=1000.0,
+        cov_half_steps=3,
+    )
+
+
+def flight_ekf_config(sim: SimConfig, start_position_std_m: float = 1e-4, start_yaw_std_rad: float = 2e-5) -> EkfConfig:
+    """The EKF in flight: the vehicle's gravity, laser mount and attitude rate, the start pose's
+    uncertainty (see :class:`OnboardConfig`), and the drift model of the odometry of
+    :func:`flight_matcher_config`, calibrated on 60 s flights in ``room`` with seeds 11-18
+    (``benchmarks/ekf_room.py --calibrate``; never the benchmark's seeds 1-5; docs/estimation.md),
+    against the laser's true pose:
+
+    * white noise of a match (std of scan-to-scan changes / sqrt 2): 1.9 mm (x), 1.3 mm (y),
+      0.028° against a reported 3.3, 2.4 mm, 0.049° (the covariance's grid floor dominates
+      it): ``pose_covariance_scale`` 0.2, the mean of the variance ratios 0.29, 0.15, 0.16;
+    * the odometry bias: a Gauss-Markov fit to the semivariogram of the error's 0.5 s means
+      against the distance moved gives 0.56 mm over 1.4 m (x), 0.47 mm over 0.6 m (y),
+      0.23 mrad (0.013°) over 0.7 m (yaw); the change across a new keyframe (0.8 mm, 0.5 mm,
+      0.011° rms over 16 keyframes) is no larger than the white noise and the bias's own
+      change in that time.  With those values as they are the filter claimed too much in x
+      (mean e^2 / var 2.1, NEES in bounds down to 0.66 on one flight): a flight's slow error
+      is set mostly by its keyframes and its attitude bias and varies from flight to flight
+      more than the 0.5 s means show.  Used: 0.9 mm over 2.0 m, 0.225 mrad over 0.85 m, a
+      keyframe 0.8 mm and 0.2 mrad: e^2 / var (x y z vx vy vz) 0.93, 0.62, 0.87, 1.01,
+      0.97, 0.86 over the eight flights, NEES in bounds 0.908-0.980 (mean 0.942), NEES
+      mean 5.2;
+    * the vertical unmodelled acceleration 5e-4 instead of the horizontal 2e-3 m/s^2/sqrt(Hz):
+      with 2e-3 the vertical velocity's e^2 / var was 0.6 (it has no tilt errors to cover).
+    """
+    return EkfConfig(
+        gravity_mps2=sim.vehicle.gravity_mps2,
+        laser_offset_body_m=sim.laser.offset_body_m,
+        attitude_rate_hz=sim.attitude.rate_hz,
+        initial_position_std_m=start_position_std_m,
+        initial_yaw_std_rad=start_yaw_std_rad,
+        pose_covariance_scale=0.2,
+        odom_bias_std_m=0.0009,
+        odom_bias_length_m=2.0,
+        odom_bias_std_rad=0.000225,
+        odom_bias_yaw_length_m=0.85,
+        odom_keyframe_std_m=0.0008,
+        odom_keyframe_std_rad=0.0002,
+        accel_unmodelled_vertical_density_mps2_per_sqrt_hz=0.0005,
+    )
+
+
 @dataclass(frozen=True)
 class OnboardConfig:
-    """How the onboard stack is wired: which controller, the matcher's latency, the height beams."""
+    """How the onboard stack is wired.
+
+    ``controller`` "lqr" or "proportional"; ``scan_match_latency`` when the matcher's
+    result is usable; ``use_height_beams``; ``use_ekf_prediction`` centres the matcher's
+    search on the EKF's motion; ``scan_matcher`` the matcher's settings (None:
+    :func:`flight_matcher_config` of the root config's); ``start_position_std_m`` and
+    ``start_yaw_std_rad`` how well the start pose is known: it defines the world frame of
+    the flight (the paper's vehicle has no map), so in the simulator it is exact and these
+    are a token 0.1 mm and 0.001° (the EKF's own default, 1 cm and 0.3°, would say the world
+    frame itself is uncertain by that much for the whole flight, since nothing onboard
+    observes it); ``attitude_smoothing_s`` the time constant of the :class:`AttitudeSmoother`
+    whose roll and pitch level the scans (0: the raw samples, as the EKF uses them);
+    ``fuse_keyframes`` places a new keyframe of the matcher at the fusion of its match and the
+    EKF's prediction (the filter's information form: R (R + P)^-1 toward the prediction).
+    """
 
     controller: str = "lqr"
     scan_match_latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 0.005))
     use_height_beams: bool = True
     use_ekf_prediction: bool = True
+    scan_matcher: ScanMatcherConfig | None = None
+    start_position_std_m: float = 1e-4
+    start_yaw_std_rad: float = 2e-5
+    attitude_smoothing_s: float = 0.1
+    fuse_keyframes: bool = True
 
     def __post_init__(self) -> None:
         if self.controller not in ("lqr", "proportional"):
             raise ValueError(f"OnboardConfig.controller = {self.controller!r}: must be 'lqr' or 'proportional'")
+        for name in ("start_position_std_m", "start_yaw_std_rad"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ValueError(f"OnboardConfig.{name} = {v!r}: must be a positive number")
+
+
+class AttitudeSmoother:
+    """Roll and pitch for levelling the scans: the onboard attitude samples blended with the gyro
+    (a complementary filter of time constant ``time_constant_s``).
+
+    Each attitude sample carries white noise (0.003 rad in the simulator): levelling a scan
+    tilted by 0.15 rad with a roll or pitch off by 0.003 rad moves a wall 4 m away by
+    4 sin(0.15) 0.003 = 1.8 mm, so matches made while manoeuvring were off by up to a
+    centimetre.  Between samples roll and pitch follow the gyro's Euler rates (as the EKF
+    carries them); each sample pulls them by dt / tau toward itself, which averages its
+    noise down by about sqrt(2 tau rate) (4.5x at 0.1 s and 100 Hz) at the cost of a lag
+    error of the unestimated gyro x/y bias times tau (0.5 mrad for a 5 mrad/s bias).  The
+    sensor's constant bias stays: nothing onboard observes it.
+    """
+
+    def __init__(self, time_constant_s: float = 0.1, keep: int = 64) -> None:
+        if not (math.isfinite(time_constant_s) and time_constant_s >= 0.0):
+            raise ValueError(f"AttitudeSmoother: time_constant_s = {time_constant_s}: must be >= 0")
+        self.time_constant_s = time_constant_s
+        self._t: float | None = None
+        self._w: list[float] | None = None
+        self._t_att: float | None = None
+        self._roll = 0.0
+        self._pitch = 0.0
+        self._have = False
+        self._stamps: deque[float] = deque(maxlen=keep)
+        self._values: deque[tuple[float, float]] = deque(maxlen=keep)
+
+    def imu(self, s: ImuSample) -> None:
+        """Carry roll and pitch to ``s.stamp_s`` with its gyro rates (held over the interval before it)."""
+        t = s.stamp_s
+        w = s.gyro_radps.tolist()
+        if self._t is not None and self._have and t > self._t:
+            dt = t - self._t
+            # The mean of this and the last sample's rates (the gyro samples the rate at its stamp).
+            p, q, r = w if self._w is None else (0.5 * (u + v) for u, v in zip(self._w, w, strict=True))
+            cr, sr = math.cos(self._roll), math.sin(self._roll)
+            self._roll += (p + (q * sr + r * cr) * math.tan(self._pitch)) * dt
+            self._pitch += (q * cr - r * sr) * dt
+        self._t = t if self._t is None else max(self._t, t)
+        self._w = w
+        self._remember()
+
+    def attitude(self, a: AttitudeSample) -> None:
+        """Blend in an attitude sample (the first one is taken as it is)."""
+        if not self._have or self._t_att is None or self.time_constant_s == 0.0:
+            self._roll, self._pitch = a.roll_rad, a.pitch_rad
+            self._have = True
+        else:
+            k = min(1.0, max(a.stamp_s - self._t_att, 0.0) / self.time_constant_s)
+            self._roll += k * (a.roll_rad - self._roll)
+            self._pitch += k * (a.pitch_rad - self._pitch)
+        self._t_att = a.stamp_s
+        self._t = a.stamp_s if self._t is None else max(self._t, a.stamp_s)
+        self._remember()
+
+    def _remember(self) -> None:
+        assert self._t is not None
+        if self._stamps and self._stamps[-1] == self._t:
+            self._values[-1] = (self._roll, self._pitch)
+        else:
+            self._stamps.append(self._t)
+            self._values.append((self._roll, self._pitch))
+
+    def at(self, stamp_s: float) -> tuple[float, float]:
+        """(roll, pitch) rad at the last update at or before ``stamp_s`` (the oldest kept if none is)."""
+        if not self._stamps:
+            return 0.0, 0.0
+        i = bisect.bisect_right(self._stamps, stamp_s) - 1
+        return self._values[max(i, 0)]
 
 
 @dataclass
@@ -58,14 +239,35 @@ class EstimateLog:
     yaw_rad: list[float] = field(default_factory=list)
     cov_posvel: list[FloatArray] = field(default_factory=list)
 
+    # (x, y, z, vx, vy, vz) of the estimate's (x, y, z, yaw, vx, vy, vz, yaw_rate) covariance.
+    _ROWS = np.array([0, 1, 2, 4, 5, 6])[:, None]
+    _COLS = np.array([0, 1, 2, 4, 5, 6])[None, :]
+
     def add(self, e: StateEstimate) -> None:
         self.t_s.append(e.stamp_s)
         self.position_m.append(e.position_m)
         self.velocity_mps.append(e.velocity_mps)
         self.yaw_rad.append(e.yaw_rad)
-        c = e.covariance
-        idx = [0, 1, 2, 4, 5, 6]
-        self.cov_posvel.append(c[np.ix_(idx, idx)])
+        self.cov_posvel.append(e.covariance[self._ROWS, self._COLS])
+
+
+@dataclass
+class ScanLog:
+    """What the scan matcher reported, one row per scan: stamp (s), pose (3,) odometry frame,
+    covariance (3, 3), ok, and whether it had taken a keyframe since the previous scan."""
+
+    t_s: list[float] = field(default_factory=list)
+    pose_xyt: list[FloatArray] = field(default_factory=list)
+    covariance: list[FloatArray] = field(default_factory=list)
+    ok: list[bool] = field(default_factory=list)
+    new_keyframe: list[bool] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _ScanResult:
+    match: ScanMatchEstimate
+    height: tuple[float, float, float] | None
+    new_keyframe: bool
 
 
 class OnboardStack:
@@ -91,24 +293,24 @@ class OnboardStack:
         self.cfg = cfg
         self.onboard = onboard or OnboardConfig()
         sim = cfg.sim
-        ekf_cfg = ekf_cfg or EkfConfig(
-            gravity_mps2=sim.vehicle.gravity_mps2,
-            laser_offset_body_m=sim.laser.offset_body_m,
-            attitude_rate_hz=sim.attitude.rate_hz,
-        )
+        ekf_cfg = ekf_cfg or flight_ekf_config(sim, self.onboard.start_position_std_m, self.onboard.start_yaw_std_rad)
         ekf = Ekf(ekf_cfg, sim.imu, np.array(start_xyz_yaw[:3], dtype=np.float64), start_xyz_yaw[3], stamp_s)
         self.estimator = Estimator(ekf, history_cfg or HistoryConfig())
-        self.matcher = ScanMatcher(cfg.scan_matcher)
+        self.matcher_cfg = self.onboard.scan_matcher or flight_matcher_config(cfg.scan_matcher)
+        self.matcher = ScanMatcher(self.matcher_cfg)
         self.reference = reference
         lqr = lqr_cfg or LqrConfig()
         self.controller: PositionController | ProportionalController = (
             PositionController(model, lqr) if self.onboard.controller == "lqr" else ProportionalController(model, lqr)
         )
         self.height_cfg = height_cfg or HeightConfig()
-        self._matches: DelayedQueue[ScanMatchEstimate] = DelayedQueue(self.onboard.scan_match_latency)
+        self._results: DelayedQueue[_ScanResult] = DelayedQueue(self.onboard.scan_match_latency)
+        self.attitude_smoother = AttitudeSmoother(self.onboard.attitude_smoothing_s)
         self._now = stamp_s
         self._last_scan_laser_pose: FloatArray | None = None
+        self._keyframes_seen = 0
         self.log = EstimateLog()
+        self.scan_log = ScanLog()
         self.matches_ok = 0
         self.matches_failed = 0
         self.poses_rejected = 0
@@ -119,33 +321,72 @@ class OnboardStack:
     def on_imu(self, s: ImuSample) -> None:
         self._now = max(self._now, s.stamp_s)
         self.estimator.imu(s)
+        self.attitude_smoother.imu(s)
         self._deliver()
 
     def on_attitude(self, a: AttitudeSample) -> None:
         self._now = max(self._now, a.stamp_s)
         self.estimator.attitude(a)
+        self.attitude_smoother.attitude(a)
 
     def on_scan(self, scan: LaserScan) -> None:
-        roll, pitch = self.estimator.roll_pitch_at(scan.stamp_s)
+        roll, pitch = self.attitude_smoother.at(scan.stamp_s)
         laser_now = self.estimator.ekf.laser_pose_xyt()
         prediction = None
         if self.onboard.use_ekf_prediction and self._last_scan_laser_pose is not None:
             prediction = se2_relative(self._last_scan_laser_pose, laser_now)
         self._last_scan_laser_pose = laser_now
-        self._matches.run(self._now, lambda: self.matcher.process(scan, prediction, (roll, pitch)))
-        if self.onboard.use_height_beams:
-            h = height_from_scan(scan, roll, pitch, self.cfg.sim.laser, self.height_cfg)
-            if h is not None and self.estimator.height(h.stamp_s, h.height_m, h.var_m2):
-                self.heights_used += 1
+
+        def keyframe_pose(pose: FloatArray, cov: FloatArray) -> FloatArray:
+            # A new keyframe goes where the filter and this match together put the scan (the filter has
+            # every earlier match and the IMU): one match's white noise would stay in the map.
+            pred = self.estimator.odom_pose_at(scan.stamp_s)
+            if pred is None:
+                return pose
+            z_pred, P_pred = pred
+            R = cov * self.estimator.ekf.cfg.pose_covariance_scale
+            d = z_pred - pose
+            d[2] = (d[2] + math.pi) % (2.0 * math.pi) - math.pi
+            out = pose + R @ np.linalg.solve(R + P_pred, d)
+            out[2] = (out[2] + math.pi) % (2.0 * math.pi) - math.pi
+            return np.asarray(out)
+
+        def work() -> _ScanResult:
+            # A keyframe taken after matching an earlier scan moves the odometry frame for this one
+            # (the first keyframe starts the frame: not a move).
+            before = self.matcher.keyframes_added
+            m = self.matcher.process(
+                scan, prediction, (roll, pitch), keyframe_pose if self.onboard.fuse_keyframes else None
+            )
+            new_kf = self._keyframes_seen > 0 and before > self._keyframes_seen
+            self._keyframes_seen = before if self._keyframes_seen > 0 else self.matcher.keyframes_added
+            h = None
+            if self.onboard.use_height_beams:
+                hm = height_from_scan(scan, roll, pitch, self.cfg.sim.laser, self.height_cfg)
+                if hm is not None:
+                    h = (hm.stamp_s, hm.height_m, hm.var_m2)
+            return _ScanResult(m, h, new_kf)
+
+        r = self._results.run(self._now, work)
+        log = self.scan_log
+        log.t_s.append(scan.stamp_s)
+        log.pose_xyt.append(r.match.pose_xyt)
+        log.covariance.append(r.match.covariance)
+        log.ok.append(r.match.ok)
+        log.new_keyframe.append(r.new_keyframe)
 
     def _deliver(self) -> None:
-        for m in self._matches.pop_ready(self._now):
+        for r in self._results.pop_ready(self._now):
+            m = r.match
             if m.ok:
                 self.matches_ok += 1
-                if not self.estimator.pose(m):
-                    self.poses_rejected += 1
             else:
                 self.matches_failed += 1
+            pose_ok, height_ok = self.estimator.scan(m if m.ok else None, r.height, r.new_keyframe)
+            if m.ok and not pose_ok:
+                self.poses_rejected += 1
+            if height_ok:
+                self.heights_used += 1
 
     def correction(self, stamp_s: float, pose_xyt: FloatArray, cov: FloatArray) -> CorrectionResult:
         """A late global pose (SLAM) for time ``stamp_s``: re-propagated through the history."""

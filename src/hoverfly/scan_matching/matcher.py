@@ -17,6 +17,17 @@ one scan per metre (the corrected CARMEN logs: up to 1.5 m and 78° between scan
 search stays fast, or ``retry_window_scale`` > 1, which retries a low-score match once
 in a wider window.
 
+Keyframes (``keyframe_policy`` "local_map"): a new keyframe is taken after moving
+``keyframe_distance_m`` or turning ``keyframe_angle_rad`` from the last one, or, with
+``keyframe_min_inlier_fraction`` > 0, when too few of the scan's points lie near the map
+(:attr:`MatchResult.inlier_fraction`: the scan sees geometry the map lacks).  Every new
+keyframe is placed at its match's pose, so its error stays in the map: taking few
+keyframes, for as long as they explain the scans, limits drift (in ``room``: 3 keyframes
+in 60 s instead of ~100 at 0.25 m).
+
+Thinning bias: plain along-scan thinning of noisy points biases the yaw by ~0.05°
+(:func:`thin_points_debiased` says why); ``thinning_smoothing_points`` > 0 removes it.
+
 3D effects (paper §3.3): given the vehicle's roll and pitch, each scan is levelled
 (hits projected onto the horizontal plane), so a scan tilted by 15° is not stretched by
 1 / cos(15°) = 3.5%.  Sweep motion: the UTM-30LX sweeps for 18.75 ms, 1.9 cm at 1 m/s;
@@ -36,7 +47,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,11 +55,19 @@ from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.config import ScanMatcherConfig
 from hoverfly.messages import LaserScan, ScanMatchEstimate
-from hoverfly.scan_matching.covariance import estimate_covariance
+from hoverfly.scan_matching import _kernels
+from hoverfly.scan_matching.covariance import estimate_covariance, likelihood_moments
 from hoverfly.scan_matching.likelihood import QMAX, LikelihoodTable, as_scans, build_likelihood_table, chain_starts
 from hoverfly.scan_matching.points import scan_points, thin_points
-from hoverfly.scan_matching.search import SearchWindow, refine_pose, search_exhaustive, search_multires
-from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+from hoverfly.scan_matching.search import (
+    SearchResult,
+    SearchWindow,
+    refine_pose,
+    score_offsets,
+    search_exhaustive,
+    search_multires,
+)
+from hoverfly.transform import se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -70,9 +89,11 @@ class MatchResult:
     log-likelihood in nats (<= 0; 0 if every point lies on a contour) and
     ``score_per_point`` the mean table value as a fraction of the on-contour value, in
     [0, 1]; ``n_points`` the query points after thinning; ``candidates`` the window's
-    size and ``evaluated`` the lookup sums done (coarse nodes + candidates + covariance).
-    When ``ok`` is False, ``failure`` says why and the pose must not be used (it is the
-    search's best, or the centre when no search ran).
+    size and ``evaluated`` the lookup sums done (coarse nodes + candidates + covariance);
+    ``inlier_fraction`` the share of the query points within the table's saturation
+    distance of a contour at the refined pose (0 when no refinement ran).  When ``ok`` is
+    False, ``failure`` says why and the pose must not be used (it is the search's best, or
+    the centre when no search ran).
     """
 
     pose_xyt: FloatArray
@@ -86,6 +107,76 @@ class MatchResult:
     candidates: int
     evaluated: int
     strategy: str
+    inlier_fraction: float = 0.0
+
+
+def thin_points_debiased(points: ArrayLike, min_spacing_m: float, half_width: int) -> FloatArray:
+    """Along-scan thinning (:func:`thin_points`) whose keep-or-drop decisions are made on the points
+    smoothed by a centred moving average of up to ``half_width`` neighbours each side (shrinking at the
+    scan's ends); the kept points (M, 2) are the original ones.  ``half_width`` 0 is plain thinning.
+
+    Why: plain thinning keeps the first point at least ``min_spacing_m`` beyond the last kept one, so it
+    prefers points that their range noise pushed forward along the sweep; on a wall seen obliquely that
+    noise also moves them across the wall, to a side that flips with the sign of the incidence, which
+    tilts every wall the same way: a yaw bias of ~0.05° for 1 cm noise (measured in ``room``).  Deciding
+    on the smoothed points makes the choice nearly independent of each point's own noise."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"thin_points_debiased: points must have shape (N, 2), got {p.shape}")
+    if isinstance(half_width, bool) or not isinstance(half_width, int) or half_width < 0:
+        raise ValueError(f"thin_points_debiased: half_width = {half_width!r}: must be an integer >= 0")
+    n = p.shape[0]
+    if half_width == 0 or n < 3 or min_spacing_m == 0.0:
+        return thin_points(p, min_spacing_m)
+    i = np.arange(n)
+    h = np.minimum(np.minimum(i, n - 1 - i), half_width)
+    c = np.vstack([np.zeros((1, 2)), np.cumsum(p, axis=0)])
+    smooth = (c[i + h + 1] - c[i - h]) / (2 * h + 1)[:, None]
+    return p[_kernels.thin_mask(np.ascontiguousarray(smooth), float(min_spacing_m))]
+
+
+def likelihood_covariance(
+    table: LikelihoodTable,
+    points: FloatArray,
+    window: SearchWindow,
+    best: SearchResult,
+    half_steps: int,
+    effective_points: float,
+    edge_fraction: float = 0.02,
+) -> tuple[FloatArray, int]:
+    """The covariance (3, 3) of :func:`estimate_covariance` (the same grid, growth and floor, bit for bit)
+    and the candidates it scored, without the sub-grid peak fit that function also makes: when the
+    continuous refinement gives the pose, that fit is not used (0.3 ms of 1.5 ms per flight match)."""
+    k = half_steps
+    beta = min(1.0, effective_points / max(best.n_points, 1))
+    nats = table.nats_per_unit
+    b_t, b_x, b_y = best.offset_steps
+    caps = (
+        max(1, math.ceil(window.half_steps_theta / k)),
+        max(1, math.ceil(window.half_steps_xy / k)),
+        max(1, math.ceil(window.half_steps_xy / k)),
+    )
+    strides = [1, 1, 1]
+    steps = (window.step_theta_rad, window.step_xy_m, window.step_xy_m)
+    ar = np.arange(-k, k + 1)
+    n_scored = 0
+    while True:
+        ot = b_t + strides[0] * ar
+        ox = b_x + strides[1] * ar
+        oy = b_y + strides[2] * ar
+        scores = score_offsets(table, points, window, ot, ox, oy)
+        n_scored += scores.size
+        _, cov, edges = likelihood_moments(
+            beta * nats * scores, (ot - b_t) * steps[0], (ox - b_x) * steps[1], (oy - b_y) * steps[2]
+        )
+        grow = [edges[d] > edge_fraction and strides[d] < caps[d] for d in range(3)]
+        if not any(grow):
+            break
+        for d in range(3):
+            if grow[d]:
+                strides[d] = min(2 * strides[d], caps[d])
+    floor = np.array([(strides[1] * steps[1]) ** 2, (strides[2] * steps[2]) ** 2, (strides[0] * steps[0]) ** 2]) / 12.0
+    return cov + np.diag(floor), n_scored
 
 
 def _failed(center: FloatArray, cfg: ScanMatcherConfig, n: int, why: str, window: SearchWindow) -> MatchResult:
@@ -106,9 +197,14 @@ def _center(center_xyt: ArrayLike) -> FloatArray:
 
 def _covariance_failure(cov: FloatArray, cfg: ScanMatcherConfig) -> str:
     """Why a match covariance (3, 3) is degenerate, or "" if it is not."""
-    if not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T) or np.linalg.eigvalsh(cov)[0] <= 0.0:
+    # Plain floats: this runs for every scan, and numpy's per-call overhead on a 3 x 3 is most of its cost.
+    (a, b, c), (d, e, f), (g, h, i) = cov.tolist()
+    finite = all(math.isfinite(v) for v in (a, b, c, d, e, f, g, h, i))
+    symmetric = finite and all(abs(u - v) <= 1e-8 + 1e-5 * abs(v) for u, v in ((b, d), (c, g), (f, h)))
+    # Sylvester's criterion: a symmetric matrix is positive definite iff its leading minors are positive.
+    if not (symmetric and a > 0.0 and a * e - b * b > 0.0 and float(np.linalg.det(cov)) > 0.0):
         return f"{FAIL_DEGENERATE}: not finite or not positive definite"
-    std_xy = math.sqrt(max(float(np.linalg.eigvalsh(cov[:2, :2])[-1]), 0.0))
+    std_xy = math.sqrt(0.5 * (a + e) + math.hypot(0.5 * (a - e), b))
     if std_xy > cfg.max_std_xy_m:
         return f"{FAIL_DEGENERATE}: xy std {std_xy:.3f} m > max_std_xy_m {cfg.max_std_xy_m}"
     std_t = math.sqrt(float(cov[2, 2]))
@@ -133,7 +229,7 @@ def match_table(
         raise ValueError("match: points contain NaN or inf")
     c = _center(center_xyt)
     window = SearchWindow.from_config(c, cfg, window_scale)
-    q = thin_points(p, cfg.point_min_spacing_m)
+    q = thin_points_debiased(p, cfg.point_min_spacing_m, cfg.thinning_smoothing_points)
     n = int(q.shape[0])
     if n < cfg.min_points:
         return _failed(c, cfg, n, f"{FAIL_FEW_POINTS}: {n} < min_points {cfg.min_points}", window)
@@ -161,9 +257,8 @@ def match_table(
             score_per_point=per_point,
             evaluated=best.coarse_nodes + best.leaves,
         )
-    est = estimate_covariance(table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points)
-    pose = est.refined_xyt
-    fine, n_inliers = refine_pose(table, q, best.pose_xyt)
+    fine, n_inliers = refine_pose(table, q, best.pose_xyt, iterations=cfg.refine_iterations)
+    inlier_fraction = n_inliers / n
     step = fine - best.pose_xyt
     step[2] = float(wrap_angle(step[2]))
     # The continuous refinement may only move within the best grid cell's neighbourhood: the global
@@ -174,9 +269,12 @@ def match_table(
         and n_inliers >= cfg.min_points
     ):
         pose = fine
+        cov, n_cov = likelihood_covariance(table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points)
+    else:
+        est = estimate_covariance(table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points)
+        pose, cov, n_cov = est.refined_xyt, est.covariance, est.n_candidates
     per_point = best.score / (QMAX * n)
-    cov = est.covariance
-    evaluated = best.coarse_nodes + best.leaves + est.n_candidates
+    evaluated = best.coarse_nodes + best.leaves + n_cov
     failure = _covariance_failure(cov, cfg)
     return MatchResult(
         pose_xyt=pose,
@@ -190,6 +288,7 @@ def match_table(
         candidates=window.n_candidates,
         evaluated=evaluated,
         strategy=cfg.strategy,
+        inlier_fraction=inlier_fraction,
     )
 
 
@@ -246,6 +345,30 @@ def wide_window_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConf
     )
 
 
+def _compose(a: FloatArray, b: FloatArray) -> FloatArray:
+    """se2_compose of two single poses (3,) in plain floats (it runs several times per scan)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    t = (a[2] + b[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], t])
+
+
+def _relative(a: FloatArray, b: FloatArray) -> FloatArray:
+    """se2_relative(a, b) of two single poses (3,): b in a's frame, in plain floats."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    t = (b[2] - a[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return np.array([c * dx + s * dy, -s * dx + c * dy, t])
+
+
+def _as_pose(p: ArrayLike) -> FloatArray:
+    a = np.asarray(p, dtype=np.float64)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(
+            f"ScanMatcher.process: keyframe_pose must return 3 finite numbers (x m, y m, theta rad), got {p!r}"
+        )
+    return a.copy()
+
+
 def _as_delta(prediction_delta_xyt: ArrayLike) -> FloatArray:
     d = np.asarray(prediction_delta_xyt, dtype=np.float64)
     if d.shape != (3,) or not np.all(np.isfinite(d)):
@@ -281,6 +404,8 @@ class ScanMatcher:
         self._last_stamp_s = math.nan
         self._history: deque[tuple[float, FloatArray]] = deque(maxlen=_TWIST_BASELINE_SCANS)
         self.last_result: MatchResult | None = None
+        self.keyframes_added = 0
+        """Keyframes taken since the last reset (the first scan's included)."""
 
     @property
     def pose_xyt(self) -> FloatArray:
@@ -297,6 +422,7 @@ class ScanMatcher:
         starts = chain_starts(pts_sensor, cfg.contour_gap_m, cfg.contour_gap_ratio)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         pts = pts_sensor @ np.array([[c, s], [-s, c]]) + pose[:2]
+        self.keyframes_added += 1
         frames = [] if cfg.keyframe_policy == "previous" else list(self._keyframes)
         frames.append((pose.copy(), pts, starts))
         self._keyframes = frames[-cfg.keyframes_kept :]
@@ -324,6 +450,7 @@ class ScanMatcher:
         scan: LaserScan,
         prediction_delta_xyt: ArrayLike | None = None,
         roll_pitch_rad: tuple[float, float] | None = None,
+        keyframe_pose: Callable[[FloatArray, FloatArray], ArrayLike] | None = None,
     ) -> ScanMatchEstimate:
         """Match one scan.
 
@@ -333,6 +460,13 @@ class ScanMatcher:
         points are then levelled before matching, so the pose is that of the levelled
         sensor frame.  With ``cfg.deskew`` each scan is de-skewed with the predicted
         motion when one is given, else with the velocity of the last few estimates.
+
+        ``keyframe_pose(pose_xyt, covariance)``, if given, is asked where to place a new
+        keyframe taken from this scan (odometry frame), given the match's pose (3,) and
+        covariance (3, 3), e.g. fused with a filter's prediction: a keyframe keeps its
+        placement error for as long as it is in the map, so a better pose than one match's
+        is worth having there.  The matcher's own pose then moves with it; the estimate
+        returned is still the match.
         """
         cfg = self.cfg
         given = None if prediction_delta_xyt is None else _as_delta(prediction_delta_xyt)
@@ -369,7 +503,7 @@ class ScanMatcher:
             pred = given
         else:
             pred = self._last_delta.copy() if cfg.prediction == "constant_velocity" else np.zeros(3)
-        predicted = se2_compose(self._pose, pred)
+        predicted = _compose(self._pose, pred)
         assert self._table is not None
         if pts.shape[0] == 0:
             window = SearchWindow.from_config(predicted, cfg)
@@ -386,22 +520,27 @@ class ScanMatcher:
         else:
             pose = predicted
             self._fails += 1
-        delta = se2_relative(previous, pose)
+        delta = _relative(previous, pose)
         self._pose = pose
         self._last_delta = delta
         self._last_stamp_s = scan.stamp_s
         if res.ok:
             last_kf = self._keyframes[-1][0]
-            moved = se2_relative(last_kf, pose)
+            moved = _relative(last_kf, pose)
             if (
                 cfg.keyframe_policy == "previous"
                 or math.hypot(moved[0], moved[1]) > cfg.keyframe_distance_m
                 or abs(float(wrap_angle(moved[2]))) > cfg.keyframe_angle_rad
+                or res.inlier_fraction < cfg.keyframe_min_inlier_fraction
             ):
                 if twist is not None and given is None:
                     # The reference outlives this scan: de-skew it with the velocity including this match.
                     pts = points(self._twist(scan.stamp_s, pose))
-                self._add_keyframe(pose, pts)
+                kf_pose = pose
+                if keyframe_pose is not None:
+                    kf_pose = _as_pose(keyframe_pose(pose.copy(), res.covariance.copy()))
+                    self._pose = kf_pose
+                self._add_keyframe(kf_pose, pts)
         elif self._fails >= cfg.reset_after_failures and pts.shape[0] >= cfg.min_points:
             # Lost: restart the local map from this scan at the predicted pose.
             self._keyframes = []
