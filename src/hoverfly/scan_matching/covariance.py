@@ -101,8 +101,11 @@ def estimate_covariance(
     half_steps: int = 4,
     effective_points: float = 50.0,
     edge_fraction: float = 0.02,
+    fit_peak: bool = True,
 ) -> CovarianceEstimate:
-    """Mean, covariance and sub-grid peak of the match around ``best`` (see the module docstring)."""
+    """Mean, covariance and sub-grid peak of the match around ``best`` (see the module docstring).
+
+    With ``fit_peak`` False the sub-grid peak fit is skipped and ``refined_xyt`` is the grid pose."""
     if not isinstance(half_steps, int) or half_steps < 1:
         raise ValueError(f"estimate_covariance: half_steps = {half_steps!r}: must be an integer >= 1")
     if not effective_points >= 1.0:
@@ -129,7 +132,7 @@ def estimate_covariance(
         oy = b_y + strides[2] * ar
         scores = score_offsets(table, points, window, ot, ox, oy)
         n_scored += scores.size
-        if refined_off is None:
+        if fit_peak and refined_off is None:
             refined_off = np.array([b_t, b_x, b_y], dtype=np.float64) + refine_subgrid(
                 scores[k - 1 : k + 2, k - 1 : k + 2, k - 1 : k + 2] * nats
             )
@@ -150,11 +153,10 @@ def estimate_covariance(
     cov = cov + np.diag(floor)
     best_pose = best.pose_xyt
     mean_xyt = np.array([best_pose[0] + mean[0], best_pose[1] + mean[1], float(wrap_angle(best_pose[2] + mean[2]))])
-    assert refined_off is not None
     return CovarianceEstimate(
         mean_xyt=mean_xyt,
         covariance=cov,
-        refined_xyt=window.pose_of(refined_off),
+        refined_xyt=window.pose_of(refined_off) if refined_off is not None else best_pose.copy(),
         strides_steps=(strides[0], strides[1], strides[2]),
         truncated=(bool(edges[0] > edge_fraction), bool(edges[1] > edge_fraction), bool(edges[2] > edge_fraction)),
         n_candidates=n_scored,

@@ -56,14 +56,13 @@ from numpy.typing import ArrayLike, NDArray
 from hoverfly.config import ScanMatcherConfig
 from hoverfly.messages import LaserScan, ScanMatchEstimate
 from hoverfly.scan_matching import _kernels
-from hoverfly.scan_matching.covariance import estimate_covariance, likelihood_moments
+from hoverfly.scan_matching.covariance import estimate_covariance
 from hoverfly.scan_matching.likelihood import QMAX, LikelihoodTable, as_scans, build_likelihood_table, chain_starts
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import (
     SearchResult,
     SearchWindow,
     refine_pose,
-    score_offsets,
     search_exhaustive,
     search_multires,
 )
@@ -147,36 +146,8 @@ def likelihood_covariance(
     """The covariance (3, 3) of :func:`estimate_covariance` (the same grid, growth and floor, bit for bit)
     and the candidates it scored, without the sub-grid peak fit that function also makes: when the
     continuous refinement gives the pose, that fit is not used (0.3 ms of 1.5 ms per flight match)."""
-    k = half_steps
-    beta = min(1.0, effective_points / max(best.n_points, 1))
-    nats = table.nats_per_unit
-    b_t, b_x, b_y = best.offset_steps
-    caps = (
-        max(1, math.ceil(window.half_steps_theta / k)),
-        max(1, math.ceil(window.half_steps_xy / k)),
-        max(1, math.ceil(window.half_steps_xy / k)),
-    )
-    strides = [1, 1, 1]
-    steps = (window.step_theta_rad, window.step_xy_m, window.step_xy_m)
-    ar = np.arange(-k, k + 1)
-    n_scored = 0
-    while True:
-        ot = b_t + strides[0] * ar
-        ox = b_x + strides[1] * ar
-        oy = b_y + strides[2] * ar
-        scores = score_offsets(table, points, window, ot, ox, oy)
-        n_scored += scores.size
-        _, cov, edges = likelihood_moments(
-            beta * nats * scores, (ot - b_t) * steps[0], (ox - b_x) * steps[1], (oy - b_y) * steps[2]
-        )
-        grow = [edges[d] > edge_fraction and strides[d] < caps[d] for d in range(3)]
-        if not any(grow):
-            break
-        for d in range(3):
-            if grow[d]:
-                strides[d] = min(2 * strides[d], caps[d])
-    floor = np.array([(strides[1] * steps[1]) ** 2, (strides[2] * steps[2]) ** 2, (strides[0] * steps[0]) ** 2]) / 12.0
-    return cov + np.diag(floor), n_scored
+    est = estimate_covariance(table, points, window, best, half_steps, effective_points, edge_fraction, fit_peak=False)
+    return est.covariance, est.n_candidates
 
 
 def _failed(center: FloatArray, cfg: ScanMatcherConfig, n: int, why: str, window: SearchWindow) -> MatchResult:
