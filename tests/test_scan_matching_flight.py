@@ -22,6 +22,7 @@ from hoverfly.scan_matching.matcher import (
     likelihood_covariance,
     match_table,
     thin_points_debiased,
+    thin_points_debiased_reference,
 )
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import SearchWindow, search_multires
@@ -197,3 +198,10 @@ def test_new_config_fields_are_validated() -> None:
     with pytest.raises(ConfigError, match=r"ScanMatcherConfig.refine_iterations = 0: must be an integer in \[1, 100\]"):
         ScanMatcherConfig(refine_iterations=0)
     assert ScanMatcherConfig().refine_iterations == 10 and ScanMatcherConfig().keyframe_min_inlier_fraction == 0.0
+
+
+def test_debiased_thinning_kernel_equals_its_numpy_reference() -> None:
+    rng = np.random.default_rng(8)
+    for n, hw in ((3, 1), (50, 2), (400, 3), (1000, 2)):
+        p = np.cumsum(rng.normal(0.0, 0.03, (n, 2)), axis=0)
+        np.testing.assert_array_equal(thin_points_debiased(p, 0.075, hw), thin_points_debiased_reference(p, 0.075, hw))

@@ -23,7 +23,7 @@ from hoverfly.config import (
 from hoverfly.io.flightlog import read_flight_log
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import ScanMatcher, match, wide_window_config
-from hoverfly.scan_matching.covariance import estimate_covariance, likelihood_moments
+from hoverfly.scan_matching.covariance import estimate_covariance, likelihood_moments, likelihood_moments_reference
 from hoverfly.scan_matching.likelihood import build_likelihood_table
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import SearchWindow, search_multires
@@ -121,6 +121,19 @@ def test_covariance_moments_of_a_gaussian_and_the_grid_floor() -> None:
         estimate_covariance(table, q, win, search_multires(table, q, win), half_steps=0)
     with pytest.raises(ValueError, match="does not match its axes"):
         likelihood_moments(L, t[:3], x, y)
+
+
+def test_moments_kernel_equals_its_numpy_reference() -> None:
+    rng = np.random.default_rng(3)
+    for shape in ((7, 7, 7), (3, 9, 5), (1, 4, 6)):
+        L = rng.normal(0.0, 3.0, shape)
+        axes = [np.sort(rng.normal(0.0, 0.05, n)) for n in shape]
+        got = likelihood_moments(L, *axes)
+        want = likelihood_moments_reference(L, *axes)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_allclose(g, w, rtol=1e-10, atol=1e-15)
+    with pytest.raises(ValueError, match="not finite"):
+        likelihood_moments(np.full((2, 2, 2), np.nan), np.zeros(2), np.zeros(2), np.zeros(2))
 
 
 def test_failures_are_flagged_with_their_reason() -> None:

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from hoverfly.messages import LaserScan
-from hoverfly.scan_matching.points import beam_points, scan_points, thin_points, thin_points_reference
+from hoverfly.scan_matching.points import (
+    beam_points,
+    beam_points_reference,
+    scan_points,
+    thin_points,
+    thin_points_reference,
+)
 
 
 @pytest.mark.parametrize(
@@ -93,3 +99,25 @@ def test_bad_inputs_say_what_is_wrong() -> None:
         thin_points(np.array([[0.0, np.nan]]), 0.1)
     with pytest.raises(ValueError, match="min_spacing_m = -1"):
         thin_points(np.zeros((2, 2)), -1.0)
+
+
+def test_beam_points_kernel_equals_its_numpy_reference() -> None:
+    rng = np.random.default_rng(4)
+    for k in range(6):
+        n = int(rng.integers(1, 400))
+        r = rng.uniform(-1.0, 35.0, n)
+        r[rng.random(n) < 0.1] = np.inf
+        r[rng.random(n) < 0.05] = np.nan
+        mask = rng.random(n) < 0.1
+        kw = dict(
+            deflected_mask=mask if k % 2 else None,
+            clip_range_max_m=[math.inf, 20.0][k % 2],
+            roll_rad=float(rng.normal(0.0, 0.1)) if k > 1 else 0.0,
+            pitch_rad=float(rng.normal(0.0, 0.1)) if k > 1 else 0.0,
+            time_increment_s=1e-4 if k > 2 else 0.0,
+            twist_xyt_per_s=rng.normal(0.0, 1.0, 3) if k > 3 else None,
+        )
+        got = beam_points(r, -2.3, 0.01, 0.1, 30.0, **kw)  # type: ignore[arg-type]
+        want = beam_points_reference(r, -2.3, 0.01, 0.1, 30.0, **kw)  # type: ignore[arg-type]
+        assert got.shape == want.shape and got.shape[0] > 0
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

@@ -23,6 +23,14 @@ def se2_compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """a (+) b for poses (..., 3) = (x, y, theta): b expressed in a's frame, result in a's parent frame."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
+    if a.shape == (3,) and b.shape == (3,):
+        # Single poses (several per scan in flight) in plain floats: numpy's per-call overhead dominates.
+        ax, ay, at = a.tolist()
+        bx, by, bt = b.tolist()
+        ca, sa = math.cos(at), math.sin(at)
+        return np.array(
+            [ax + ca * bx - sa * by, ay + sa * bx + ca * by, (at + bt + math.pi) % (2.0 * math.pi) - math.pi]
+        )
     c = np.cos(a[..., 2])
     s = np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
@@ -42,6 +50,14 @@ def se2_inverse(a: ArrayLike) -> FloatArray:
 
 def se2_relative(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """The pose of b in a's frame: a (+) se2_relative(a, b) == b."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape == (3,) and b.shape == (3,):
+        ax, ay, at = a.tolist()
+        bx, by, bt = b.tolist()
+        ca, sa = math.cos(at), math.sin(at)
+        dx, dy = bx - ax, by - ay
+        return np.array([ca * dx + sa * dy, -sa * dx + ca * dy, (bt - at + math.pi) % (2.0 * math.pi) - math.pi])
     return se2_compose(se2_inverse(a), b)
 
 

@@ -8,6 +8,7 @@ heading (along the path) of the reference.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -48,22 +49,28 @@ class PathReference:
         seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
         self._cum = np.concatenate([[0.0], np.cumsum(seg)])
         self.length_m = float(self._cum[-1])
+        self._wp: list[list[float]] = w.tolist()
+        self._cum_list: list[float] = self._cum.tolist()
         self._s = 0.0
         self._v = 0.0
         self._t_last: float | None = None
         self._yaw = yaw0_rad
         self.reached = 0
 
-    def _point(self, s: float) -> tuple[FloatArray, FloatArray]:
+    def _point(self, s: float) -> tuple[list[float], list[float]]:
+        """The path point at arc length s and its unit tangent, as plain floats (this runs at the control rate)."""
+        wp = self._wp
         if self.length_m <= 0:
-            return self.waypoints_m[0], np.zeros(3)
+            return list(wp[0]), [0.0, 0.0, 0.0]
         s = min(max(s, 0.0), self.length_m)
-        i = min(int(np.searchsorted(self._cum, s, side="right")) - 1, len(self._cum) - 2)
-        a, b = self.waypoints_m[i], self.waypoints_m[i + 1]
-        L = self._cum[i + 1] - self._cum[i]
+        cum = self._cum_list
+        i = min(bisect.bisect_right(cum, s) - 1, len(cum) - 2)
+        a, b = wp[i], wp[i + 1]
+        L = cum[i + 1] - cum[i]
         if L <= 0:
-            return a, np.zeros(3)
-        return a + (s - self._cum[i]) / L * (b - a), (b - a) / L
+            return list(a), [0.0, 0.0, 0.0]
+        f = (s - cum[i]) / L
+        return [a[k] + f * (b[k] - a[k]) for k in range(3)], [(b[k] - a[k]) / L for k in range(3)]
 
     @property
     def done(self) -> bool:
@@ -73,21 +80,23 @@ class PathReference:
         c = self.cfg
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
         self._t_last = t
+        px, py, pz = (float(v) for v in position_m)
         remaining = self.length_m - self._s
         v_target = min(c.cruise_speed_mps, math.sqrt(max(0.0, c.accel_max_mps2 * remaining)))
         p_ref, _ = self._point(self._s)
-        if float(np.linalg.norm(p_ref - position_m)) > c.max_lag_m:
+        if math.dist(p_ref, (px, py, pz)) > c.max_lag_m:
             v_target = 0.0
         dv = c.accel_max_mps2 * dt
-        self._v += float(np.clip(v_target - self._v, -dv, dv))
+        self._v += min(max(v_target - self._v, -dv), dv)
         self._s = min(self.length_m, self._s + self._v * dt)
         p_ref, tangent = self._point(self._s)
+        wp = self._wp
         while (
-            self.reached < len(self.waypoints_m)
-            and float(np.linalg.norm(self.waypoints_m[self.reached] - position_m)) < c.waypoint_radius_m
-            and self._cum[self.reached] <= self._s + c.waypoint_radius_m
+            self.reached < len(wp)
+            and math.dist(wp[self.reached], (px, py, pz)) < c.waypoint_radius_m
+            and self._cum_list[self.reached] <= self._s + c.waypoint_radius_m
         ):
             self.reached += 1
-        if c.face_motion and self._v > 0.2 and float(np.hypot(tangent[0], tangent[1])) > 0.5:
+        if c.face_motion and self._v > 0.2 and math.hypot(tangent[0], tangent[1]) > 0.5:
             self._yaw = math.atan2(tangent[1], tangent[0])
-        return Setpoint(t, p_ref.copy(), self._yaw, tangent * self._v, None)
+        return Setpoint(t, np.array(p_ref), self._yaw, np.array(tangent) * self._v, None)

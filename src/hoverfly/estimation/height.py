@@ -98,9 +98,11 @@ def beam_heights_m(
     if r.ndim != 1 or mask.shape != r.shape:
         raise ValueError(f"height: ranges_m {r.shape} and deflected_mask {mask.shape} must be equal 1-D shapes")
     md = laser_cfg.mirror_distance_m
+    # Only the few deflected beams are tested (this runs for every scan).
+    idx = np.flatnonzero(mask)
+    rd = r[idx]
     with np.errstate(invalid="ignore"):
-        ok = mask & np.isfinite(r) & (r >= scan.range_min_m) & (r <= scan.range_max_m) & (r > md)
-    idx = np.flatnonzero(ok)
+        idx = idx[np.isfinite(rd) & (rd >= scan.range_min_m) & (rd <= scan.range_max_m) & (rd > md)]
     ang = scan.angle_min_rad + scan.angle_increment_rad * idx
     off = np.asarray(laser_cfg.offset_body_m, dtype=np.float64)
     m = np.column_stack([off[0] + md * np.cos(ang), off[1] + md * np.sin(ang), np.full(idx.size, off[2])])

@@ -57,6 +57,23 @@ def thin_mask(p: np.ndarray, min_spacing_m: float) -> np.ndarray:
     return keep
 
 
+@numba.njit(cache=True)
+def thin_mask_smoothed(p: np.ndarray, min_spacing_m: float, half_width: int) -> np.ndarray:
+    """:func:`thin_mask` decided on the points smoothed by a centred moving average of up to ``half_width``
+    neighbours each side (shrinking at the ends), computed from running sums as the numpy path does."""
+    n = p.shape[0]
+    c = np.zeros((n + 1, 2))
+    for i in range(n):
+        c[i + 1, 0] = c[i, 0] + p[i, 0]
+        c[i + 1, 1] = c[i, 1] + p[i, 1]
+    smooth = np.empty((n, 2))
+    for i in range(n):
+        h = min(min(i, n - 1 - i), half_width)
+        smooth[i, 0] = (c[i + h + 1, 0] - c[i - h, 0]) / (2 * h + 1)
+        smooth[i, 1] = (c[i + h + 1, 1] - c[i - h, 1]) / (2 * h + 1)
+    return thin_mask(smooth, min_spacing_m)
+
+
 # -------------------------------------------------------------------------------- contours
 
 
@@ -799,10 +816,28 @@ def segment_buckets(
 
 
 @numba.njit(cache=True)
+def pack_buckets(segs: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """Per CSR entry k, the segment ids[k] as [x0, y0, dx, dy, dx^2 + dy^2] (M, 5): a bucket's segments
+    lie next to each other in memory for :func:`nearest_on_segments`."""
+    m = ids.shape[0]
+    out = np.empty((m, 5))
+    for k in range(m):
+        s = ids[k]
+        dx = segs[s, 2] - segs[s, 0]
+        dy = segs[s, 3] - segs[s, 1]
+        out[k, 0] = segs[s, 0]
+        out[k, 1] = segs[s, 1]
+        out[k, 2] = dx
+        out[k, 3] = dy
+        out[k, 4] = dx * dx + dy * dy
+    return out
+
+
+@numba.njit(cache=True)
 def nearest_on_segments(
     qx: float,
     qy: float,
-    segs: np.ndarray,
+    packed: np.ndarray,
     offsets: np.ndarray,
     ids: np.ndarray,
     ox: float,
@@ -811,7 +846,9 @@ def nearest_on_segments(
     nbx: int,
     nby: int,
 ) -> tuple[float, float, float, int]:
-    """Distance, closest point (x, y) and id of the nearest segment listed in q's bucket (inf, 0, 0, -1 if none)."""
+    """Distance, closest point (x, y) and id of the nearest segment listed in q's bucket (inf, 0, 0, -1 if none).
+
+    ``packed`` (M, 5) is :func:`pack_buckets` of the CSR lists (``offsets``, ``ids``)."""
     i = math.floor((qx - ox) / bucket_m)
     j = math.floor((qy - oy) / bucket_m)
     if i < 0 or i >= nbx or j < 0 or j >= nby:
@@ -820,14 +857,13 @@ def nearest_on_segments(
     best = math.inf
     bx = 0.0
     by = 0.0
-    bs = -1
+    bk = -1
     for k in range(offsets[b], offsets[b + 1]):
-        s = ids[k]
-        x0 = segs[s, 0]
-        y0 = segs[s, 1]
-        dx = segs[s, 2] - x0
-        dy = segs[s, 3] - y0
-        l2 = dx * dx + dy * dy
+        x0 = packed[k, 0]
+        y0 = packed[k, 1]
+        dx = packed[k, 2]
+        dy = packed[k, 3]
+        l2 = packed[k, 4]
         t = 0.0
         if l2 > 0.0:
             t = ((qx - x0) * dx + (qy - y0) * dy) / l2
@@ -837,13 +873,15 @@ def nearest_on_segments(
                 t = 1.0
         cx = x0 + t * dx
         cy = y0 + t * dy
-        d = math.sqrt((qx - cx) * (qx - cx) + (qy - cy) * (qy - cy))
-        if d < best:
-            best = d
+        d2 = (qx - cx) * (qx - cx) + (qy - cy) * (qy - cy)
+        if d2 < best:
+            best = d2
             bx = cx
             by = cy
-            bs = s
-    return best, bx, by, bs
+            bk = k
+    if bk < 0:
+        return math.inf, bx, by, -1
+    return math.sqrt(best), bx, by, ids[bk]
 
 
 @numba.njit(cache=True)
@@ -853,6 +891,7 @@ def refine_pose(
     y: float,
     th: float,
     segs: np.ndarray,
+    packed: np.ndarray,
     offsets: np.ndarray,
     ids: np.ndarray,
     ox: float,
@@ -881,7 +920,7 @@ def refine_pose(
             py = p[k, 1]
             qx = c * px - s * py + x
             qy = s * px + c * py + y
-            d, cx, cy, sid = nearest_on_segments(qx, qy, segs, offsets, ids, ox, oy, bucket_m, nbx, nby)
+            d, cx, cy, sid = nearest_on_segments(qx, qy, packed, offsets, ids, ox, oy, bucket_m, nbx, nby)
             if not d < dsat:
                 continue
             n_in += 1
@@ -928,3 +967,131 @@ def refine_pose(
         if abs(d0) < 1e-5 and abs(d1) < 1e-5 and abs(d2) < 1e-6:
             break
     return x, y, th, n_in, it_done
+
+
+# ------------------------------------------------------------------------------ covariance
+
+
+@numba.njit(cache=True)
+def likelihood_moments(
+    scores: np.ndarray, scale: float, ot: np.ndarray, ox: np.ndarray, oy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Moments of the weights exp(scale (S - max S)) of a score grid S (A, B, C) with axis offsets
+    theta (A,), x (B,), y (C,): the mean (3,) (x, y, theta), the covariance (3, 3) in that order and
+    the marginals' edge fractions (3,) (theta, x, y).  See covariance.likelihood_moments_reference."""
+    na, nb, nc = scores.shape
+    smax = scores[0, 0, 0]
+    for a in range(na):
+        for b in range(nb):
+            for c in range(nc):
+                if scores[a, b, c] > smax:
+                    smax = scores[a, b, c]
+    w = np.empty((na, nb, nc))
+    mt = np.zeros(na)
+    mx = np.zeros(nb)
+    my = np.zeros(nc)
+    total = 0.0
+    for a in range(na):
+        for b in range(nb):
+            for c in range(nc):
+                v = math.exp(scale * (scores[a, b, c] - smax))
+                w[a, b, c] = v
+                mt[a] += v
+                mx[b] += v
+                my[c] += v
+                total += v
+    mean = np.zeros(3)
+    for a in range(na):
+        mt[a] /= total
+        mean[2] += mt[a] * ot[a]
+    for b in range(nb):
+        mx[b] /= total
+        mean[0] += mx[b] * ox[b]
+    for c in range(nc):
+        my[c] /= total
+        mean[1] += my[c] * oy[c]
+    cov = np.zeros((3, 3))
+    for a in range(na):
+        dt = ot[a] - mean[2]
+        cov[2, 2] += mt[a] * dt * dt
+    for b in range(nb):
+        dx = ox[b] - mean[0]
+        cov[0, 0] += mx[b] * dx * dx
+    for c in range(nc):
+        dy = oy[c] - mean[1]
+        cov[1, 1] += my[c] * dy * dy
+    cxy = 0.0
+    cxt = 0.0
+    cyt = 0.0
+    for a in range(na):
+        dt = ot[a] - mean[2]
+        for b in range(nb):
+            dx = ox[b] - mean[0]
+            for c in range(nc):
+                wn = w[a, b, c] / total
+                dy = oy[c] - mean[1]
+                cxy += wn * dx * dy
+                cxt += wn * dt * dx
+                cyt += wn * dt * dy
+    cov[0, 1] = cov[1, 0] = cxy
+    cov[0, 2] = cov[2, 0] = cxt
+    cov[1, 2] = cov[2, 1] = cyt
+    edges = np.zeros(3)
+    if na > 1:
+        edges[0] = mt[0] + mt[na - 1]
+    if nb > 1:
+        edges[1] = mx[0] + mx[nb - 1]
+    if nc > 1:
+        edges[2] = my[0] + my[nc - 1]
+    return mean, cov, edges
+
+
+# ------------------------------------------------------------------------------ beams to points
+
+
+@numba.njit(cache=True)
+def beam_points(
+    r: np.ndarray,
+    deflected: np.ndarray,
+    angle_min: float,
+    angle_inc: float,
+    range_min: float,
+    range_below: float,
+    clip_max: float,
+    roll: float,
+    pitch: float,
+    time_inc: float,
+    twist: np.ndarray,
+) -> np.ndarray:
+    """Points (N, 2) of the beams with finite r > 0, range_min <= r < range_below, r <= clip_max, not
+    deflected; levelled by roll and pitch, de-skewed by ``twist`` over ``time_inc`` per beam (0: not).
+    See points.beam_points_reference."""
+    n = r.shape[0]
+    out = np.empty((n, 2))
+    cr = math.cos(roll)
+    sr = math.sin(roll)
+    cp = math.cos(pitch)
+    sp = math.sin(pitch)
+    level = roll != 0.0 or pitch != 0.0
+    m = 0
+    for i in range(n):
+        ri = r[i]
+        if not (math.isfinite(ri) and ri > 0.0 and ri >= range_min and ri < range_below and ri <= clip_max):
+            continue
+        if deflected[i]:
+            continue
+        a = angle_min + angle_inc * float(i)
+        x = ri * math.cos(a)
+        y = ri * math.sin(a)
+        if level:
+            x, y = x * cp + y * (sr * sp), y * cr
+        if time_inc != 0.0:
+            tau = time_inc * float(i)
+            wt = twist[2] * tau
+            c = math.cos(wt)
+            s = math.sin(wt)
+            x, y = c * x - s * y + twist[0] * tau, s * x + c * y + twist[1] * tau
+        out[m, 0] = x
+        out[m, 1] = y
+        m += 1
+    return out[:m].copy()

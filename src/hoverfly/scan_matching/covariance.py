@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.likelihood import LikelihoodTable
 from hoverfly.scan_matching.search import SearchResult, SearchWindow, refine_subgrid, score_offsets
 from hoverfly.transform import wrap_angle
@@ -52,23 +53,43 @@ class CovarianceEstimate:
     n_candidates: int
 
 
+def _moment_axes(
+    where: str, shape: tuple[int, ...], offsets_theta_rad: ArrayLike, offsets_x_m: ArrayLike, offsets_y_m: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    ot = np.ascontiguousarray(offsets_theta_rad, dtype=np.float64)
+    ox = np.ascontiguousarray(offsets_x_m, dtype=np.float64)
+    oy = np.ascontiguousarray(offsets_y_m, dtype=np.float64)
+    if shape != (ot.size, ox.size, oy.size) or 0 in shape:
+        raise ValueError(
+            f"{where}: grid of shape {shape} does not match its axes ({ot.size}, {ox.size}, {oy.size}) or is empty"
+        )
+    return ot, ox, oy
+
+
 def likelihood_moments(
     log_likelihood_nats: ArrayLike, offsets_theta_rad: ArrayLike, offsets_x_m: ArrayLike, offsets_y_m: ArrayLike
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Weights exp(L - max L) of a grid L (A, B, C) with axis offsets theta (A,), x (B,), y (C,).
 
     Returns the mean (3,) as (x, y, theta), the covariance (3, 3) in that order, and the
-    marginal weights' edge fractions (3,) as (theta, x, y).
+    marginal weights' edge fractions (3,) as (theta, x, y).  A numba kernel (it runs for
+    every flight match); :func:`likelihood_moments_reference` is its numpy reference.
     """
+    L = np.ascontiguousarray(log_likelihood_nats, dtype=np.float64)
+    ot, ox, oy = _moment_axes("likelihood_moments", L.shape, offsets_theta_rad, offsets_x_m, offsets_y_m)
+    if not np.isfinite(L).all():
+        raise ValueError("likelihood_moments: the grid is not finite")
+    return _kernels.likelihood_moments(L, 1.0, ot, ox, oy)
+
+
+def likelihood_moments_reference(
+    log_likelihood_nats: ArrayLike, offsets_theta_rad: ArrayLike, offsets_x_m: ArrayLike, offsets_y_m: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Plain-numpy reference of :func:`likelihood_moments`."""
     L = np.asarray(log_likelihood_nats, dtype=np.float64)
-    ot = np.asarray(offsets_theta_rad, dtype=np.float64)
-    ox = np.asarray(offsets_x_m, dtype=np.float64)
-    oy = np.asarray(offsets_y_m, dtype=np.float64)
-    if L.shape != (ot.size, ox.size, oy.size) or L.size == 0 or not np.all(np.isfinite(L)):
-        raise ValueError(
-            f"likelihood_moments: grid of shape {L.shape} does not match its axes ({ot.size}, {ox.size}, {oy.size}) "
-            "or is empty or not finite"
-        )
+    ot, ox, oy = _moment_axes("likelihood_moments_reference", L.shape, offsets_theta_rad, offsets_x_m, offsets_y_m)
+    if not np.all(np.isfinite(L)):
+        raise ValueError("likelihood_moments_reference: the grid is not finite")
     w = np.exp(L - L.max())
     total = float(w.sum())
     mt = w.sum(axis=(1, 2)) / total
@@ -136,8 +157,10 @@ def estimate_covariance(
             refined_off = np.array([b_t, b_x, b_y], dtype=np.float64) + refine_subgrid(
                 scores[k - 1 : k + 2, k - 1 : k + 2, k - 1 : k + 2] * nats
             )
-        mean, cov, edges = likelihood_moments(
-            beta * nats * scores,
+        # Integer scores times beta * nats are the grid's log-likelihood: the kernel takes them as they are.
+        mean, cov, edges = _kernels.likelihood_moments(
+            scores.astype(np.float64),
+            beta * nats,
             (ot - b_t) * steps[0],
             (ox - b_x) * steps[1],
             (oy - b_y) * steps[2],

@@ -67,6 +67,7 @@ class SegmentIndex:
     pad_m: float
     offsets: NDArray[np.int64]
     ids: NDArray[np.int32]
+    packed: FloatArray  # (len(ids), 5): each listed segment as [x0, y0, dx, dy, length^2], bucket by bucket
 
     @staticmethod
     def build(segments: FloatArray, pad_m: float, bucket_m: float) -> SegmentIndex:
@@ -77,7 +78,8 @@ class SegmentIndex:
         nby = int((hi[1] - lo[1]) // bucket_m) + 1
         ox, oy = float(lo[0]), float(lo[1])
         offsets, ids = _kernels.segment_buckets(segs, ox, oy, bucket_m, nbx, nby, pad_m)
-        return SegmentIndex(segs, (ox, oy), bucket_m, (nbx, nby), pad_m, offsets, ids)
+        packed = _kernels.pack_buckets(segs, ids)
+        return SegmentIndex(segs, (ox, oy), bucket_m, (nbx, nby), pad_m, offsets, ids, packed)
 
     def nearest(self, xy_m: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Distances (K,) m and closest points (K, 2) of points (K, 2) to their nearest segment within pad_m, or inf."""
@@ -86,7 +88,7 @@ class SegmentIndex:
         c = np.zeros((p.shape[0], 2))
         for k in range(p.shape[0]):
             d[k], c[k, 0], c[k, 1], _ = _kernels.nearest_on_segments(
-                p[k, 0], p[k, 1], self.segments, self.offsets, self.ids, *self.origin_xy_m, self.bucket_m, *self.shape
+                p[k, 0], p[k, 1], self.packed, self.offsets, self.ids, *self.origin_xy_m, self.bucket_m, *self.shape
             )
         d[d >= self.pad_m] = np.inf
         return d, c
@@ -443,6 +445,6 @@ def build_likelihood_table(
         level_offsets=offsets[:-1].copy(),
         level_shapes=np.array(shapes, dtype=np.int64),
         level_shifts=np.array(shifts, dtype=np.int64),
-        index=SegmentIndex.build(segs, dsat, max(2.0 * dsat, 0.25)),
+        index=SegmentIndex.build(segs, dsat, max(dsat, 0.1)),
         n_points=n_points,
     )

@@ -127,6 +127,17 @@ def thin_points_debiased(points: ArrayLike, min_spacing_m: float, half_width: in
     n = p.shape[0]
     if half_width == 0 or n < 3 or min_spacing_m == 0.0:
         return thin_points(p, min_spacing_m)
+    if not np.isfinite(p).all():
+        raise ValueError("thin_points_debiased: points contain NaN or inf")
+    return p[_kernels.thin_mask_smoothed(p, float(min_spacing_m), half_width)]
+
+
+def thin_points_debiased_reference(points: ArrayLike, min_spacing_m: float, half_width: int) -> FloatArray:
+    """Plain-numpy reference of :func:`thin_points_debiased` (the tests compare the two)."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    n = p.shape[0]
+    if half_width == 0 or n < 3 or min_spacing_m == 0.0:
+        return thin_points(p, min_spacing_m)
     i = np.arange(n)
     h = np.minimum(np.minimum(i, n - 1 - i), half_width)
     c = np.vstack([np.zeros((1, 2)), np.cumsum(p, axis=0)])

@@ -57,7 +57,49 @@ def beam_points(
     frame) each point is moved into the frame of the first beam, to first order in the
     motion during the sweep (a UTM-30LX sweep lasts 18.75 ms: 1.9 cm at 1 m/s).
     """
-    r = np.asarray(ranges_m, dtype=np.float64)
+    r, mask, tw = _beam_args(
+        ranges_m,
+        angle_min_rad,
+        angle_increment_rad,
+        range_min_m,
+        range_max_m,
+        deflected_mask,
+        clip_range_max_m,
+        max_range_fraction,
+        roll_rad,
+        pitch_rad,
+        twist_xyt_per_s,
+    )
+    return _kernels.beam_points(
+        r,
+        mask,
+        float(angle_min_rad),
+        float(angle_increment_rad),
+        float(range_min_m),
+        float(max_range_fraction * range_max_m),
+        float(clip_range_max_m),
+        float(roll_rad),
+        float(pitch_rad),
+        float(time_increment_s) if tw is not None else 0.0,
+        tw if tw is not None else np.zeros(3),
+    )
+
+
+def _beam_args(
+    ranges_m: ArrayLike,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    range_min_m: float,
+    range_max_m: float,
+    deflected_mask: ArrayLike | None,
+    clip_range_max_m: float,
+    max_range_fraction: float,
+    roll_rad: float,
+    pitch_rad: float,
+    twist_xyt_per_s: ArrayLike | None,
+) -> tuple[FloatArray, NDArray[np.bool_], FloatArray | None]:
+    """Validated (ranges (beams,), deflected mask (beams,) (all False if none), twist (3,) or None)."""
+    r = np.ascontiguousarray(ranges_m, dtype=np.float64)
     if r.ndim != 1:
         raise ValueError(f"beam_points: ranges_m must be 1-D (beams,), got shape {r.shape}")
     for name, value in (
@@ -75,6 +117,48 @@ def beam_points(
         raise ValueError(f"beam_points: max_range_fraction = {max_range_fraction}: must be in (0, 1]")
     if not clip_range_max_m > 0.0:
         raise ValueError(f"beam_points: clip_range_max_m = {clip_range_max_m}: must be > 0")
+    if deflected_mask is not None:
+        mask = np.ascontiguousarray(deflected_mask, dtype=np.bool_)
+        if mask.shape != r.shape:
+            raise ValueError(f"beam_points: deflected_mask has shape {mask.shape}, ranges_m has {r.shape}")
+    else:
+        mask = np.zeros(r.shape, dtype=np.bool_)
+    tw = None
+    if twist_xyt_per_s is not None:
+        tw = np.ascontiguousarray(twist_xyt_per_s, dtype=np.float64)
+        if tw.shape != (3,) or not np.all(np.isfinite(tw)):
+            raise ValueError(f"beam_points: twist_xyt_per_s must be 3 finite numbers, got {twist_xyt_per_s!r}")
+    return r, mask, tw
+
+
+def beam_points_reference(
+    ranges_m: ArrayLike,
+    angle_min_rad: float,
+    angle_increment_rad: float,
+    range_min_m: float,
+    range_max_m: float,
+    deflected_mask: ArrayLike | None = None,
+    clip_range_max_m: float = math.inf,
+    max_range_fraction: float = 0.99,
+    roll_rad: float = 0.0,
+    pitch_rad: float = 0.0,
+    time_increment_s: float = 0.0,
+    twist_xyt_per_s: ArrayLike | None = None,
+) -> FloatArray:
+    """Plain-numpy reference of :func:`beam_points` (the tests compare the two)."""
+    r, mask, tw = _beam_args(
+        ranges_m,
+        angle_min_rad,
+        angle_increment_rad,
+        range_min_m,
+        range_max_m,
+        deflected_mask,
+        clip_range_max_m,
+        max_range_fraction,
+        roll_rad,
+        pitch_rad,
+        twist_xyt_per_s,
+    )
     with np.errstate(invalid="ignore"):
         keep = (
             np.isfinite(r)
@@ -82,12 +166,8 @@ def beam_points(
             & (r >= range_min_m)
             & (r < max_range_fraction * range_max_m)
             & (r <= clip_range_max_m)
+            & ~mask
         )
-    if deflected_mask is not None:
-        mask = np.asarray(deflected_mask, dtype=np.bool_)
-        if mask.shape != r.shape:
-            raise ValueError(f"beam_points: deflected_mask has shape {mask.shape}, ranges_m has {r.shape}")
-        keep &= ~mask
     idx = np.flatnonzero(keep)
     a = angle_min_rad + angle_increment_rad * idx.astype(np.float64)
     rk = r[idx]
@@ -98,10 +178,7 @@ def beam_points(
         cr, sr = math.cos(roll_rad), math.sin(roll_rad)
         cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
         x, y = x * cp + y * (sr * sp), y * cr
-    if twist_xyt_per_s is not None and time_increment_s:
-        tw = np.asarray(twist_xyt_per_s, dtype=np.float64)
-        if tw.shape != (3,) or not np.all(np.isfinite(tw)):
-            raise ValueError(f"beam_points: twist_xyt_per_s must be 3 finite numbers, got {twist_xyt_per_s!r}")
+    if tw is not None and time_increment_s:
         tau = time_increment_s * idx.astype(np.float64)
         wt = tw[2] * tau
         c, s = np.cos(wt), np.sin(wt)

@@ -408,6 +408,7 @@ def refine_pose(
         float(x0[1]),
         float(x0[2]),
         ix.segments,
+        ix.packed,
         ix.offsets,
         ix.ids,
         ix.origin_xy_m[0],

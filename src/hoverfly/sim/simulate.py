@@ -177,10 +177,11 @@ def simulate_flight(
     next_progress = t0 + 1.0
     next_snapshot = t0
     try:
-        state = vehicle.state
         for _k in range(n_steps + 1):
-            t = state.stamp_s
+            # The truth state is built only on the steps where something samples it.
+            t = vehicle.stamp_s
             if t + eps >= next_moc:
+                state = vehicle.state
                 next_moc += p_moc
                 m = mocap.sample(state)
                 res.mocap_samples += 1
@@ -203,6 +204,7 @@ def simulate_flight(
                     break
             if t + eps >= next_imu:
                 next_imu += p_imu
+                state = vehicle.state
                 s = imu.sample(state)
                 res.imu_samples += 1
                 if onboard is not None:
@@ -211,6 +213,7 @@ def simulate_flight(
                     log.imu(s)
             if t + eps >= next_att:
                 next_att += p_att
+                state = vehicle.state
                 a = att.sample(state)
                 res.attitude_samples += 1
                 if onboard is not None:
@@ -218,10 +221,10 @@ def simulate_flight(
                 if log:
                     log.attitude(a)
             if sweep_start is None and t + eps >= next_las:
-                sweep_start = state
+                sweep_start = vehicle.state
                 next_las += p_las
             if sweep_start is not None and t + eps >= sweep_start.stamp_s + sweep_s:
-                scan = laser.scan(sweep_start, state)
+                scan = laser.scan(sweep_start, vehicle.state)
                 res.scans += 1
                 if onboard is not None:
                     onboard.on_scan(scan)
@@ -242,11 +245,10 @@ def simulate_flight(
             if _k == n_steps:
                 break
             vehicle.step(cmd)
-            state = vehicle.state
     except KeyboardInterrupt:
         res.interrupted = True
         if log:
-            log.event(state.stamp_s, "interrupted", "flight stopped by the user")
+            log.event(vehicle.stamp_s, "interrupted", "flight stopped by the user")
     finally:
         if log:
             log.close()
