@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Annotated, NoReturn
@@ -289,13 +290,28 @@ def fly(
     ] = "fixed",
     config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
     resolution: ResolutionOpt = None,
+    goals: Annotated[
+        str | None,
+        typer.Option(
+            "--goals", help='Operator goals "x,y;x,y;..." (m): SLAM + planner fly to each in turn (paper §6.1).'
+        ),
+    ] = None,
 ) -> None:
-    """Fly a mission on onboard sensors only: scan matcher + IMU in the EKF, LQR control (paper §5.2)."""
+    """Fly a mission on onboard sensors only: scan matcher + IMU in the EKF, LQR control (paper §5.2).
+
+    With --goals, every level flies: SLAM with late corrections and the planner on its map."""
     from hoverfly.commands.fly import run_fly
     from hoverfly.control.model import ModelError, load_model
     from hoverfly.rundir import make_run_dir
     from hoverfly.sim.route import RouteError
 
+    if goals is not None:
+        if waypoints is not None:
+            _fail("--goals and --waypoints: give one (goals are planned around obstacles, waypoints are not)")
+        _explore_run(
+            world, out, seed, "paper", None, duration or 600.0, goals, height, latency, config_file, resolution
+        )
+        return
     if controller not in ("lqr", "proportional"):
         _fail(f"--controller {controller!r}: must be 'lqr' or 'proportional'")
     if latency not in ("fixed", "measured"):
@@ -328,13 +344,79 @@ def fly(
     typer.echo(f"run folder: {run}")
 
 
+def _explore_run(
+    world: str,
+    out: Path | None,
+    seed: int,
+    strategy: str,
+    start: str | None,
+    max_duration: float,
+    goals: str | None,
+    height: float,
+    latency: str,
+    config_file: Path | None,
+    resolution: float | None,
+) -> None:
+    from hoverfly.commands.explore import run_explore
+    from hoverfly.rundir import make_run_dir
+
+    if strategy not in ("paper", "nearest"):
+        _fail(f"--strategy {strategy!r}: must be 'paper' or 'nearest'")
+    if latency not in ("fixed", "measured"):
+        _fail(f"--latency {latency!r}: must be 'fixed' or 'measured'")
+    if not (max_duration > 0 and math.isfinite(max_duration)):
+        _fail(f"--max-duration {max_duration}: must be a positive number of seconds")
+    w = _load_world(world, resolution)
+    cfg = _load_cfg(config_file)
+    run = make_run_dir("explore" if goals is None else "fly", out)
+    try:
+        m = run_explore(w, run, cfg, seed, strategy, start, max_duration, goals, height, latency)
+    except ValueError as e:
+        _fail(str(e))
+    keys = [
+        "ended",
+        "ended_reason",
+        "duration_s",
+        "distance_m",
+        "explored_fraction",
+        "collisions",
+        "pos_error_mean_m",
+        "map_precision",
+        "map_recall",
+        "realtime_factor",
+    ]
+    typer.echo(json.dumps({k: m[k] for k in keys if k in m}))
+    typer.echo(f"run folder: {run}")
+
+
+@app.command()
+def explore(
+    world: Annotated[str, typer.Option("--world", help="World: built-in name, world file or floor plan.")] = "hallways",
+    strategy: Annotated[
+        str, typer.Option("--strategy", help="paper (frontiers by I_UR + I_SU) or nearest (Yamauchi 1997).")
+    ] = "paper",
+    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
+    start: Annotated[str | None, typer.Option("--start", help="x,y[,yaw] (m, rad); default the world's start.")] = None,
+    max_duration: Annotated[float, typer.Option("--max-duration", help="Seconds to fly at most.")] = 600.0,
+    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/explore-<time>).")] = None,
+    height: Annotated[float, typer.Option("--height", help="Flight height (m).")] = 1.0,
+    latency: Annotated[
+        str, typer.Option("--latency", help="SLAM and planning latency: fixed (1 s, 0.2 s) or measured.")
+    ] = "fixed",
+    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    resolution: ResolutionOpt = None,
+) -> None:
+    """Explore an unknown world autonomously: every level of the paper's Figure 3 (paper §5.4, §6.3)."""
+    _explore_run(world, out, seed, strategy, start, max_duration, None, height, latency, config_file, resolution)
+
+
 @app.command()
 def demo(
     out: Annotated[Path | None, typer.Option("--out", help="Run folder.")] = None,
     seed: Annotated[int, typer.Option("--seed")] = 0,
 ) -> None:
-    """The best end-to-end run there is: a scripted flight through `hallways` with every sensor."""
-    _simulate("hallways", out, seed, None, None, None, 1.0, 0.6, None, None, "demo")
+    """What a newcomer should see first: the vehicle exploring `hallways` on its own (every level flying)."""
+    _explore_run("hallways", out, seed, "paper", None, 600.0, None, 1.0, "fixed", None, None)
 
 
 def main() -> None:

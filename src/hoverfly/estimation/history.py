@@ -395,5 +395,21 @@ class Estimator:
         finally:
             ekf.set_state(live)
 
+    def laser_pose_at(self, stamp_s: float) -> FloatArray | None:
+        """The filter's laser pose (3,) world at the stored state at or just before ``stamp_s`` (now if
+        ``stamp_s`` is now or later); None if nothing is stored that early."""
+        ekf = self.ekf
+        if stamp_s >= ekf.stamp_s:
+            return ekf.laser_pose_xyt()
+        i = self.history.insertion_index(stamp_s) - 1
+        if i < 0:
+            return None
+        live = ekf.get_state()
+        ekf.set_state(self.history.snapshot(i))
+        try:
+            return ekf.laser_pose_xyt()
+        finally:
+            ekf.set_state(live)
+
     def estimate(self) -> StateEstimate:
         return self.ekf.estimate()

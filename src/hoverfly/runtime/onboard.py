@@ -393,6 +393,10 @@ class OnboardStack:
         return self.estimator.correction(stamp_s, pose_xyt, cov)
 
     # --- control ---------------------------------------------------------------------
+    def set_reference(self, reference: PathReference) -> None:
+        """Fly ``reference`` from now on (a new plan from the high level)."""
+        self.reference = reference
+
     def command(self, t: float) -> Command:
         self._now = max(self._now, t)
         self._deliver()

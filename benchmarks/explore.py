@@ -1,0 +1,146 @@
+"""Issue 6: the paper's three experiments end to end, and the paper's exploration strategy against
+nearest-frontier exploration.
+
+``--experiments`` (paper §6): every level flying in the simulator, no prior map --
+* lobby (§6.1): an operator's goals across the atrium, clicked in advance (the tour below), 8 min budget;
+* lab (§6.2): the cluttered lab at 0.6 m, where desk tops, chair backs and robots appear and vanish
+  with the vehicle's tilt, an operator's tour, 6 min budget;
+* hallways (§6.3): autonomous exploration (the paper's strategy), 10 min budget.
+
+``--compare``: the paper's strategy (frontier goals by I_UR + I_SU) against nearest-frontier
+(Yamauchi 1997) in the same worlds and seeds: time and distance to 90 % and 95 % of the reachable
+free area, the localization error, how each run ended.
+
+Each run writes its folder under ``--out`` (map, Figure 7 plot, trajectories, metrics.json,
+coverage.csv); the tables are printed.
+
+Run:
+  .venv/bin/python benchmarks/explore.py --experiments
+  .venv/bin/python benchmarks/explore.py --compare --worlds hallways --seeds 1 2 3 4 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+from hoverfly.commands.explore import run_explore
+from hoverfly.config import HoverflyConfig
+from hoverfly.world.builtin import builtin_world
+
+LOBBY_TOUR = "14,13;26,12;38,12;48,14;44,20;32,20;21,27;12,19;20,6;33,7;47,8;50,18;40,26;26,22;8,16"
+LAB_TOUR = "4,7.5;4,3;10,2.2;16,3;18,7.5;16,12;10,12.8;4,12;1.5,7.5"
+
+PAPER = {
+    "lobby": "8 min, 208.6 m (operator goals)",
+    "lab": "6 min, 44.6 m (low altitude, clutter)",
+    "hallways": "7 min, 75.8 m (autonomous exploration)",
+}
+
+COLS = [
+    "ended",
+    "duration_s",
+    "distance_m",
+    "explored_fraction",
+    "time_to_95pct_s",
+    "distance_to_95pct_m",
+    "collisions",
+    "pos_error_mean_m",
+    "pos_error_max_m",
+    "map_precision",
+    "map_recall",
+    "goals",
+    "realtime_factor",
+]
+
+
+def one(world: str, out: Path, seed: int, **kw: Any) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    m = run_explore(builtin_world(world), out, HoverflyConfig(), seed=seed, quiet=True, **kw)
+    print(f"{world} seed {seed} {kw.get('strategy', 'paper')}: " + json.dumps({k: m.get(k) for k in COLS}), flush=True)
+    return m
+
+
+def fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return "–" if math.isnan(v) else f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}"
+    return str(v)
+
+
+def experiments(a: argparse.Namespace) -> None:
+    rows = {
+        "lobby": one("lobby", a.out / "lobby", 1, goals_text=LOBBY_TOUR, max_duration_s=480.0),
+        "lab": one("lab", a.out / "lab", 1, goals_text=LAB_TOUR, max_duration_s=360.0, height_m=0.6),
+        "hallways": one("hallways", a.out / "hallways", 1, strategy="paper", max_duration_s=600.0),
+    }
+    print("\n| experiment | " + " | ".join(COLS) + " | paper |")
+    print("|" + " --- |" * (len(COLS) + 2))
+    for k, m in rows.items():
+        print(f"| {k} | " + " | ".join(fmt(m.get(c, math.nan)) for c in COLS) + f" | {PAPER[k]} |")
+
+
+def compare(a: argparse.Namespace) -> None:
+    table: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for world in a.worlds:
+        for strategy in ("paper", "nearest"):
+            for seed in a.seeds:
+                m = one(
+                    world,
+                    a.out / f"{world}_{strategy}_{seed}",
+                    seed,
+                    strategy=strategy,
+                    max_duration_s=a.max_duration,
+                )
+                table.setdefault((world, strategy), []).append(m)
+    keys = [
+        "time_to_95pct_s",
+        "distance_to_95pct_m",
+        "time_to_90pct_s",
+        "explored_fraction",
+        "pos_error_mean_m",
+        "pos_error_max_m",
+        "realtime_factor",
+    ]
+    print("\n| world | strategy | runs | complete | collisions | " + " | ".join(keys) + " |")
+    print("|" + " --- |" * (len(keys) + 5))
+    for (world, strategy), ms in table.items():
+        cells = []
+        for k in keys:
+            vals = [float(m.get(k, math.nan)) for m in ms]
+            ok = [v for v in vals if math.isfinite(v)]
+            cells.append(
+                f"{statistics.mean(ok):.3g} ± {statistics.pstdev(ok):.2g} ({len(ok)}/{len(vals)})" if ok else "–"
+            )
+        done = sum(m["ended"] == "complete" for m in ms)
+        coll = sum(int(m["collisions"]) for m in ms)
+        print(f"| {world} | {strategy} | {len(ms)} | {done} | {coll} | " + " | ".join(cells) + " |")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    ap.add_argument("--experiments", action="store_true")
+    ap.add_argument("--compare", action="store_true")
+    ap.add_argument("--worlds", nargs="+", default=["hallways"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5])
+    ap.add_argument("--max-duration", type=float, default=600.0)
+    ap.add_argument("--out", type=Path, default=Path("runs/bench_explore"))
+    a = ap.parse_args()
+    if not (a.experiments or a.compare):
+        ap.error("give --experiments and/or --compare")
+    if a.experiments:
+        experiments(a)
+    if a.compare:
+        compare(a)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,249 @@
+"""Cost map for planning: inflated obstacles, an obstacle-distance cost, configurable unknown space.
+
+The planner of Bachrach, He and Roy (§5.4) is CARMEN's dynamic-programming planner
+(Montemerlo, Roy, Thrun 2003), which plans on the SLAM occupancy map with obstacles grown
+by the robot's size and a cost that rises near obstacles.  This module builds that map:
+
+* ``d(cell)`` is the Euclidean distance (m) from the cell centre to the centre of the
+  nearest obstacle cell (``scipy.ndimage.distance_transform_edt``; 0 on obstacle cells).
+* A cell is *lethal* (cost +inf, never entered) when ``d <= vehicle_radius_m + margin_m``.
+* Outside it the cost is ``obstacle_cost_weight * exp(-(d - vehicle_radius_m - margin_m) / cost_decay_m)``,
+  so it is ``obstacle_cost_weight`` at the edge of the inflated obstacle and decays
+  with distance; the planner pays ``length * (1 + cost)``.
+* Unknown cells (neither free nor occupied, and everything outside the map) follow
+  ``CostmapConfig.unknown``: ``"free"`` (like free space), ``"obstacle"`` (obstacles,
+  inflated and lethal like walls) or ``"costly"`` (traversable, ``unknown_cost`` added to
+  their cost, not inflated).
+
+The map itself enters through :class:`GridView`, a frozen snapshot of a
+:class:`hoverfly.mapping.grid.OccupancyGrid`'s dense arrays (or of synthetic arrays in
+tests).  Dense arrays: row index grows with world y, column with world x; cell [r, c]
+covers x in [ox + c res, ox + (c + 1) res), y in [oy + r res, oy + (r + 1) res).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+from hoverfly.config import ConfigError
+from hoverfly.mapping.grid import OccupancyGrid, logit
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+IntArray = NDArray[np.int64]
+
+UNKNOWN_MODES = ("free", "obstacle", "costly")
+
+
+def _finite(cls_name: str, name: str, value: float, lo: float, lo_open: bool = False) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
+    if value < lo or (lo_open and value == lo):
+        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
+
+
+@dataclass(frozen=True)
+class GridView:
+    """A read-only snapshot of an occupancy map's dense arrays.
+
+    ``log_odds``, ``occupied``, ``free``, ``unknown``: (ny, nx), row index growing with
+    world y; ``origin_xy_m``: world (x, y) m of the lower-left corner of cell [0, 0];
+    ``resolution_m``: cell side (m).  ``occupied``, ``free`` and ``unknown`` partition
+    the cells.
+    """
+
+    log_odds: NDArray[np.float32]
+    occupied: BoolArray
+    free: BoolArray
+    unknown: BoolArray
+    origin_xy_m: tuple[float, float]
+    resolution_m: float
+
+    def __post_init__(self) -> None:
+        shape = self.occupied.shape
+        if len(shape) != 2:
+            raise ValueError(f"GridView: occupied must be 2-D (ny, nx), got shape {shape}")
+        for name in ("log_odds", "free", "unknown"):
+            if getattr(self, name).shape != shape:
+                raise ValueError(
+                    f"GridView: {name} has shape {getattr(self, name).shape}, occupied has {shape}; they must match"
+                )
+        if np.any(self.occupied & self.free) or np.any(self.unknown != ~(self.occupied | self.free)):
+            raise ValueError("GridView: occupied, free and unknown must partition the cells")
+        if not (math.isfinite(self.resolution_m) and self.resolution_m > 0.0):
+            raise ValueError(f"GridView: resolution_m = {self.resolution_m}: must be a finite number > 0")
+        if len(self.origin_xy_m) != 2 or not all(math.isfinite(v) for v in self.origin_xy_m):
+            raise ValueError(f"GridView: origin_xy_m must be 2 finite numbers (x m, y m), got {self.origin_xy_m!r}")
+
+    @classmethod
+    def from_grid(cls, grid: OccupancyGrid) -> GridView:
+        """Snapshot an :class:`~hoverfly.mapping.grid.OccupancyGrid` through its public dense exports."""
+        # One dense export; the masks use the grid's own thresholds (as occupied_mask / free_mask do).
+        lo = np.asarray(grid.log_odds(), dtype=np.float32)
+        occ = np.ascontiguousarray(lo > logit(grid.cfg.occ_threshold), dtype=np.bool_)
+        free = np.ascontiguousarray(lo < logit(grid.cfg.free_threshold), dtype=np.bool_)
+        x0, y0 = grid.origin_xy_m
+        return cls(
+            log_odds=lo,
+            occupied=occ,
+            free=free,
+            unknown=~(occ | free),
+            origin_xy_m=(float(x0), float(y0)),
+            resolution_m=float(grid.resolution_m),
+        )
+
+    @classmethod
+    def from_masks(
+        cls, occupied: ArrayLike, free: ArrayLike, origin_xy_m: tuple[float, float], resolution_m: float
+    ) -> GridView:
+        """A view from boolean (ny, nx) masks; cells in neither are unknown (log-odds +3 / -3 / 0)."""
+        occ = np.ascontiguousarray(occupied, dtype=np.bool_)
+        fr = np.ascontiguousarray(free, dtype=np.bool_) & ~occ
+        lo = np.where(occ, 3.0, np.where(fr, -3.0, 0.0)).astype(np.float32)
+        return cls(lo, occ, fr, ~(occ | fr), (float(origin_xy_m[0]), float(origin_xy_m[1])), float(resolution_m))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(ny, nx)."""
+        return (int(self.occupied.shape[0]), int(self.occupied.shape[1]))
+
+    def cell_of(self, xy_m: ArrayLike) -> IntArray:
+        """(row, col) int64 of the cells holding world points: (2,) -> (2,), (K, 2) -> (K, 2); may lie outside."""
+        p = np.asarray(xy_m, dtype=np.float64)
+        col = np.floor((p[..., 0] - self.origin_xy_m[0]) / self.resolution_m).astype(np.int64)
+        row = np.floor((p[..., 1] - self.origin_xy_m[1]) / self.resolution_m).astype(np.int64)
+        return np.asarray(np.stack([row, col], axis=-1), dtype=np.int64)
+
+    def centre_of(self, rc: ArrayLike) -> FloatArray:
+        """World (x, y) m of cell centres: (2,) -> (2,), (K, 2) -> (K, 2)."""
+        a = np.asarray(rc, dtype=np.float64)
+        x = self.origin_xy_m[0] + (a[..., 1] + 0.5) * self.resolution_m
+        y = self.origin_xy_m[1] + (a[..., 0] + 0.5) * self.resolution_m
+        return np.asarray(np.stack([x, y], axis=-1), dtype=np.float64)
+
+
+MapLike = GridView | OccupancyGrid
+
+
+def as_view(map_: MapLike) -> GridView:
+    """``map_`` itself if it is a :class:`GridView`, else :meth:`GridView.from_grid` of it."""
+    if isinstance(map_, GridView):
+        return map_
+    return GridView.from_grid(map_)
+
+
+@dataclass(frozen=True)
+class CostmapConfig:
+    """Cost map parameters (module docstring has the formulas).
+
+    ``unknown`` is one of "free", "obstacle", "costly"; ``unknown_cost`` is the extra
+    cost of an unknown cell in "costly" mode.
+    """
+
+    vehicle_radius_m: float = 0.35
+    margin_m: float = 0.15
+    cost_decay_m: float = 0.6
+    obstacle_cost_weight: float = 4.0
+    unknown: Literal["free", "obstacle", "costly"] = "costly"
+    unknown_cost: float = 3.0
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        _finite(n, "vehicle_radius_m", self.vehicle_radius_m, 0.0, lo_open=True)
+        _finite(n, "margin_m", self.margin_m, 0.0)
+        _finite(n, "cost_decay_m", self.cost_decay_m, 0.0, lo_open=True)
+        _finite(n, "obstacle_cost_weight", self.obstacle_cost_weight, 0.0)
+        if self.unknown not in UNKNOWN_MODES:
+            raise ConfigError(f"{n}.unknown = {self.unknown!r}: must be one of {', '.join(UNKNOWN_MODES)}")
+        _finite(n, "unknown_cost", self.unknown_cost, 0.0)
+
+    @property
+    def inflation_m(self) -> float:
+        """Distance (m) from an obstacle cell centre within which cells are lethal."""
+        return self.vehicle_radius_m + self.margin_m
+
+
+@dataclass(frozen=True)
+class Costmap:
+    """Per-cell traversal cost over a :class:`GridView`'s cells.
+
+    ``cost`` (ny, nx) float64 >= 0, +inf = lethal; ``distance_m`` (ny, nx) distance from
+    the cell centre to the nearest obstacle cell centre (+inf when the map has none);
+    ``unknown`` (ny, nx) the view's unknown mask; frames as :class:`GridView`.
+    """
+
+    cost: FloatArray
+    distance_m: FloatArray
+    unknown: BoolArray
+    origin_xy_m: tuple[float, float]
+    resolution_m: float
+    cfg: CostmapConfig
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (int(self.cost.shape[0]), int(self.cost.shape[1]))
+
+    @property
+    def lethal(self) -> BoolArray:
+        """(ny, nx) cells the vehicle must not enter."""
+        return np.asarray(~np.isfinite(self.cost), dtype=np.bool_)
+
+    def world_to_cell(self, xy_m: ArrayLike) -> IntArray:
+        """(row, col) int64 of world points: (2,) -> (2,), (K, 2) -> (K, 2); may lie outside the map."""
+        p = np.asarray(xy_m, dtype=np.float64)
+        col = np.floor((p[..., 0] - self.origin_xy_m[0]) / self.resolution_m).astype(np.int64)
+        row = np.floor((p[..., 1] - self.origin_xy_m[1]) / self.resolution_m).astype(np.int64)
+        return np.asarray(np.stack([row, col], axis=-1), dtype=np.int64)
+
+    def cell_to_world(self, rc: ArrayLike) -> FloatArray:
+        """World (x, y) m of cell centres: (2,) -> (2,), (K, 2) -> (K, 2)."""
+        a = np.asarray(rc, dtype=np.float64)
+        x = self.origin_xy_m[0] + (a[..., 1] + 0.5) * self.resolution_m
+        y = self.origin_xy_m[1] + (a[..., 0] + 0.5) * self.resolution_m
+        return np.asarray(np.stack([x, y], axis=-1), dtype=np.float64)
+
+    def in_bounds(self, rc: ArrayLike) -> BoolArray:
+        """Whether (row, col) lie inside the map: (2,) -> (), (K, 2) -> (K,)."""
+        a = np.asarray(rc)
+        ny, nx = self.shape
+        return np.asarray((a[..., 0] >= 0) & (a[..., 0] < ny) & (a[..., 1] >= 0) & (a[..., 1] < nx), dtype=np.bool_)
+
+    def cost_at(self, xy_m: ArrayLike) -> FloatArray:
+        """Cost of the cells holding world points (K, 2) -> (K,); +inf outside the map."""
+        rc = np.atleast_2d(self.world_to_cell(xy_m))
+        out = np.full(rc.shape[0], math.inf)
+        ok = self.in_bounds(rc)
+        out[ok] = self.cost[rc[ok, 0], rc[ok, 1]]
+        return out
+
+
+def build_costmap(view: GridView, cfg: CostmapConfig | None = None) -> Costmap:
+    """The :class:`Costmap` of ``view`` under ``cfg`` (default :class:`CostmapConfig`)."""
+    cfg = cfg or CostmapConfig()
+    obstacle = view.occupied | view.unknown if cfg.unknown == "obstacle" else view.occupied
+    res = view.resolution_m
+    if np.any(obstacle):
+        distance = np.asarray(ndimage.distance_transform_edt(~obstacle), dtype=np.float64) * res
+    else:
+        distance = np.full(view.shape, math.inf)
+    inflation = cfg.inflation_m
+    with np.errstate(over="ignore"):
+        cost = cfg.obstacle_cost_weight * np.exp(-(distance - inflation) / cfg.cost_decay_m)
+    if cfg.unknown == "costly":
+        cost = cost + np.where(view.unknown, cfg.unknown_cost, 0.0)
+    # A tiny tolerance so a cell exactly at the inflation distance is lethal despite rounding.
+    cost[distance <= inflation + 1e-9] = math.inf
+    return Costmap(
+        cost=np.ascontiguousarray(cost, dtype=np.float64),
+        distance_m=distance,
+        unknown=view.unknown.copy(),
+        origin_xy_m=view.origin_xy_m,
+        resolution_m=res,
+        cfg=cfg,
+    )

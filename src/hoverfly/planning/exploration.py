@@ -1,0 +1,328 @@
+"""Frontier exploration: choose where to fly next, keep that goal, know when to stop.
+
+Two strategies, selectable by :attr:`ExplorerConfig.strategy`:
+
+* ``"paper"`` (Bachrach, He, Roy §5.4): each frontier region's goal is its candidate
+  pose with the largest I_UR + I_SU (:func:`hoverfly.planning.frontiers.choose_goals`);
+  the vehicle flies to the *nearest* region's goal, nearest by path cost from one DP pass
+  from the vehicle (:func:`hoverfly.planning.dp.cost_to_goal`, symmetric step costs).
+* ``"nearest"`` (Yamauchi 1997): the goal is the frontier cell with the smallest path
+  cost from the vehicle; no information terms.  Its yaw faces the region's unknown side.
+
+Bookkeeping (all positions in the map frame):
+
+* The current goal is kept until it is reached (within ``goal_reached_radius_m``), its
+  frontier vanished (no frontier cell of a kept region within ``frontier_keep_radius_m``
+  of it), it fell into a lethal cell (a wall appeared next to it), or a replan finds it
+  unreachable; this avoids dithering between goals of similar cost as the map grows.
+* Goals found unreachable by the DP at selection time are blacklisted (a disc of
+  ``blacklist_radius_m``); a goal whose plan fails ``max_plan_failures`` times is
+  blacklisted; a reached goal is blacklisted too (what could be seen from there has been
+  seen: a frontier that persists there is not observable from it).
+* Exploration ends (``done``) when no reachable, non-blacklisted frontier remains; the
+  decision's ``reason`` says why.
+
+:class:`Explorer` holds only that state; the geometry is in the free functions of
+:mod:`~hoverfly.planning.costmap`, :mod:`~hoverfly.planning.dp` and
+:mod:`~hoverfly.planning.frontiers`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hoverfly.config import ConfigError
+from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, MapLike, as_view, build_costmap
+from hoverfly.planning.dp import Plan, PlannerConfig, cost_to_goal, try_plan
+from hoverfly.planning.frontiers import (
+    FrontierConfig,
+    FrontierGoal,
+    FrontierRegion,
+    best_candidate,
+    extract_frontiers,
+    sample_candidates,
+    unknown_side_yaw,
+)
+
+FloatArray = NDArray[np.float64]
+
+STRATEGIES = ("paper", "nearest")
+NO_FRONTIER = "no reachable frontier remains"
+
+
+def _num(cls_name: str, name: str, value: float, lo: float, lo_open: bool = False) -> None:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
+    if value < lo or (lo_open and value == lo):
+        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
+
+
+@dataclass(frozen=True)
+class ExplorerConfig:
+    """Exploration parameters; nests the cost map, planner and frontier configs.
+
+    ``replan_period_s``: calls to :meth:`Explorer.update` closer together than this
+    return the previous decision (0 = replan every call).
+    """
+
+    strategy: Literal["paper", "nearest"] = "paper"
+    replan_period_s: float = 1.0
+    goal_reached_radius_m: float = 0.4
+    blacklist_radius_m: float = 0.75
+    max_plan_failures: int = 3
+    frontier_keep_radius_m: float = 2.0
+    costmap: CostmapConfig = field(default_factory=CostmapConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    frontier: FrontierConfig = field(default_factory=FrontierConfig)
+
+    def __post_init__(self) -> None:
+        n = type(self).__name__
+        if self.strategy not in STRATEGIES:
+            raise ConfigError(f"{n}.strategy = {self.strategy!r}: must be one of {', '.join(STRATEGIES)}")
+        _num(n, "replan_period_s", self.replan_period_s, 0.0)
+        _num(n, "goal_reached_radius_m", self.goal_reached_radius_m, 0.0, lo_open=True)
+        _num(n, "blacklist_radius_m", self.blacklist_radius_m, 0.0)
+        if not isinstance(self.max_plan_failures, int) or isinstance(self.max_plan_failures, bool):
+            raise ConfigError(f"{n}.max_plan_failures = {self.max_plan_failures!r}: must be an integer >= 1")
+        if self.max_plan_failures < 1:
+            raise ConfigError(f"{n}.max_plan_failures = {self.max_plan_failures}: must be an integer >= 1")
+        _num(n, "frontier_keep_radius_m", self.frontier_keep_radius_m, 0.0, lo_open=True)
+        for name, cls in (("costmap", CostmapConfig), ("planner", PlannerConfig), ("frontier", FrontierConfig)):
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(f"{n}.{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+
+
+@dataclass(frozen=True)
+class ExplorationDecision:
+    """What :meth:`Explorer.update` decided at ``t_s``.
+
+    ``goal_xyt`` (3,) (x m, y m, yaw rad) or None; ``plan`` to it or None (no goal, or
+    planning failed this time); ``done`` True when exploration is over; ``reason`` a
+    human-readable account; ``goals`` every candidate goal considered (for plots);
+    ``costmap`` the cost map the decision was made on.
+    """
+
+    t_s: float
+    goal_xyt: FloatArray | None
+    plan: Plan | None
+    done: bool
+    reason: str
+    goals: tuple[FrontierGoal, ...] = ()
+    costmap: Costmap | None = None
+
+
+@dataclass
+class _Goal:
+    pose_xyt: FloatArray
+    failures: int = 0
+
+
+class Explorer:
+    """Stateful exploration: current goal, blacklist, plan failures (module docstring)."""
+
+    def __init__(self, cfg: ExplorerConfig | None = None, seed: int = 0) -> None:
+        self.cfg = cfg or ExplorerConfig()
+        self.rng = np.random.default_rng(seed)
+        self.goal: _Goal | None = None
+        self.blacklist: list[FloatArray] = []
+        self.reached: list[FloatArray] = []
+        self.last: ExplorationDecision | None = None
+        self._failures: list[tuple[FloatArray, int]] = []
+
+    # ------------------------------------------------------------------ bookkeeping
+
+    def is_blacklisted(self, xy_m: ArrayLike) -> bool:
+        """Whether the point (2,) m (or a pose (3,)) lies in a blacklisted disc."""
+        p = np.asarray(xy_m, dtype=np.float64).reshape(-1)[:2]
+        return bool(self._blacklisted_mask(p[None, :])[0])
+
+    def _blacklisted_mask(self, xy_m: FloatArray) -> NDArray[np.bool_]:
+        """(K,) whether each point (K, 2) m lies in a blacklisted disc."""
+        out = np.zeros(xy_m.shape[0], dtype=bool)
+        r2 = self.cfg.blacklist_radius_m**2
+        for b in self.blacklist:
+            out |= (xy_m[:, 0] - b[0]) ** 2 + (xy_m[:, 1] - b[1]) ** 2 <= r2
+        return out
+
+    def _blacklist(self, xy_m: FloatArray) -> None:
+        self.blacklist.append(np.asarray(xy_m[:2], dtype=np.float64).copy())
+
+    def _fail(self, xy_m: FloatArray) -> int:
+        """Count a plan failure for the goal at ``xy_m`` (matched within the blacklist radius); returns the count."""
+        r = max(self.cfg.blacklist_radius_m, 1e-6)
+        for i, (p, n) in enumerate(self._failures):
+            if float(np.hypot(*(p - xy_m[:2]))) <= r:
+                self._failures[i] = (p, n + 1)
+                return n + 1
+        self._failures.append((np.asarray(xy_m[:2], dtype=np.float64).copy(), 1))
+        return 1
+
+    def _decide(
+        self,
+        t_s: float,
+        reason: str,
+        goal: FloatArray | None = None,
+        plan: Plan | None = None,
+        done: bool = False,
+        goals: tuple[FrontierGoal, ...] = (),
+        costmap: Costmap | None = None,
+    ) -> ExplorationDecision:
+        d = ExplorationDecision(t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap)
+        self.last = d
+        return d
+
+    # ------------------------------------------------------------------ goal choice
+
+    def _frontier_near(self, regions: list[FrontierRegion], view: GridView, xy: FloatArray) -> bool:
+        r = self.cfg.frontier_keep_radius_m
+        for region in regions:
+            c = view.centre_of(region.cells_rc)
+            if np.any(np.hypot(c[:, 0] - xy[0], c[:, 1] - xy[1]) <= r):
+                return True
+        return False
+
+    def _choose(
+        self, view: GridView, costmap: Costmap, regions: list[FrontierRegion], pose: FloatArray, cov: FloatArray
+    ) -> tuple[FloatArray | None, tuple[FrontierGoal, ...], str]:
+        """(goal pose or None, the candidates, reason)."""
+        dist = cost_to_goal(costmap, pose[:2], self.cfg.planner.escape_radius_m)
+        if not np.any(np.isfinite(dist)):
+            return None, (), "vehicle is in lethal space with no free cell within the escape radius"
+        goals: list[FrontierGoal] = []
+        n_black = n_unreach = n_empty = n_skipped = 0
+        best: tuple[float, FloatArray] | None = None
+        if self.cfg.strategy == "nearest":
+            for region in regions:
+                cells = region.cells_rc
+                xy = view.centre_of(cells)
+                keep = ~self._blacklisted_mask(xy)
+                if not keep.any():
+                    n_black += 1
+                    continue
+                d = np.where(keep, dist[cells[:, 0], cells[:, 1]], math.inf)
+                k = int(np.argmin(d))
+                if not math.isfinite(d[k]):
+                    n_unreach += 1
+                    continue
+                yaw = float(unknown_side_yaw(region, view, xy[k : k + 1])[0])
+                pose_g = np.array([xy[k, 0], xy[k, 1], yaw])
+                dist_m = float(np.hypot(*(xy[k] - pose[:2])))
+                goals.append(
+                    FrontierGoal(
+                        pose_g, region.region_id, 0.0, 0.0, -float(d[k]), region.size_cells, region.centroid_xy, dist_m
+                    )
+                )
+                if best is None or d[k] < best[0]:
+                    best = (float(d[k]), pose_g)
+        else:
+            # Each region's candidates and their path costs first (cheap), then the information
+            # scores (the expensive part) region by region in order of their cheapest candidate:
+            # once that lower bound reaches the best goal's cost no farther region can win.
+            staged = []
+            for region in regions:
+                cand = sample_candidates(
+                    region, view, costmap, self.cfg.frontier.samples_per_region, self.rng, self.cfg.frontier
+                )
+                if cand.shape[0] == 0:
+                    n_empty += 1
+                    continue
+                fresh = ~self._blacklisted_mask(cand[:, :2])
+                if not fresh.any():
+                    n_black += 1
+                    continue
+                cand = cand[fresh]
+                rc = costmap.world_to_cell(cand[:, :2])
+                cost = dist[rc[:, 0], rc[:, 1]]
+                ok = np.isfinite(cost)
+                if not ok.any():
+                    n_unreach += 1
+                    for c in cand:
+                        if not self.is_blacklisted(c):
+                            self._blacklist(c)
+                    continue
+                staged.append((float(cost[ok].min()), region, cand[ok], cost[ok]))
+            staged.sort(key=lambda item: item[0])
+            for lower, region, cand, cost in staged:
+                if best is not None and lower >= best[0]:
+                    n_skipped += 1
+                    continue
+                g = best_candidate(view, region, cand, pose, cov, self.cfg.frontier)
+                goals.append(g)
+                k = int(np.flatnonzero(np.all(cand == g.pose_xyt, axis=1))[0])
+                if best is None or cost[k] < best[0]:
+                    best = (float(cost[k]), g.pose_xyt)
+        if best is None:
+            why = f"{NO_FRONTIER} ({len(regions)} frontier regions: {n_black} blacklisted, {n_unreach} unreachable"
+            why += f", {n_empty} without a free candidate)" if self.cfg.strategy == "paper" else ")"
+            return None, tuple(goals), why
+        why = f"new goal at path cost {best[0]:.2f} ({len(regions)} frontier regions"
+        if self.cfg.strategy == "paper":
+            why += f", {len(goals)} scored, {n_skipped} farther skipped"
+        return best[1], tuple(goals), why + ")"
+
+    # ------------------------------------------------------------------ the step
+
+    def update(
+        self, map_: MapLike, pose_xyt: ArrayLike, cov_xyt: ArrayLike | None = None, t_s: float = 0.0
+    ) -> ExplorationDecision:
+        """Decide the goal and plan for the vehicle at ``pose_xyt`` (3,) (x m, y m, yaw rad, map frame).
+
+        ``map_`` is a :class:`GridView` or an :class:`~hoverfly.mapping.grid.OccupancyGrid`;
+        ``cov_xyt`` (3, 3) the pose covariance (default: the frontier config's minimum
+        sigmas only); ``t_s`` the time, for ``replan_period_s``.
+        """
+        cfg = self.cfg
+        if self.last is not None and not self.last.done and t_s - self.last.t_s < cfg.replan_period_s:
+            return self.last
+        pose = np.asarray(pose_xyt, dtype=np.float64).reshape(-1)
+        if pose.shape[0] != 3 or not np.all(np.isfinite(pose)):
+            raise ValueError(
+                f"Explorer.update: pose_xyt must be 3 finite numbers (x m, y m, yaw rad), got {pose_xyt!r}"
+            )
+        cov = np.zeros((3, 3)) if cov_xyt is None else np.asarray(cov_xyt, dtype=np.float64)
+        view = as_view(map_)
+        if not view.free.any():
+            # A map with no free cell yet (the first scans) has no frontier either; that is not the end.
+            return self._decide(t_s, "the map has no free cells yet")
+        costmap = build_costmap(view, cfg.costmap)
+        regions = extract_frontiers(view, cfg.frontier)
+        notes = []
+        if self.goal is not None:
+            g = self.goal.pose_xyt
+            if float(np.hypot(*(g[:2] - pose[:2]))) <= cfg.goal_reached_radius_m:
+                self.reached.append(g[:2].copy())
+                self._blacklist(g)
+                notes.append("goal reached")
+                self.goal = None
+            elif not self._frontier_near(regions, view, g):
+                notes.append("goal's frontier vanished")
+                self.goal = None
+        goals: tuple[FrontierGoal, ...] = self.last.goals if self.last is not None else ()
+        for _ in range(3):
+            if self.goal is None:
+                new, goals, why = self._choose(view, costmap, regions, pose, cov)
+                notes.append(why)
+                if new is None:
+                    done = why.startswith(NO_FRONTIER)
+                    return self._decide(t_s, "; ".join(notes), done=done, goals=goals, costmap=costmap)
+                self.goal = _Goal(new)
+            if not np.isfinite(costmap.cost_at(self.goal.pose_xyt[None, :2])[0]):
+                # The map grew a wall next to the goal: choose again (not a planning failure).
+                notes.append("goal now in a lethal cell")
+                self.goal = None
+                continue
+            plan, why = try_plan(costmap, pose[:2], self.goal.pose_xyt[:2], cfg.planner)
+            if plan is not None:
+                return self._decide(t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=costmap)
+            n = self._fail(self.goal.pose_xyt)
+            notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {why}")
+            if n >= cfg.max_plan_failures:
+                self._blacklist(self.goal.pose_xyt)
+                notes.append("goal blacklisted")
+            self.goal = None
+        return self._decide(t_s, "; ".join(notes), goals=goals, costmap=costmap)

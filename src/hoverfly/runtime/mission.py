@@ -1,0 +1,579 @@
+"""Missions: every level of the paper's Figure 3 wired together and flown in the simulator.
+
+Real-time level (every sensor event, no waiting): the :class:`~hoverfly.runtime.onboard.OnboardStack`
+(scan matcher, EKF, position controller).  High level, asynchronous, with latency:
+
+* **SLAM** (:class:`SlamModule`): the scans the scan matcher has placed are offered to the
+  RBPF (:mod:`hoverfly.mapping.rbpf`) with the matcher's relative motion as the motion model
+  (paper §5.3: no wheel odometry).  When a scan is processed, its result -- the best
+  particle's pose of that scan and the particles' spread -- is released ``latency`` later
+  in simulated time (a fixed delay, by default 1 s as the paper's 1-2 s, or the compute
+  time measured), and then goes to the EKF as a correction of the laser pose at the scan's
+  stamp, re-propagated through the state history (§5.3).  The controller never waits for it.
+* **Map** (:class:`MapBuilder`): the capped occupancy grid the planner uses, from the
+  processed scans at the SLAM poses, updated as results arrive; rebuilt from every scan when
+  the best trajectory moved (a loop closed or the best particle changed).
+* **Planning** (``planning_rate_hz``, result after ``planning_latency``): the explorer
+  (:mod:`hoverfly.planning.exploration`, frontiers weighted by I_UR + I_SU, or the nearest
+  frontier) or a list of operator goals, planned on the cost map by dynamic programming; the
+  path becomes the controller's reference.  A reactive check on every raw scan stops the
+  vehicle (holds its position and replans) when anything is inside the safety radius.
+
+A mission ends ``complete`` (no reachable frontier remains, or every goal was visited),
+``timeout``, ``collision`` (the simulator's truth) or ``lost`` (the onboard estimate's
+horizontal position std exceeded ``lost_std_m``, or ``lost_failed_scans`` consecutive scans
+failed to match).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import itertools
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hoverfly.config import ConfigError, HoverflyConfig
+from hoverfly.control.model import LinearModel
+from hoverfly.control.reference import PathReference, PathReferenceConfig
+from hoverfly.estimation.history import CorrectionResult
+from hoverfly.mapping.grid import GridConfig, OccupancyGrid
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
+from hoverfly.planning.costmap import CostmapConfig, build_costmap
+from hoverfly.planning.dp import Plan, plan
+from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
+from hoverfly.planning.reactive import ReactiveConfig, check_scan
+from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
+from hoverfly.runtime.scheduler import LatencyConfig
+from hoverfly.transform import se2_relative
+
+FloatArray = NDArray[np.float64]
+
+ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted")
+
+
+def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
+    """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
+    millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
+    from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice."""
+    return RbpfConfig(
+        particles=particles,
+        linear_update_m=0.4,
+        angular_update_rad=0.3,
+        window_xy_min_m=0.06,
+        window_theta_min_rad=math.radians(2.0),
+        loop_gap_scans=50,
+        motion_floor_xy_m=0.003,
+        motion_floor_theta_rad=math.radians(0.1),
+        seed=seed,
+    )
+
+
+def mission_explorer_config(strategy: str = "paper") -> ExplorerConfig:
+    """The explorer in a mission: obstacles inflated by 0.3 m (the vehicle's 0.28 m radius) plus 0.1 m, so a
+    0.9 m door stays open (the planner's default 0.35 + 0.15 m would close every door of ``hallways``)."""
+    return ExplorerConfig(
+        strategy=strategy,  # type: ignore[arg-type]
+        costmap=CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1),
+    )
+
+
+def mission_grid_config() -> GridConfig:
+    """The planner's grid: SLAM processes a scan every 0.4 m, so one pass marks a cell free (l_free -1.2:
+    p 0.23 < free_threshold 0.25) and one return marks it occupied (l_occ 1.0: p 0.73), capped at +-3.5."""
+    return GridConfig(l_free=-1.2, l_occ=1.0)
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """SLAM in the mission (see the module docstring).
+
+    ``motion_std_xy_m`` / ``motion_std_theta_rad``: the motion model's std per processed step, plus
+    ``motion_std_per_m`` times the distance moved (the matcher's drift); ``correction_floor_*`` floors
+    the covariance of a correction (a particle spread of zero would claim an exact pose);
+    ``rebuild_shift_m`` how far the best trajectory may move before the map is rebuilt.
+
+    A correction replaces the EKF's pose (§5.3), so it carries SLAM's own noise (its proposal matches
+    on a 5 cm table: ~1-3 cm) into an estimate that the scan matcher keeps to millimetres between
+    loops.  It is therefore applied only when it matters: when the SLAM pose and the filter's pose of
+    the scan differ by more than ``apply_sigmas`` of the correction's std and at least
+    ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop); otherwise it is counted as
+    agreeing and skipped.
+    """
+
+    enabled: bool = True
+    rbpf: RbpfConfig = field(default_factory=flight_rbpf_config)
+    latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 1.0))
+    grid: GridConfig = field(default_factory=lambda: mission_grid_config())
+    motion_std_xy_m: float = 0.003
+    motion_std_theta_rad: float = math.radians(0.2)
+    motion_std_per_m: float = 0.01
+    correction_floor_xy_m: float = 0.05
+    correction_floor_theta_rad: float = math.radians(1.0)
+    rebuild_shift_m: float = 0.05
+    apply_min_xy_m: float = 0.05
+    apply_min_theta_rad: float = math.radians(1.0)
+    apply_sigmas: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in (
+            "motion_std_xy_m",
+            "motion_std_theta_rad",
+            "motion_std_per_m",
+            "correction_floor_xy_m",
+            "correction_floor_theta_rad",
+            "rebuild_shift_m",
+            "apply_min_xy_m",
+            "apply_min_theta_rad",
+            "apply_sigmas",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ConfigError(f"SlamConfig.{name} = {v!r}: must be a positive number")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """A mission's high level: SLAM, exploration (its cost map and planner), reactive check, rates.
+
+    ``map_source``: the planner's map is built from every ``map_every_scans``-th matched scan at the
+    onboard estimate's laser pose ("estimate", default: the scan matcher keeps it to centimetres over
+    the 96 m of ``hallways``, and the SLAM corrections that disagree with it move it), or from the
+    SLAM-processed scans at the best particle's poses ("slam", the paper's GMapping map; measured
+    less precise in flight: docs/results.md)."""
+
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    explorer: ExplorerConfig = field(default_factory=lambda: mission_explorer_config())
+    reactive: ReactiveConfig = field(default_factory=ReactiveConfig)
+    planning_rate_hz: float = 1.0
+    planning_latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 0.2))
+    height_m: float = 1.0
+    cruise_speed_mps: float = 0.5
+    goal_radius_m: float = 0.4
+    lost_std_m: float = 0.5
+    lost_failed_scans: int = 80
+    reactive_hold_s: float = 1.0
+    map_source: str = "estimate"
+    map_every_scans: int = 10
+
+    def __post_init__(self) -> None:
+        if self.map_source not in ("estimate", "slam"):
+            raise ConfigError(f"MissionConfig.map_source = {self.map_source!r}: must be 'estimate' or 'slam'")
+        if not isinstance(self.map_every_scans, int) or self.map_every_scans < 1:
+            raise ConfigError(f"MissionConfig.map_every_scans = {self.map_every_scans!r}: must be an integer >= 1")
+        for name in ("planning_rate_hz", "height_m", "cruise_speed_mps", "goal_radius_m", "lost_std_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number")
+        if not isinstance(self.lost_failed_scans, int) or self.lost_failed_scans < 1:
+            raise ConfigError(f"MissionConfig.lost_failed_scans = {self.lost_failed_scans!r}: must be an integer >= 1")
+
+
+@dataclass(frozen=True)
+class SlamResult:
+    """One processed scan's SLAM output: the laser pose (3,) world at ``stamp_s`` and its covariance."""
+
+    index: int
+    stamp_s: float
+    pose_xyt: FloatArray
+    cov: FloatArray
+    compute_s: float
+
+
+class _Delayed:
+    """Results released at a ready time (a min-heap on it)."""
+
+    def __init__(self) -> None:
+        self._heap: list[tuple[float, int, Any]] = []
+        self._seq = itertools.count()
+
+    def push(self, ready_s: float, value: Any) -> None:
+        heapq.heappush(self._heap, (ready_s, next(self._seq), value))
+
+    def pop_ready(self, now_s: float) -> list[Any]:
+        out = []
+        while self._heap and self._heap[0][0] <= now_s + 1e-12:
+            out.append(heapq.heappop(self._heap)[2])
+        return out
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+
+def _latency(cfg: LatencyConfig, compute_s: float) -> float:
+    return cfg.delay_s + (compute_s * cfg.measured_scale if cfg.mode == "measured" else 0.0)
+
+
+class SlamModule:
+    """The RBPF fed with the scan matcher's motion; results released after the configured latency."""
+
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+        self.cfg = cfg
+        self.rbpf = Rbpf(cfg.rbpf, initial_laser_pose_xyt)
+        self._last_odom: FloatArray | None = None
+        self._queue = _Delayed()
+        self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
+        self.compute_s: list[float] = []
+        self.latency_s: list[float] = []
+
+    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
+        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
+        if self._last_odom is None:
+            d = np.zeros(3)
+        else:
+            d = se2_relative(self._last_odom, odom_pose_xyt)
+        self._last_odom = np.asarray(odom_pose_xyt, dtype=np.float64).copy()
+        c = self.cfg
+        dist = math.hypot(float(d[0]), float(d[1]))
+        sxy = c.motion_std_xy_m + c.motion_std_per_m * dist
+        sth = c.motion_std_theta_rad + c.motion_std_per_m * abs(float(d[2]))
+        # Per offered scan; the RBPF sums them until it processes one (0.4 m at 40 Hz: ~30 scans).
+        n_per = max(1.0, 0.5 * c.rbpf.linear_update_m / max(dist, 1e-3))
+        cov = np.diag([sxy**2 / n_per, sxy**2 / n_per, sth**2 / n_per])
+        t0 = time.perf_counter()
+        processed = self.rbpf.process(scan, d, cov)
+        if not processed:
+            return
+        compute = time.perf_counter() - t0
+        self.scans.append((scan, roll_rad, pitch_rad))
+        poses = self.rbpf.particle_poses()
+        w = np.asarray(self.rbpf.weights, dtype=np.float64)
+        best = np.asarray(self.rbpf.best_pose(), dtype=np.float64)
+        dp = poses - best
+        dp[:, 2] = (dp[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        cov_p = (dp * w[:, None]).T @ dp / max(float(w.sum()), 1e-300)
+        cov_p += np.diag([c.correction_floor_xy_m**2, c.correction_floor_xy_m**2, c.correction_floor_theta_rad**2])
+        delay = _latency(c.latency, compute)
+        self.compute_s.append(compute)
+        self.latency_s.append(delay)
+        k = len(self.scans) - 1
+        self._queue.push(scan.stamp_s + delay, SlamResult(k, scan.stamp_s, best, cov_p, compute))
+
+    def ready(self, now_s: float) -> list[SlamResult]:
+        return list(self._queue.pop_ready(now_s))
+
+
+class MapBuilder:
+    """The planner's occupancy grid from the SLAM-processed scans at their SLAM poses."""
+
+    def __init__(self, cfg: GridConfig, origin_xy_m: tuple[float, float], rebuild_shift_m: float) -> None:
+        self.cfg = cfg
+        self.origin = origin_xy_m
+        self.rebuild_shift_m = rebuild_shift_m
+        self.grid = OccupancyGrid(cfg, origin_xy_m)
+        self._poses: list[FloatArray] = []
+        self.rebuilds = 0
+        self.version = 0
+
+    def update(self, scans: list[tuple[LaserScan, float, float]], poses_xyt: FloatArray) -> None:
+        """Bring the grid up to date with ``scans[:len(poses)]`` at ``poses_xyt`` (K, 3)."""
+        k_old = len(self._poses)
+        k = poses_xyt.shape[0]
+        if k_old:
+            shift = np.hypot(*(poses_xyt[:k_old, :2] - np.asarray(self._poses)[:, :2]).T)
+            if float(shift.max()) > self.rebuild_shift_m:
+                self.grid = OccupancyGrid(self.cfg, self.origin)
+                self._poses = []
+                k_old = 0
+                self.rebuilds += 1
+        for i in range(k_old, k):
+            scan, roll, pitch = scans[i]
+            self.grid.insert_laser_scan(poses_xyt[i], scan, roll, pitch)
+            self._poses.append(poses_xyt[i].copy())
+        if k > k_old or k_old == 0:
+            self.version += 1
+
+
+@dataclass
+class MissionLog:
+    """What the high level did, for plots and metrics."""
+
+    goals_xyt: list[FloatArray] = field(default_factory=list)
+    goal_t_s: list[float] = field(default_factory=list)
+    plans: list[Plan] = field(default_factory=list)
+    corrections: list[CorrectionResult] = field(default_factory=list)
+    correction_t_s: list[float] = field(default_factory=list)
+    planning_compute_s: list[float] = field(default_factory=list)
+    corrections_skipped: int = 0
+    slam_disagreement_m: list[float] = field(default_factory=list)
+    reactive_stops: int = 0
+    decisions: int = 0
+    last_reason: str = ""
+    last_goals: tuple[Any, ...] = ()
+
+
+class Mission:
+    """The onboard stack plus the high level; the simulator drives it (the ``Onboard`` protocol).
+
+    ``goals_xy`` (K, 2): fly to these operator goals in turn (paper §6.1) instead of exploring;
+    ``route_xyz`` (K, 3): fly this fixed route (no planning; SLAM and the map still run) and end
+    when its last waypoint is reached.
+    """
+
+    def __init__(
+        self,
+        cfg: HoverflyConfig,
+        model: LinearModel,
+        start_xyz_yaw: tuple[float, float, float, float],
+        mission: MissionConfig | None = None,
+        onboard: OnboardConfig | None = None,
+        goals_xy: FloatArray | None = None,
+        seed: int = 0,
+        max_duration_s: float = 600.0,
+        route_xyz: FloatArray | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.mcfg = mission or MissionConfig()
+        m = self.mcfg
+        sx, sy, _, syaw = start_xyz_yaw
+        self._ref_cfg = PathReferenceConfig(cruise_speed_mps=m.cruise_speed_mps, waypoint_radius_m=0.3)
+        hold = np.array([[sx, sy, m.height_m]])
+        self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0, onboard)
+        slam_cfg = dataclasses.replace(m.slam, rbpf=dataclasses.replace(m.slam.rbpf, seed=seed))
+        laser0 = self.stack.estimator.ekf.laser_pose_xyt()
+        self.slam = SlamModule(slam_cfg, laser0) if m.slam.enabled else None
+        self.map = MapBuilder(m.slam.grid, (float(laser0[0]), float(laser0[1])), m.slam.rebuild_shift_m)
+        self.route = None if route_xyz is None else np.asarray(route_xyz, dtype=np.float64).reshape(-1, 3)
+        if self.route is not None:
+            self.stack.set_reference(PathReference(self.route, self._ref_cfg, syaw))
+        self.explorer = Explorer(m.explorer, seed) if goals_xy is None and self.route is None else None
+        self.goals_xy = None if goals_xy is None else np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
+        self._goal_i = 0
+        self._plans = _Delayed()
+        self._next_plan_s = 1.0  # let the first scans build a map
+        self._hold_until_s = -1.0
+        self._failed_run = 0
+        self._scans_seen = 0
+        self.max_duration_s = max_duration_s
+        self.ended: str = ""
+        self.reason: str = ""
+        self.t_s = 0.0
+        self.log = MissionLog()
+
+    # --- sensors -------------------------------------------------------------------
+    def on_imu(self, s: ImuSample) -> None:
+        self.stack.on_imu(s)
+
+    def on_attitude(self, a: AttitudeSample) -> None:
+        self.stack.on_attitude(a)
+
+    def on_scan(self, scan: LaserScan) -> None:
+        st = self.stack
+        st.on_scan(scan)
+        self._scans_seen += 1
+        ok = st.scan_log.ok[-1]
+        self._failed_run = 0 if ok else self._failed_run + 1
+        roll, pitch = st.attitude_smoother.at(scan.stamp_s)
+        if self.slam is not None and ok:
+            self.slam.offer(scan, st.scan_log.pose_xyt[-1], roll, pitch)
+        m = self.mcfg
+        if ok and (self.slam is None or m.map_source == "estimate") and self._scans_seen % m.map_every_scans == 0:
+            # The map at the onboard estimate's laser pose of the scan (corrected by SLAM when it disagrees).
+            pose = st.estimator.laser_pose_at(scan.stamp_s)
+            if pose is not None:
+                self.map.grid.insert_laser_scan(pose, scan, roll, pitch)
+                self.map.version += 1
+        r = check_scan(scan, self.mcfg.reactive)
+        if r.stop and self.route is not None:
+            self.log.reactive_stops += 1
+        elif r.stop and scan.stamp_s > self._hold_until_s:
+            self.log.reactive_stops += 1
+            self._hold_until_s = scan.stamp_s + self.mcfg.reactive_hold_s
+            est = st.estimator.estimate()
+            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad)
+            self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
+
+    # --- control and the high level -------------------------------------------------
+    def command(self, t: float) -> Command:
+        self.t_s = t
+        if self.slam is not None:
+            for r in self.slam.ready(t):
+                self._apply_slam(r, t)
+        for p in self._plans.pop_ready(t):
+            self._apply_plan(p)
+        if self.route is not None:
+            if self.stack.reference.done and not self.ended:
+                self._end("complete", "the last waypoint of the route was reached")
+        elif t >= self._next_plan_s:
+            self._next_plan_s = t + 1.0 / self.mcfg.planning_rate_hz
+            self._plan(t)
+        self._check_lost(t)
+        return self.stack.command(t)
+
+    def _apply_slam(self, r: SlamResult, t: float) -> None:
+        assert self.slam is not None
+        c = self.mcfg.slam
+        ekf_pose = self.stack.estimator.laser_pose_at(r.stamp_s)
+        apply = ekf_pose is None
+        if ekf_pose is not None:
+            d = r.pose_xyt - ekf_pose
+            d[2] = (d[2] + math.pi) % (2.0 * math.pi) - math.pi
+            sxy = math.sqrt(max(float(r.cov[0, 0]), float(r.cov[1, 1])))
+            sth = math.sqrt(float(r.cov[2, 2]))
+            self.log.slam_disagreement_m.append(math.hypot(float(d[0]), float(d[1])))
+            apply = math.hypot(float(d[0]), float(d[1])) > max(c.apply_sigmas * sxy, c.apply_min_xy_m) or abs(
+                float(d[2])
+            ) > max(c.apply_sigmas * sth, c.apply_min_theta_rad)
+        if apply:
+            res = self.stack.correction(r.stamp_s, r.pose_xyt, r.cov)
+            self.log.corrections.append(res)
+            self.log.correction_t_s.append(t)
+        else:
+            self.log.corrections_skipped += 1
+        if self.mcfg.map_source == "slam":
+            _, poses = self.slam.rbpf.best_trajectory()
+            self.map.update(self.slam.scans, np.asarray(poses, dtype=np.float64)[: r.index + 1])
+
+    def _pose_cov(self) -> tuple[FloatArray, FloatArray]:
+        est = self.stack.estimator.estimate()
+        pose = np.array([est.position_m[0], est.position_m[1], est.yaw_rad])
+        idx = np.array([0, 1, 3])
+        return pose, np.asarray(est.covariance[np.ix_(idx, idx)], dtype=np.float64)
+
+    def _plan(self, t: float) -> None:
+        if self.ended or self.map.grid.shape[0] == 0:
+            return
+        pose, cov = self._pose_cov()
+        w = time.perf_counter()
+        decision: ExplorationDecision | Plan | str | None
+        if self.explorer is not None:
+            decision = self.explorer.update(self.map.grid, pose, cov, t)
+        else:
+            decision = self._goal_plan(pose)
+        compute = time.perf_counter() - w
+        self.log.planning_compute_s.append(compute)
+        self.log.decisions += 1
+        self._plans.push(t + _latency(self.mcfg.planning_latency, compute), (t, decision))
+
+    def _goal_plan(self, pose: FloatArray) -> Plan | str | None:
+        assert self.goals_xy is not None
+        while self._goal_i < len(self.goals_xy) and math.dist(pose[:2], self.goals_xy[self._goal_i]) < (
+            self.mcfg.goal_radius_m
+        ):
+            self._goal_i += 1
+        if self._goal_i >= len(self.goals_xy):
+            return "every goal was visited"
+        cm = build_costmap(_view(self.map.grid), self.mcfg.explorer.costmap)
+        return plan(cm, pose[:2], self.goals_xy[self._goal_i], self.mcfg.explorer.planner)
+
+    def _apply_plan(self, item: tuple[float, ExplorationDecision | Plan | str | None]) -> None:
+        t_made, d = item
+        if self.ended:
+            return
+        if isinstance(d, str):
+            self._end("complete", d)
+            return
+        if isinstance(d, ExplorationDecision):
+            self.log.last_reason = d.reason
+            self.log.last_goals = d.goals
+            if d.done:
+                self._end("complete", d.reason)
+                return
+            goal = d.goal_xyt
+            p = d.plan
+        else:
+            p = d
+            goal = None if p is None else np.array([*p.goal_xy, math.nan])
+        if p is None or self.t_s < self._hold_until_s:
+            return
+        if goal is not None and (not self.log.goals_xyt or not np.allclose(goal[:2], self.log.goals_xyt[-1][:2])):
+            self.log.goals_xyt.append(np.asarray(goal, dtype=np.float64))
+            self.log.goal_t_s.append(t_made)
+        self.log.plans.append(p)
+        yaw = float(goal[2]) if goal is not None and math.isfinite(goal[2]) else None
+        self._set_path(p.waypoints_xy, yaw)
+
+    def _set_path(self, xy: FloatArray, yaw_rad: float | None) -> None:
+        est = self.stack.estimator.estimate()
+        wp = np.column_stack([xy, np.full(len(xy), self.mcfg.height_m)])
+        # Start from where the vehicle is, so the reference does not jump back along the old path.
+        wp = np.vstack([[est.position_m[0], est.position_m[1], self.mcfg.height_m], wp])
+        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad))
+
+    def _check_lost(self, t: float) -> None:
+        if self.ended:
+            return
+        est = self.stack.estimator.estimate()
+        std = math.sqrt(max(float(est.covariance[0, 0]), float(est.covariance[1, 1])))
+        if std > self.mcfg.lost_std_m:
+            self._end("lost", f"the onboard position std reached {std:.2f} m > lost_std_m {self.mcfg.lost_std_m}")
+        elif self._failed_run >= self.mcfg.lost_failed_scans:
+            self._end("lost", f"{self._failed_run} consecutive scans failed to match")
+        elif t >= self.max_duration_s:
+            self._end("timeout", f"the mission reached its maximum duration of {self.max_duration_s:.0f} s")
+
+    def _end(self, how: str, reason: str) -> None:
+        if not self.ended:
+            self.ended, self.reason = how, reason
+            est = self.stack.estimator.estimate()
+            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad)
+
+    def stop(self) -> bool:
+        """For the simulator's ``stop_when``: the mission has ended."""
+        return bool(self.ended)
+
+
+def _view(grid: OccupancyGrid) -> Any:
+    from hoverfly.planning.costmap import GridView
+
+    return GridView.from_grid(grid)
+
+
+def run_mission(
+    world: Any,
+    cfg: HoverflyConfig,
+    model: LinearModel,
+    start_xyz_yaw: tuple[float, float, float, float],
+    mission_cfg: MissionConfig,
+    seed: int,
+    max_duration_s: float,
+    goals_xy: FloatArray | None = None,
+    onboard: OnboardConfig | None = None,
+    log_path: Any = None,
+    progress: Callable[[float], None] | None = None,
+    route_xyz: FloatArray | None = None,
+    observer: Callable[[float, Mission], None] | None = None,
+) -> tuple[Mission, Any]:
+    """Fly a mission in ``world`` from ``start_xyz_yaw`` (z is the take-off height the vehicle starts at).
+
+    ``progress(t)`` and ``observer(t, mission)`` are called once per simulated second (the observer is
+    for evaluation, e.g. coverage over time; it must not change the mission)."""
+    from hoverfly.sim.simulate import simulate_flight
+
+    m = Mission(cfg, model, start_xyz_yaw, mission_cfg, onboard, goals_xy, seed, max_duration_s, route_xyz)
+
+    def tick(t: float) -> None:
+        if progress is not None:
+            progress(t)
+        if observer is not None:
+            observer(t, m)
+
+    res = simulate_flight(
+        world,
+        cfg.sim,
+        None,
+        max_duration_s + 1.0,
+        seed,
+        start_xyz_yaw,
+        log_path=log_path,
+        onboard=m,
+        progress=tick if (progress is not None or observer is not None) else None,
+        stop_when=m.stop,
+    )
+    if not m.ended:
+        if res.collision is not None:
+            m.ended, m.reason = "collision", f"collided with {res.collision.what}"
+        elif res.interrupted:
+            m.ended, m.reason = "interrupted", "stopped by the user"
+        else:
+            m.ended, m.reason = "timeout", f"the mission reached its maximum duration of {max_duration_s:.0f} s"
+    elif res.collision is not None:
+        m.ended, m.reason = "collision", f"collided with {res.collision.what}"
+    return m, res

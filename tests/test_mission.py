@@ -1,0 +1,61 @@
+"""End-to-end missions: every level flying together in the simulator (short flights)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hoverfly.commands.explore import parse_goals, run_explore, start_pose
+from hoverfly.commands.fly import default_model
+from hoverfly.config import ConfigError, HoverflyConfig
+from hoverfly.runtime.mission import ENDINGS, MissionConfig, SlamConfig, run_mission
+from hoverfly.world.builtin import builtin_world
+
+
+def test_operator_goals_in_room_are_all_reached_without_collision() -> None:
+    world = builtin_world("room")
+    sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
+    goals = np.array([[sx + 1.5, sy], [sx + 1.5, sy + 1.0]])
+    m, res = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), MissionConfig(), 0, 40.0, goals)
+    assert m.ended == "complete", m.reason
+    assert res.collision is None
+    final = res.positions_m[-1, :2]
+    assert np.linalg.norm(final - goals[-1]) < 0.6
+    # SLAM ran off the real-time path and its results came back late.
+    assert m.slam is not None and len(m.slam.latency_s) >= 2 and min(m.slam.latency_s) >= 1.0
+    assert m.map.grid.free_mask().sum() > 1000
+
+
+def test_exploring_room_writes_a_complete_run_folder(tmp_path: Path) -> None:
+    world = builtin_world("room")
+    out = tmp_path / "run"
+    out.mkdir()
+    m = run_explore(world, out, HoverflyConfig(), seed=2, max_duration_s=20.0, quiet=True)
+    assert m["ended"] in ENDINGS and m["collisions"] == 0
+    for name in ("metrics.json", "config.yaml", "flight.log", "estimate.tum", "truth.tum", "map.pgm", "map.yaml"):
+        assert (out / name).is_file(), name
+    assert (out / "exploration.png").stat().st_size > 10_000
+    written = json.loads((out / "metrics.json").read_text())
+    for key in ("duration_s", "distance_m", "explored_fraction", "pos_error_mean_m", "map_precision", "wall_s"):
+        assert math.isfinite(written[key]), key
+    assert written["explored_fraction"] > 0.5 and written["map_precision"] > 0.9
+    assert written["pos_error_mean_m"] < 0.05
+
+
+def test_bad_goals_start_and_config_are_refused_with_the_reason() -> None:
+    with pytest.raises(ValueError, match="entry 2"):
+        parse_goals("1,2;3")
+    with pytest.raises(ValueError, match="no goal"):
+        parse_goals(" ; ")
+    world = builtin_world("room")
+    with pytest.raises(ValueError, match="--start"):
+        start_pose(world, "1,x", 1.0)
+    assert start_pose(world, "1,2", 1.0) == (1.0, 2.0, 1.0, 0.0)
+    with pytest.raises(ConfigError, match="apply_sigmas"):
+        SlamConfig(apply_sigmas=0.0)
+    with pytest.raises(ConfigError, match="planning_rate_hz"):
+        MissionConfig(planning_rate_hz=-1.0)

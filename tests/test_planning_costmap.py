@@ -1,0 +1,116 @@
+"""Cost map: inflation, obstacle-distance cost, unknown-space modes, GridView from an OccupancyGrid."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hoverfly.config import ConfigError
+from hoverfly.mapping.grid import GridConfig, OccupancyGrid
+from hoverfly.planning.costmap import CostmapConfig, GridView, as_view, build_costmap
+
+
+def _room(n: int = 60) -> GridView:
+    """A walled n x n room, all known, origin (-1, -1) m, 0.05 m cells."""
+    occ = np.zeros((n, n), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    return GridView.from_masks(occ, ~occ, (-1.0, -1.0), 0.05)
+
+
+def test_lethal_inside_inflation_and_cost_decays_outside() -> None:
+    view = _room()
+    cfg = CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1, cost_decay_m=0.5, obstacle_cost_weight=2.0)
+    cm = build_costmap(view, cfg)
+    d = cm.distance_m
+    assert np.all(cm.lethal == (d <= 0.4 + 1e-9))
+    ok = ~cm.lethal
+    expected = 2.0 * np.exp(-(d[ok] - 0.4) / 0.5)
+    assert np.allclose(cm.cost[ok], expected)
+    # Along a row from the wall to the centre the cost never rises.
+    row = cm.cost[30, :30]
+    fin = row[np.isfinite(row)]
+    assert fin.size > 5 and np.all(np.diff(fin) <= 1e-12)
+    assert cm.distance_m[30, 30] == pytest.approx(29 * 0.05)
+
+
+@pytest.mark.parametrize("mode", ["free", "obstacle", "costly"])
+def test_unknown_modes(mode: str) -> None:
+    occ = np.zeros((40, 40), dtype=bool)
+    free = np.ones((40, 40), dtype=bool)
+    free[:, 30:] = False  # right quarter unknown
+    view = GridView.from_masks(occ, free, (0.0, 0.0), 0.05)
+    cm = build_costmap(view, CostmapConfig(unknown=mode, unknown_cost=7.0))  # type: ignore[arg-type]
+    if mode == "free":
+        assert np.all(cm.cost == 0.0)
+    elif mode == "obstacle":
+        assert np.all(cm.lethal[:, 30:])
+        assert np.all(cm.lethal[:, 21:30])  # within 0.5 m of the unknown cells: inflated
+        assert np.all(np.isfinite(cm.cost[:, :20]))
+    else:
+        assert np.all(cm.cost[:, 30:] == 7.0)
+        assert np.all(cm.cost[:, :30] == 0.0)
+    assert np.array_equal(cm.unknown, view.unknown)
+
+
+def test_world_cell_round_trip_and_cost_at() -> None:
+    cm = build_costmap(_room())
+    rng = np.random.default_rng(0)
+    rc = rng.integers(0, 60, (50, 2))
+    assert np.array_equal(cm.world_to_cell(cm.cell_to_world(rc)), rc)
+    assert np.all(cm.in_bounds(rc))
+    assert not bool(cm.in_bounds(np.array([-1, 3])))
+    xy = cm.cell_to_world(rc)
+    assert np.array_equal(cm.cost_at(xy), cm.cost[rc[:, 0], rc[:, 1]])
+    assert cm.cost_at(np.array([[100.0, 100.0]]))[0] == math.inf
+
+
+def test_view_from_occupancy_grid() -> None:
+    grid = OccupancyGrid(GridConfig(), origin_xy_m=(0.0, 0.0))
+    angles = np.linspace(-math.pi, math.pi, 720, endpoint=False)
+    for _ in range(5):
+        grid.insert_ranges((1.0, 2.0, 0.0), np.full(720, 1.5), angles, 30.0)
+    view = as_view(grid)
+    assert view.shape == grid.shape
+    assert view.origin_xy_m == grid.origin_xy_m
+    assert np.array_equal(view.occupied, grid.occupied_mask())
+    assert np.array_equal(view.free, grid.free_mask())
+    assert np.array_equal(view.unknown, grid.unknown_mask())
+    rc = view.cell_of(np.array([1.0, 2.0]))
+    assert bool(view.free[rc[0], rc[1]])
+    assert as_view(view) is view
+    cm = build_costmap(view)
+    assert not cm.lethal[rc[0], rc[1]]  # 1.5 m from the ring of returns
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"vehicle_radius_m": 0.0}, "vehicle_radius_m = 0.0: must be > 0"),
+        ({"margin_m": -0.1}, "margin_m = -0.1: must be >= 0"),
+        ({"cost_decay_m": math.nan}, "cost_decay_m: expected a finite number"),
+        ({"obstacle_cost_weight": -1.0}, "obstacle_cost_weight = -1.0"),
+        ({"unknown": "maybe"}, "unknown = 'maybe': must be one of free, obstacle, costly"),
+        ({"unknown_cost": "x"}, "unknown_cost: expected a finite number"),
+    ],
+)
+def test_config_errors(kwargs: dict[str, object], match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        CostmapConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_view_errors() -> None:
+    occ = np.zeros((4, 5), dtype=bool)
+    free = np.ones((4, 5), dtype=bool)
+    lo = np.zeros((4, 5), dtype=np.float32)
+    with pytest.raises(ValueError, match="free has shape"):
+        GridView(lo, occ, free[:3], ~free[:3], (0.0, 0.0), 0.05)
+    with pytest.raises(ValueError, match="partition"):
+        GridView(lo, ~occ, free, np.zeros((4, 5), dtype=bool), (0.0, 0.0), 0.05)
+    with pytest.raises(ValueError, match=r"resolution_m = 0\.0"):
+        GridView(lo, occ, free, ~free, (0.0, 0.0), 0.0)
+    with pytest.raises(ValueError, match="origin_xy_m must be 2 finite numbers"):
+        GridView(lo, occ, free, ~free, (0.0, math.inf), 0.05)
+    with pytest.raises(ValueError, match="must be 2-D"):
+        GridView(lo[0], occ[0], free[0], ~free[0], (0.0, 0.0), 0.05)
