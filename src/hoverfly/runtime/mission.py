@@ -151,7 +151,8 @@ class MissionConfig:
 
     slam: SlamConfig = field(default_factory=SlamConfig)
     explorer: ExplorerConfig = field(default_factory=lambda: mission_explorer_config())
-    reactive: ReactiveConfig = field(default_factory=ReactiveConfig)
+    # Inside the cost map's 0.4 m inflation, so a planned path past a door frame does not trigger it.
+    reactive: ReactiveConfig = field(default_factory=lambda: ReactiveConfig(safety_radius_m=0.33))
     planning_rate_hz: float = 1.0
     planning_latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 0.2))
     height_m: float = 1.0
