@@ -246,7 +246,9 @@ class ScanMatcherConfig:
     new keyframe when fewer than that fraction of a matched scan's points lie within the
     table's saturation distance of the map (the scan sees what the map does not), so in a
     room whose walls stay in view a keyframe is kept as long as it still explains the
-    scan.
+    scan.  That fraction counts only the points closer than ``keyframe_inlier_range_m`` to the
+    sensor (default: all): at 20-30 m the beams are 9-13 cm apart and a keyframe's contours
+    there are broken, so in a lobby far points would take a new keyframe on every scan.
     """
 
     range_max_m: float = 30.0
@@ -278,6 +280,7 @@ class ScanMatcherConfig:
     retry_window_scale: float = 1.0
     reset_after_failures: int = 3
     keyframe_min_inlier_fraction: float = 0.0
+    keyframe_inlier_range_m: float = math.inf
     thinning_smoothing_points: int = 0
     refine_iterations: int = 10
 
@@ -329,6 +332,8 @@ class ScanMatcherConfig:
         _check(n, "retry_window_scale", self.retry_window_scale, 1.0, 20.0)
         _check_int(n, "reset_after_failures", self.reset_after_failures, 1, 1000000)
         _check(n, "keyframe_min_inlier_fraction", self.keyframe_min_inlier_fraction, 0.0, 1.0)
+        if not (isinstance(self.keyframe_inlier_range_m, (int, float)) and self.keyframe_inlier_range_m > 0.0):
+            raise ConfigError(f"{n}.keyframe_inlier_range_m = {self.keyframe_inlier_range_m!r}: must be > 0 (inf: all)")
         _check_int(n, "thinning_smoothing_points", self.thinning_smoothing_points, 0, 100)
         _check_int(n, "refine_iterations", self.refine_iterations, 1, 100)
 

@@ -51,7 +51,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from hoverfly.config import to_dict
+from hoverfly.config import ScanMatcherConfig, to_dict
 from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
@@ -213,6 +213,13 @@ def run_replay(
         write_metrics(out, metrics)
         raise
     n = len(log) if max_scans is None else min(len(log), max_scans)
+    if dense_log(log.raw_stamps_s if log.stamps_from_log else None) and cfg.linear_update_m == 0.0:
+        # A flight log (tens of scans a second, centimetres apart): SLAM on the scans every 0.4 m,
+        # laser odometry in the default +-0.3 m, +-10° window, as the RBPF runs in flight.
+        cfg = dataclasses.replace(cfg, linear_update_m=0.4, angular_update_rad=0.3, laser_odometry=ScanMatcherConfig())
+        (out / "config.yaml").write_text(
+            yaml.safe_dump({"replay": options, "rbpf": to_dict(cfg), "grid": to_dict(grid_cfg)}, sort_keys=False)
+        )
     metrics.update({"scans_in_log": len(log), "beams": log.scans[0].n_beams, "particles": cfg.particles})
     if not quiet:
         mode = "with odometry" if odometry else "laser-only"
@@ -315,6 +322,14 @@ def run_replay(
     metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     write_metrics(out, metrics)
     return metrics
+
+
+def dense_log(stamps_s: FloatArray | None) -> bool:
+    """Whether a log's scans come at more than 5 Hz (a flight log, not a SLAM-corrected one)."""
+    if stamps_s is None or len(stamps_s) < 10:
+        return False
+    dt = np.diff(np.sort(np.asarray(stamps_s, dtype=np.float64)))
+    return bool(np.median(dt) < 0.2)
 
 
 def default_replay_config(particles: int | None = None) -> RbpfConfig:

@@ -53,6 +53,9 @@ def flight_matcher_config(base: ScanMatcherConfig | None = None) -> ScanMatcherC
       (paper §5.2) this takes 3 keyframes in 60 s instead of ~100 at 0.25 m, and the
       odometry's error stays at a few millimetres instead of random-walking (measured:
       docs/estimation.md).
+    * The overlap counted within 10 m of the sensor (``keyframe_inlier_range_m``): in a 56 m lobby
+      the far points, 9-13 cm apart, were never all near the keyframe's broken far contours, and a
+      new keyframe (a 0.3 s table over the whole lobby) was taken on almost every scan.
     * Thinning decided on smoothed points (``thinning_smoothing_points`` 2): plain
       thinning of noisy points biased the yaw by ~0.05°.
     * 5 refinement iterations instead of 10 (``refine_iterations``): the L1 reweighting
@@ -73,6 +76,7 @@ def flight_matcher_config(base: ScanMatcherConfig | None = None) -> ScanMatcherC
         keyframe_distance_m=100.0,
         keyframe_angle_rad=2.0 * math.pi,
         keyframe_min_inlier_fraction=0.8,
+        keyframe_inlier_range_m=10.0,
         thinning_smoothing_points=2,
         refine_iterations=5,
         cov_effective_points=1000.0,

@@ -902,19 +902,28 @@ def refine_pose(
     dsat: float,
     eps: float,
     iters: int,
-) -> tuple[float, float, float, int, int]:
+    near_m: float,
+) -> tuple[float, float, float, int, int, int, int]:
     """Gauss-Newton with L1 reweighting (w = 1 / max(d, eps)) of sum_i min(d_i, dsat): the distances of the
     points p (N, 2) at pose (x, y, th) to their nearest segments.  Returns the pose, the inliers (d < dsat)
-    at the last iteration and the iterations run."""
+    at the last iteration, the iterations run, and the inliers and points among the points closer than
+    ``near_m`` to the sensor."""
     n = p.shape[0]
     it_done = 0
     n_in = 0
+    n_in_near = 0
+    n_near = 0
+    near2 = near_m * near_m
+    for k in range(n):
+        if p[k, 0] * p[k, 0] + p[k, 1] * p[k, 1] < near2:
+            n_near += 1
     for _ in range(iters):
         c = math.cos(th)
         s = math.sin(th)
         h00 = h01 = h02 = h11 = h12 = h22 = 0.0
         g0 = g1 = g2 = 0.0
         n_in = 0
+        n_in_near = 0
         for k in range(n):
             px = p[k, 0]
             py = p[k, 1]
@@ -924,6 +933,8 @@ def refine_pose(
             if not d < dsat:
                 continue
             n_in += 1
+            if px * px + py * py < near2:
+                n_in_near += 1
             if d > 1e-12:
                 nx = (qx - cx) / d
                 ny = (qy - cy) / d
@@ -966,7 +977,7 @@ def refine_pose(
         th += d2
         if abs(d0) < 1e-5 and abs(d1) < 1e-5 and abs(d2) < 1e-6:
             break
-    return x, y, th, n_in, it_done
+    return x, y, th, n_in, it_done, n_in_near, n_near
 
 
 # ------------------------------------------------------------------------------ covariance

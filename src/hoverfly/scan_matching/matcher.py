@@ -62,7 +62,7 @@ from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import (
     SearchResult,
     SearchWindow,
-    refine_pose,
+    refine_pose_inliers,
     search_exhaustive,
     search_multires,
 )
@@ -239,8 +239,11 @@ def match_table(
             score_per_point=per_point,
             evaluated=best.coarse_nodes + best.leaves,
         )
-    fine, n_inliers = refine_pose(table, q, best.pose_xyt, iterations=cfg.refine_iterations)
-    inlier_fraction = n_inliers / n
+    fine, n_inliers, n_in_near, n_near = refine_pose_inliers(
+        table, q, best.pose_xyt, cfg.refine_iterations, near_m=cfg.keyframe_inlier_range_m
+    )
+    # The fraction the keyframe rule looks at: over the points within keyframe_inlier_range_m (all by default).
+    inlier_fraction = n_in_near / n_near if n_near else n_inliers / n
     step = fine - best.pose_xyt
     step[2] = float(wrap_angle(step[2]))
     # The continuous refinement may only move within the best grid cell's neighbourhood: the global

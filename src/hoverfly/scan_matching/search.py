@@ -388,11 +388,25 @@ def refine_subgrid(scores_3x3x3: ArrayLike) -> FloatArray:
 def refine_pose(
     table: LikelihoodTable, points: ArrayLike, pose_xyt: ArrayLike, iterations: int = 10, eps_m: float = 1e-3
 ) -> tuple[FloatArray, int]:
+    """:func:`refine_pose_inliers` without the near-point counts."""
+    pose, n_in, _, _ = refine_pose_inliers(table, points, pose_xyt, iterations, eps_m)
+    return pose, n_in
+
+
+def refine_pose_inliers(
+    table: LikelihoodTable,
+    points: ArrayLike,
+    pose_xyt: ArrayLike,
+    iterations: int = 10,
+    eps_m: float = 1e-3,
+    near_m: float = math.inf,
+) -> tuple[FloatArray, int, int, int]:
     """Continuous refinement of a grid pose: the local minimum of sum_i min(d_i, d_sat) (the paper's
     exp(-d / sigma) log-likelihood, floored), d_i the exact distance of point i to its nearest contour
     segment, by Gauss-Newton with L1 reweighting (weights 1 / max(d, eps_m)).
 
-    Returns the pose (3,) and the points within d_sat of a contour at the end.  The
+    Returns the pose (3,), the points within d_sat of a contour at the end, and the same count and
+    the number of points among those closer than ``near_m`` to the sensor.  The
     exhaustive or branch-and-bound search has already found the right basin; this only
     removes the grid's and the table's quantization (steps of 7.5 mm and 0.15° move a
     point at 20 m by 5 cm).
@@ -402,7 +416,9 @@ def refine_pose(
     if x0.shape != (3,) or not np.all(np.isfinite(x0)):
         raise ValueError(f"refine_pose: pose_xyt must be 3 finite numbers, got {pose_xyt!r}")
     ix = table.index
-    x, y, th, n_in, _ = _kernels.refine_pose(
+    if not near_m > 0.0:
+        raise ValueError(f"refine_pose: near_m = {near_m}: must be > 0")
+    x, y, th, n_in, _, n_in_near, n_near = _kernels.refine_pose(
         p,
         float(x0[0]),
         float(x0[1]),
@@ -419,8 +435,9 @@ def refine_pose(
         table.saturation_m,
         eps_m,
         iterations,
+        float(near_m),
     )
-    return np.array([x, y, float(wrap_angle(th))]), int(n_in)
+    return np.array([x, y, float(wrap_angle(th))]), int(n_in), int(n_in_near), int(n_near)
 
 
 def refine_pose_reference(
