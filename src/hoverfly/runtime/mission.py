@@ -104,8 +104,11 @@ class SlamConfig:
     on a 5 cm table: ~1-3 cm) into an estimate that the scan matcher keeps to millimetres between
     loops.  It is therefore applied only when it matters: when the SLAM pose and the filter's pose of
     the scan differ by more than ``apply_sigmas`` of the correction's std and at least
-    ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop); otherwise it is counted as
-    agreeing and skipped.
+    ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop), and only once
+    ``apply_persistence`` results in a row have disagreed by offsets within ``apply_consistency_m`` of
+    their mean (drift is persistent and smooth; a wrong particle or loop closure jumps: applied at once,
+    such corrections moved the estimate by 20-60 cm in ``lobby`` and ``hallways``, docs/results.md);
+    otherwise it is skipped.
     """
 
     enabled: bool = True
@@ -121,6 +124,8 @@ class SlamConfig:
     apply_min_xy_m: float = 0.05
     apply_min_theta_rad: float = math.radians(1.0)
     apply_sigmas: float = 3.0
+    apply_persistence: int = 5
+    apply_consistency_m: float = 0.05
 
     def __post_init__(self) -> None:
         for name in (
@@ -133,10 +138,13 @@ class SlamConfig:
             "apply_min_xy_m",
             "apply_min_theta_rad",
             "apply_sigmas",
+            "apply_consistency_m",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ConfigError(f"SlamConfig.{name} = {v!r}: must be a positive number")
+        if not isinstance(self.apply_persistence, int) or self.apply_persistence < 1:
+            raise ConfigError(f"SlamConfig.apply_persistence = {self.apply_persistence!r}: must be an integer >= 1")
 
 
 @dataclass(frozen=True)
@@ -347,6 +355,7 @@ class Mission:
         self.explorer = Explorer(m.explorer, seed) if goals_xy is None and self.route is None else None
         self.goals_xy = None if goals_xy is None else np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
         self._goal_i = 0
+        self._disagreements: list[FloatArray] = []
         self._plans = _Delayed()
         self._next_plan_s = 1.0  # let the first scans build a map
         self._hold_until_s = -1.0
@@ -419,9 +428,18 @@ class Mission:
             sxy = math.sqrt(max(float(r.cov[0, 0]), float(r.cov[1, 1])))
             sth = math.sqrt(float(r.cov[2, 2]))
             self.log.slam_disagreement_m.append(math.hypot(float(d[0]), float(d[1])))
-            apply = math.hypot(float(d[0]), float(d[1])) > max(c.apply_sigmas * sxy, c.apply_min_xy_m) or abs(
+            disagree = math.hypot(float(d[0]), float(d[1])) > max(c.apply_sigmas * sxy, c.apply_min_xy_m) or abs(
                 float(d[2])
             ) > max(c.apply_sigmas * sth, c.apply_min_theta_rad)
+            # Drift is persistent and smooth; a wrong particle or a wrong loop closure jumps.  Apply only
+            # after apply_persistence disagreeing results in a row that agree with each other.
+            self._disagreements = [*self._disagreements, d] if disagree else []
+            recent = np.array(self._disagreements[-c.apply_persistence :])
+            apply = len(recent) >= c.apply_persistence and bool(
+                np.all(np.hypot(*(recent[:, :2] - recent[:, :2].mean(axis=0)).T) < c.apply_consistency_m)
+            )
+            if apply:
+                self._disagreements = []
         if apply:
             res = self.stack.correction(r.stamp_s, r.pose_xyt, r.cov)
             self.log.corrections.append(res)
