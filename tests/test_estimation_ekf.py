@@ -569,3 +569,24 @@ def test_drift_config_validation_names_the_field() -> None:
         EkfConfig(accel_unmodelled_vertical_density_mps2_per_sqrt_hz=math.inf)
     with pytest.raises(ValueError, match=r"odom anchor covariance: must be symmetric"):
         Ekf(EkfConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0).set_odom_anchor(np.zeros(3), np.triu(np.ones((3, 3))))
+
+
+@pytest.mark.parametrize("recover_after", [0, 10])
+def test_a_filter_that_gates_every_pose_comes_back_to_the_matcher(recover_after: int) -> None:
+    cfg = EkfConfig(laser_offset_body_m=(0.0, 0.0, 0.0), initial_position_std_m=0.001, gate_recover_after=recover_after)
+    ekf = Ekf(cfg, ImuConfig(), np.zeros(3), 0.0, 0.0)
+    ekf.set_odom_anchor([0.0, 0.0, 0.0])
+    # The matcher is sure the laser is 0.3 m away from where the filter is sure it is.
+    accepted = [ekf.update_pose((0.0, np.array([0.3, 0.0, 0.0]), 1e-6 * np.eye(3))) for _ in range(15)]
+    if recover_after == 0:
+        assert not any(accepted) and ekf.stats.poses_recovered == 0
+    else:
+        assert not any(accepted[:9]) and all(accepted[9:])
+        assert ekf.stats.poses_recovered == 6
+        x_before = float(ekf.x[0])
+        assert x_before > 0.0  # it moved toward the matcher, a step per pose
+        for _ in range(20):
+            ekf.update_pose((0.0, np.array([0.3, 0.0, 0.0]), 1e-6 * np.eye(3)))
+        assert ekf.x[0] > x_before
+    with pytest.raises(ConfigError, match="gate_recover_after"):
+        EkfConfig(gate_recover_after=-1)

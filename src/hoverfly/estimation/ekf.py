@@ -127,6 +127,8 @@ _COUNTERS = (
     "heights_rejected",
     "pose_replacements",
     "keyframes",
+    "poses_recovered",
+    "pose_gated_run",
 )
 
 
@@ -177,7 +179,11 @@ class EkfConfig:
     biases).  ``laser_offset_body_m`` is the laser's mount in the body frame (FLU);
     ``floor_z_m`` the world height of the floor the height beams see.  A measurement
     whose squared Mahalanobis distance exceeds the chi-square quantile
-    ``gate_probability`` (for its degrees of freedom) is rejected; 1.0 disables gating.
+    ``gate_probability`` (for its degrees of freedom) is rejected; 1.0 disables gating.  After
+    ``gate_recover_after`` scan-matcher poses in a row were rejected (0: never), the next one is
+    taken with its noise inflated just enough to pass the gate, and so is every one after it until
+    one passes as it is: a filter that claimed too much walks back to the matcher instead of
+    dead-reckoning on the IMU for good.
 
     The scan-matcher odometry's drift (module docstring): ``odom_keyframe_std_m`` /
     ``_rad`` per new keyframe (anchor random walk), ``odom_bias_std_m`` / ``_rad`` the
@@ -211,6 +217,7 @@ class EkfConfig:
     odom_bias_yaw_length_m: float = 0.8
     odom_bias_turn_m_per_rad: float = 0.0
     pose_covariance_scale: float = 1.0
+    gate_recover_after: int = 10
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -243,6 +250,10 @@ class EkfConfig:
         object.__setattr__(self, "laser_offset_body_m", tuple(float(v) for v in self.laser_offset_body_m))
         _check_number(n, "floor_z_m", self.floor_z_m, -1000.0, 1000.0)
         _check_number(n, "gate_probability", self.gate_probability, 0.5, 1.0)
+        if not isinstance(self.gate_recover_after, int) or isinstance(self.gate_recover_after, bool):
+            raise ConfigError(f"{n}.gate_recover_after = {self.gate_recover_after!r}: must be an integer >= 0")
+        if self.gate_recover_after < 0:
+            raise ConfigError(f"{n}.gate_recover_after = {self.gate_recover_after}: must be an integer >= 0")
         _check_number(n, "odom_keyframe_std_m", self.odom_keyframe_std_m, 0.0, 10.0)
         _check_number(n, "odom_keyframe_std_rad", self.odom_keyframe_std_rad, 0.0, 1.0)
         _check_number(n, "odom_bias_std_m", self.odom_bias_std_m, 0.0, 10.0)
@@ -266,6 +277,8 @@ class EkfStats:
     heights_rejected: int
     pose_replacements: int
     keyframes: int
+    poses_recovered: int
+    pose_gated_run: int
 
 
 @dataclass(frozen=True)
@@ -878,7 +891,24 @@ class Ekf:
         R = C_odom * self.cfg.pose_covariance_scale
         ok_, d2 = self._update(y, H, R, self._gate3)
         self.last_pose_mahalanobis2 = d2
+        n = self.cfg.gate_recover_after
+        recovered = False
+        if not ok_ and n and self._counts[10] + 1 >= n and math.isfinite(d2):
+            # Recovery: after n poses in a row were gated, the filter, not every match, is likely wrong
+            # (it claimed more than it knew, e.g. in a lobby where matches are noisier than their
+            # covariance says): the pose is taken with its noise inflated just enough to pass the
+            # gate, a small step toward the matcher each scan, until a pose passes as it is.
+            scale = 1.05 * d2 / self._gate3
+            for _ in range(8):
+                ok_, _ = self._update(y, H, R * scale, self._gate3)
+                if ok_:
+                    self._counts[9] += 1
+                    recovered = True
+                    break
+                scale *= 4.0
         self._counts[2 if ok_ else 3] += 1
+        # Recovery goes on (every pose taken, inflated) until a pose passes the gate as it is.
+        self._counts[10] = self._counts[10] + 1 if (recovered or not ok_) else 0
         return ok_
 
     def update_height(self, stamp_s: float, height_m: float, var_m2: float) -> bool:
