@@ -40,7 +40,13 @@ class PathReferenceConfig:
 class PathReference:
     """Setpoints along waypoints (K, 3) in metres; ``update`` is called at the control rate."""
 
-    def __init__(self, waypoints_m: FloatArray, cfg: PathReferenceConfig | None = None, yaw0_rad: float = 0.0) -> None:
+    def __init__(
+        self,
+        waypoints_m: FloatArray,
+        cfg: PathReferenceConfig | None = None,
+        yaw0_rad: float = 0.0,
+        v0_mps: float = 0.0,
+    ) -> None:
         w = np.asarray(waypoints_m, dtype=np.float64)
         if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
             raise ValueError(f"waypoints_m: expected finite values of shape (K, 3), got {w.shape}")
@@ -52,7 +58,8 @@ class PathReference:
         self._wp: list[list[float]] = w.tolist()
         self._cum_list: list[float] = self._cum.tolist()
         self._s = 0.0
-        self._v = 0.0
+        # The reference's speed at the start (a new path taken over in flight), at most the cruise speed.
+        self._v = min(max(float(v0_mps), 0.0), self.cfg.cruise_speed_mps)
         self._t_last: float | None = None
         self._yaw = yaw0_rad
         self.reached = 0

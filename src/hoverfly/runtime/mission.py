@@ -46,7 +46,7 @@ from hoverfly.estimation.history import CorrectionResult
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
-from hoverfly.planning.costmap import CostmapConfig, build_costmap
+from hoverfly.planning.costmap import Costmap, CostmapConfig, build_costmap
 from hoverfly.planning.dp import Plan, plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
 from hoverfly.planning.reactive import ReactiveConfig, check_scan
@@ -356,6 +356,8 @@ class Mission:
         self.goals_xy = None if goals_xy is None else np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
         self._goal_i = 0
         self._disagreements: list[FloatArray] = []
+        self._path_goal: tuple[float, float] | None = None
+        self._costmap: Costmap | None = None
         self._plans = _Delayed()
         self._next_plan_s = 1.0  # let the first scans build a map
         self._hold_until_s = -1.0
@@ -397,7 +399,8 @@ class Mission:
             self.log.reactive_stops += 1
             self._hold_until_s = scan.stamp_s + self.mcfg.reactive_hold_s
             est = st.estimator.estimate()
-            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad)
+            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
+            self._path_goal = None
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
 
     # --- control and the high level -------------------------------------------------
@@ -480,6 +483,7 @@ class Mission:
         if self._goal_i >= len(self.goals_xy):
             return "every goal was visited"
         cm = build_costmap(_view(self.map.grid), self.mcfg.explorer.costmap)
+        self._costmap = cm
         return plan(cm, pose[:2], self.goals_xy[self._goal_i], self.mcfg.explorer.planner)
 
     def _apply_plan(self, item: tuple[float, ExplorationDecision | Plan | str | None]) -> None:
@@ -489,6 +493,7 @@ class Mission:
         if isinstance(d, str):
             self._end("complete", d)
             return
+        costmap = self._costmap
         if isinstance(d, ExplorationDecision):
             self.log.last_reason = d.reason
             self.log.last_goals = d.goals
@@ -497,11 +502,24 @@ class Mission:
                 return
             goal = d.goal_xyt
             p = d.plan
+            costmap = d.costmap
         else:
             p = d
             goal = None if p is None else np.array([*p.goal_xy, math.nan])
         if p is None or self.t_s < self._hold_until_s:
             return
+        # Keep flying the current path while it leads to the same goal and stays clear on the new cost
+        # map: replacing it every second would restart the reference from rest each time.
+        if (
+            goal is not None
+            and self._path_goal is not None
+            and math.dist(goal[:2], self._path_goal) < self.mcfg.goal_radius_m
+            and not self.stack.reference.done
+            and costmap is not None
+            and np.all(np.isfinite(costmap.cost_at(self.stack.reference.waypoints_m[:, :2])))
+        ):
+            return
+        self._path_goal = None if goal is None else (float(goal[0]), float(goal[1]))
         if goal is not None and (not self.log.goals_xyt or not np.allclose(goal[:2], self.log.goals_xyt[-1][:2])):
             self.log.goals_xyt.append(np.asarray(goal, dtype=np.float64))
             self.log.goal_t_s.append(t_made)
@@ -509,12 +527,13 @@ class Mission:
         yaw = float(goal[2]) if goal is not None and math.isfinite(goal[2]) else None
         self._set_path(p.waypoints_xy, yaw)
 
-    def _set_path(self, xy: FloatArray, yaw_rad: float | None) -> None:
+    def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True) -> None:
         est = self.stack.estimator.estimate()
         wp = np.column_stack([xy, np.full(len(xy), self.mcfg.height_m)])
         # Start from where the vehicle is, so the reference does not jump back along the old path.
         wp = np.vstack([[est.position_m[0], est.position_m[1], self.mcfg.height_m], wp])
-        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad))
+        v0 = min(float(np.hypot(est.velocity_mps[0], est.velocity_mps[1])), self.mcfg.cruise_speed_mps)
+        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, v0 if keep_speed else 0.0))
 
     def _check_lost(self, t: float) -> None:
         if self.ended:
@@ -532,7 +551,7 @@ class Mission:
         if not self.ended:
             self.ended, self.reason = how, reason
             est = self.stack.estimator.estimate()
-            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad)
+            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
 
     def stop(self) -> bool:
         """For the simulator's ``stop_when``: the mission has ended."""
