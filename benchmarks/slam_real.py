@@ -1,12 +1,24 @@
 """SLAM (hoverfly replay) on GMapping's corrected real logs: relation errors, real-time factor, peak memory.
 
-Usage: .venv/bin/python benchmarks/slam_real.py [--all] [--particles N] [--modes laser,odometry] [--out runs/bench-slam]
+Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
+       [--particles N] [--modes laser,odometry] [--out runs/bench-slam]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
 both ends among the 910 scans (exact stamps from ``gfs/intel_corrected_log.json.gz``); the
 others on relations sampled from the log's corrected trajectory (documented in the table).
 Published figures (Kümmerle et al. 2009, RBPF with odometry, 50 particles) are printed beside.
+
+Two relation columns.  "relations" is what ``hoverfly replay`` scores (Intel: Kümmerle's file;
+others: pairs (i, i + k), k in 1, 2, 5, 10, 20, 50, 100 scans, which punish slow bends).
+"near pairs" is computed here from the run's ``trajectory.tum`` and ``reference.tum``: every
+pair of scans whose corrected positions are at most 1 m apart
+(:func:`hoverfly.eval.relations.near_pairs`), consecutive scans and revisits alike, which is how
+Kümmerle's relations are made, so this column is the one comparable with the published figures.
+
+With several seeds (``--seeds``, applied to the logs of ``--seeds-for``, default Intel and
+ACES; the others run the first seed) a row gives the mean over seeds and, in brackets, the
+range (min-max) of the per-seed means.
 """
 
 from __future__ import annotations
@@ -16,6 +28,12 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+
+import numpy as np
+
+from hoverfly.eval.relations import near_pairs
+from hoverfly.eval.trajectory import relative_errors
+from hoverfly.io.tum import read_tum
 
 DATA = Path("/work/shared/data/real")
 LOGS = [
@@ -33,22 +51,41 @@ LOGS = [
 PUBLISHED = {"intel": "0.070 ± 0.083", "aces": "0.060 ± 0.049"}
 INTEL_OFFSET_S = 976052857.337
 
+NEAR_M = 1.0
+
 RUN_ONE = """
-import json, sys
+import dataclasses, json, sys
 from pathlib import Path
 from hoverfly.commands.replay import default_replay_config, run_replay
 a = json.loads(sys.argv[1])
-m = run_replay(a["log"], Path(a["out"]), default_replay_config(a["particles"]), odometry=a["odometry"],
+cfg = dataclasses.replace(default_replay_config(a["particles"]), seed=a["seed"])
+m = run_replay(a["log"], Path(a["out"]), cfg, odometry=a["odometry"],
                relations_path=a["relations"], time_offset_s=a["offset"], gfs_json=a["gfs_json"], quiet=True)
 """
 
 
-def run(name: str, odometry: bool, particles: int, out_root: Path) -> dict[str, object]:
+def near_errors(run_dir: Path) -> dict[str, float]:
+    """Relation errors over the near pairs (corrected positions <= NEAR_M apart) of a run folder."""
+    est, ref = read_tum(run_dir / "trajectory.tum"), read_tum(run_dir / "reference.tum")
+    e = np.column_stack([est.positions_m[:, 0], est.positions_m[:, 1], est.rpy_rad[:, 2]])
+    r = np.column_stack([ref.positions_m[:, 0], ref.positions_m[:, 1], ref.rpy_rad[:, 2]])
+    pairs = near_pairs(r, NEAR_M)
+    t_err, r_err = relative_errors(e, r, pairs)
+    return {
+        "near_trans_error_mean_m": float(np.mean(t_err)),
+        "near_trans_error_std_m": float(np.std(t_err)),
+        "near_rot_error_mean_deg": float(np.degrees(np.mean(r_err))),
+        "near_relations_used": int(t_err.size),
+    }
+
+
+def run(name: str, odometry: bool, particles: int, out_root: Path, seed: int) -> dict[str, object]:
     log = DATA / "carmen_corrected" / f"{name}-corrected.log.gz"
     args: dict[str, object] = {
         "log": str(log),
-        "out": str(out_root / f"{name}-{'odometry' if odometry else 'laser'}"),
+        "out": str(out_root / f"{name}-{'odometry' if odometry else 'laser'}-s{seed}"),
         "particles": particles,
+        "seed": seed,
         "odometry": odometry,
         "relations": None,
         "offset": 0.0,
@@ -59,44 +96,63 @@ def run(name: str, odometry: bool, particles: int, out_root: Path) -> dict[str, 
         args["offset"] = INTEL_OFFSET_S
         args["gfs_json"] = str(DATA / "gfs" / ("intel_gfs.json.gz" if odometry else "intel_corrected_log.json.gz"))
     subprocess.run([sys.executable, "-c", RUN_ONE, json.dumps(args)], check=True)
-    return dict(json.loads((Path(str(args["out"])) / "metrics.json").read_text()))
+    out = Path(str(args["out"]))
+    m = dict(json.loads((out / "metrics.json").read_text()))
+    m.update(near_errors(out))
+    return m
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--all", action="store_true", help="all 10 corrected logs (default: Intel and ACES)")
+    ap.add_argument("--logs", default="", help="comma-separated log names (overrides --all)")
+    ap.add_argument("--seeds", default="0", help="comma-separated seeds for the logs of --seeds-for")
+    ap.add_argument("--seeds-for", default="intel,aces")
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--modes", default="laser,odometry")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-slam"))
     a = ap.parse_args()
-    names = LOGS if a.all else LOGS[:2]
+    names = a.logs.split(",") if a.logs else (LOGS if a.all else LOGS[:2])
+    seeds = [int(v) for v in a.seeds.split(",")]
+    multi = set(a.seeds_for.split(","))
 
-    def f(m: dict[str, object], k: str, fmt: str = "{:.3f}") -> str:
-        v = m.get(k)
-        return fmt.format(v) if isinstance(v, (int, float)) else "–"
+    def stat(ms: list[dict[str, object]], k: str, fmt: str) -> str:
+        v = [float(m[k]) for m in ms if isinstance(m.get(k), (int, float)) and np.isfinite(float(m[k]))]  # type: ignore[arg-type]
+        if not v:
+            return "–"
+        if len(v) == 1:
+            return fmt.format(v[0])
+        return f"{fmt.format(np.mean(v))} [{fmt.format(min(v))}-{fmt.format(max(v))}]"
 
     print(
         f"RBPF, {a.particles} particles; relations: Intel = Kümmerle's file (both ends among the scans), "
-        "others = sampled from the corrected trajectory (pairs i, i+k, k in 1,2,5,10,20,50,100).\n"
+        "others = sampled from the corrected trajectory (pairs i, i+k, k in 1,2,5,10,20,50,100); "
+        f"near pairs = corrected positions <= {NEAR_M} m apart.\n"
     )
     print(
-        "| log | mode | scans | relations (kind, n) | trans. error (m) | rot. error (°) | ATE (m) | realtime × "
-        "| wall (s) | peak memory (MB) | published RBPF + odometry (m) |"
+        "| log | mode | seeds | scans | relations (kind, n) | trans. error (m) | rot. error (°) | near pairs (n) "
+        "| near trans. error (m) | near rot. error (°) | ATE (m) | realtime × | wall (s) | peak memory (MB) "
+        "| published RBPF + odometry (m) |"
     )
-    print("| --- | --- | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | --- |", flush=True)
+    print(
+        "| --- | --- | ---: | ---: | --- | --- | --- | ---: | --- | --- | ---: | ---: | ---: | ---: | --- |", flush=True
+    )
     for name in names:
         if not (DATA / "carmen_corrected" / f"{name}-corrected.log.gz").exists():
             print(f"skip {name}: log missing", file=sys.stderr)
             continue
         for mode in a.modes.split(","):
-            m = run(name, mode == "odometry", a.particles, a.out)
+            ms = [run(name, mode == "odometry", a.particles, a.out, s) for s in (seeds if name in multi else seeds[:1])]
+            m = ms[0]
             kind = "file" if m.get("relations_kind") == "file" else "sampled"
             print(
-                f"| {name} | {mode} | {m.get('scans')} | {kind}, {m.get('relations_used')} | "
-                f"{f(m, 'trans_error_mean_m')} ± {f(m, 'trans_error_std_m')} | "
-                f"{f(m, 'rot_error_mean_deg', '{:.2f}')} ± {f(m, 'rot_error_std_deg', '{:.2f}')} | {f(m, 'ate_m')} | "
-                f"{f(m, 'realtime_factor', '{:.1f}')} | {f(m, 'wall_s', '{:.0f}')} | "
-                f"{f(m, 'peak_memory_mb', '{:.0f}')} | {PUBLISHED.get(name, '–')} |",
+                f"| {name} | {mode} | {len(ms)} | {m.get('scans')} | {kind}, {m.get('relations_used')} | "
+                f"{stat(ms, 'trans_error_mean_m', '{:.3f}')} ± {stat(ms, 'trans_error_std_m', '{:.3f}')} | "
+                f"{stat(ms, 'rot_error_mean_deg', '{:.2f}')} | {m.get('near_relations_used')} | "
+                f"{stat(ms, 'near_trans_error_mean_m', '{:.3f}')} ± {stat(ms, 'near_trans_error_std_m', '{:.3f}')} | "
+                f"{stat(ms, 'near_rot_error_mean_deg', '{:.2f}')} | {stat(ms, 'ate_m', '{:.3f}')} | "
+                f"{stat(ms, 'realtime_factor', '{:.1f}')} | {stat(ms, 'wall_s', '{:.0f}')} | "
+                f"{stat(ms, 'peak_memory_mb', '{:.0f}')} | {PUBLISHED.get(name, '–')} |",
                 flush=True,
             )
 

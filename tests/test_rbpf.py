@@ -78,6 +78,14 @@ def test_config_errors() -> None:
         RbpfConfig(window_xy_min_m=0.5, window_xy_max_m=0.2)
     with pytest.raises(ConfigError, match="ref_recent_scans"):
         RbpfConfig(ref_recent_scans=0)
+    with pytest.raises(ConfigError, match="motion_prior_std_xy_m"):
+        RbpfConfig(motion_prior_std_xy_m=0.0)
+    with pytest.raises(ConfigError, match="motion_prior_scans"):
+        RbpfConfig(motion_prior_scans=0)
+    with pytest.raises(ConfigError, match="lo_alt_score_ratio"):
+        RbpfConfig(lo_alt_score_ratio=-1.0)
+    with pytest.raises(ConfigError, match="far_range_m"):
+        RbpfConfig(far_range_m=math.inf)
 
 
 def test_process_errors() -> None:
@@ -156,3 +164,43 @@ def test_laser_only_loop_closes() -> None:
     assert float(np.hypot(*(est[-1, :2] - truth[-1, :2]))) < 0.2
     assert f.failed_matches == 0
     assert f.loop_matches > 0
+
+
+def _corridor() -> np.ndarray:
+    """A corridor 2 m wide and 60 m long with a few door recesses, closed at both ends."""
+    segs = [[-15.0, -1.0, 45.0, -1.0], [-15.0, 1.0, 45.0, 1.0], [-15.0, -1.0, -15.0, 1.0], [45.0, -1.0, 45.0, 1.0]]
+    for x in (-8.0, 3.0, 20.0):
+        segs += [[x, 1.0, x, 1.4], [x, 1.4, x + 0.9, 1.4], [x + 0.9, 1.4, x + 0.9, 1.0]]
+    return np.array(segs, dtype=float)
+
+
+def test_laser_odometry_keeps_going_in_a_corridor() -> None:
+    """Scans 1 m apart down a 60 m corridor: the scan matcher's covariance along the corridor grows beyond
+    its limit as the end walls leave the 12 m of the proposal; those degenerate matches are kept (fused with
+    the motion prior) instead of failing, and the vehicle keeps its place across and along the corridor
+    for the first 12 m (beyond that, with the start wall out of range too, the estimate stalls: the
+    range-limit bias of the module docstring, which ``query_range_margin_m`` addresses but which is off by
+    default because it cost accuracy on Intel)."""
+    segs = _corridor()
+    truth = np.array([[-14.0 + 1.0 * i, 0.1, 0.0] for i in range(12)])
+    cfg = RbpfConfig(particles=3, linear_update_m=0.0, angular_update_rad=0.0, seed=0)
+    f = Rbpf(cfg, initial_pose_xyt=truth[0])
+    for i, pose in enumerate(truth):
+        assert f.process(_scan(pose, segs, float(i)))
+    _, est = f.best_trajectory()
+    assert float(np.max(np.abs(est[:, 1] - truth[:, 1]))) < 0.1  # across the corridor: measured
+    assert float(np.max(np.abs(est[:, 0] - truth[:, 0]))) < 0.5
+    assert f.lo_failures == 0
+    assert f.failed_matches == 0
+
+
+def test_laser_odometry_finds_a_step_beyond_its_window() -> None:
+    """1 m steps, then a 2 m step (beyond the +-1.6 m window): found around the constant-velocity prior."""
+    segs = _segments()
+    truth = np.array([[-4.5 + x, -4.8, 0.0] for x in (0.0, 1.0, 2.0, 3.0, 5.0)])
+    f = Rbpf(RbpfConfig(particles=3, linear_update_m=0.0, angular_update_rad=0.0), initial_pose_xyt=truth[0])
+    for i, pose in enumerate(truth):
+        assert f.process(_scan(pose, segs, float(i)))
+    _, est = f.best_trajectory()
+    assert float(np.max(np.hypot(est[:, 0] - truth[:, 0], est[:, 1] - truth[:, 1]))) < 0.1
+    assert f.lo_failures == 0

@@ -14,8 +14,10 @@ from hoverfly.eval.relations import (
     Relations,
     RelationsFormatError,
     interpolate_se2,
+    near_pairs,
     read_relations,
     relation_errors,
+    sample_near_relations,
     sample_relations,
 )
 from hoverfly.transform import se2_compose
@@ -144,3 +146,29 @@ def test_intel_log_time_offset() -> None:
     e = relation_errors(log.raw_stamps_s, log.laser_pose_xyt, rel, match_tolerance_s=0.005)
     assert e.used >= 90
     assert float(np.median(e.trans_err_m)) < 0.06
+
+
+def test_near_pairs_join_close_poses_and_revisits() -> None:
+    # Out along x in 0.4 m steps and back along y = 0.3: neighbours within 1 m, and each return pose with
+    # the outbound poses beside it.
+    out = [[0.4 * i, 0.0, 0.0] for i in range(10)]
+    back = [[0.4 * i, 0.3, math.pi] for i in range(9, -1, -1)]
+    ref = np.array(out + back)
+    pairs = near_pairs(ref, 1.0)
+    d = np.hypot(*(ref[pairs[:, 0], :2] - ref[pairs[:, 1], :2]).T)
+    assert np.all(d <= 1.0) and np.all(pairs[:, 0] < pairs[:, 1])
+    # Every pair within 1 m is there, none twice.
+    i, j = np.triu_indices(ref.shape[0], 1)
+    full = np.hypot(*(ref[i, :2] - ref[j, :2]).T) <= 1.0
+    assert pairs.shape[0] == int(full.sum()) == np.unique(pairs, axis=0).shape[0]
+    assert np.any(pairs[:, 1] - pairs[:, 0] > 5)  # revisits
+    rel = sample_near_relations(np.arange(ref.shape[0], dtype=float), ref, 1.0)
+    assert len(rel) == pairs.shape[0] and rel.kind == "sampled near pairs"
+    # The reference scores zero on its own relations.
+    assert relation_errors(np.arange(ref.shape[0], dtype=float), ref, rel).summary()["trans_error_mean_m"] < 1e-9
+    with pytest.raises(ValueError, match="max_distance_m"):
+        near_pairs(ref, 0.0)
+    with pytest.raises(ValueError, match="near_pairs"):
+        near_pairs(ref[:, :2])
+    with pytest.raises(ValueError, match="sample_near_relations"):
+        sample_near_relations(np.arange(3, dtype=float), ref)

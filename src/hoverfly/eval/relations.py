@@ -22,6 +22,13 @@ pair (i, i + k) with the reference motion between them; that mixes local (one st
 long-range (up to a hundred scans, tens of metres) relations, as Kümmerle's hand-made
 relations do.
 
+Near pairs (:func:`near_pairs`, :func:`sample_near_relations`), documented as "sampled near
+pairs": every pair of scans (i, j), i < j, whose reference positions are at most
+``max_distance_m`` (default 1 m) apart.  That is how Kümmerle's Intel relations are made: all
+2,984 join poses within 2.1 m (90 % within 0.94 m), 59 % a few seconds apart along the path
+and 41 % revisits (manually verified loop closures); a slow bend between poses tens of metres
+apart, which the (i, i + k) sampling punishes, does not enter.
+
 Relations file format (one relation per line; runs of spaces allowed; ``#`` comments)::
 
     t1 t2 x y z roll pitch yaw
@@ -48,8 +55,10 @@ __all__ = [
     "Relations",
     "RelationsFormatError",
     "interpolate_se2",
+    "near_pairs",
     "read_relations",
     "relation_errors",
+    "sample_near_relations",
     "sample_relations",
 ]
 
@@ -247,3 +256,33 @@ def sample_relations(stamps_s: ArrayLike, ref_xyt: ArrayLike, offsets: Sequence[
     j_c = np.concatenate(j_all) if j_all else np.zeros(0, dtype=np.int64)
     rel = se2_relative(r[i_c], r[j_c]).reshape(-1, 3)
     return Relations(t[i_c], t[j_c], rel, "sampled from the reference")
+
+
+def near_pairs(ref_xyt: ArrayLike, max_distance_m: float = 1.0) -> NDArray[np.int64]:
+    """Row pairs (K, 2) (i, j), i < j, of the reference poses ``ref_xyt`` (N, 3) at most ``max_distance_m`` apart
+    in position, ordered by i then j (see "Near pairs" in the module docstring)."""
+    r = np.asarray(ref_xyt, dtype=np.float64)
+    if r.ndim != 2 or r.shape[1] != 3 or not np.all(np.isfinite(r)):
+        raise ValueError(f"near_pairs: need finite reference poses (N, 3), got shape {r.shape}")
+    if not (math.isfinite(max_distance_m) and max_distance_m > 0.0):
+        raise ValueError(f"near_pairs: max_distance_m = {max_distance_m}: must be a finite number > 0")
+    n = r.shape[0]
+    out: list[NDArray[np.int64]] = []
+    for i in range(n - 1):
+        d = np.hypot(r[i + 1 :, 0] - r[i, 0], r[i + 1 :, 1] - r[i, 1])
+        j = np.flatnonzero(d <= max_distance_m) + i + 1
+        if j.size:
+            out.append(np.column_stack([np.full(j.size, i, dtype=np.int64), j.astype(np.int64)]))
+    return np.concatenate(out) if out else np.zeros((0, 2), dtype=np.int64)
+
+
+def sample_near_relations(stamps_s: ArrayLike, ref_xyt: ArrayLike, max_distance_m: float = 1.0) -> Relations:
+    """Relations between every pair of rows of the reference ``ref_xyt`` (N, 3) at ``stamps_s`` (N,) whose positions
+    are at most ``max_distance_m`` apart (:func:`near_pairs`); kind "sampled near pairs"."""
+    t = np.asarray(stamps_s, dtype=np.float64)
+    r = np.asarray(ref_xyt, dtype=np.float64)
+    if r.ndim != 2 or r.shape[1] != 3 or t.shape != (r.shape[0],):
+        raise ValueError(f"sample_near_relations: need stamps (N,) and poses (N, 3), got {t.shape} and {r.shape}")
+    pairs = near_pairs(r, max_distance_m)
+    rel = se2_relative(r[pairs[:, 0]], r[pairs[:, 1]]).reshape(-1, 3)
+    return Relations(t[pairs[:, 0]], t[pairs[:, 1]], rel, "sampled near pairs")

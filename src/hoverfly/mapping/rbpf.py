@@ -12,16 +12,18 @@ or ``angular_update_rad``):
 1. Motion model.  The motion d (3,) since the last processed scan, in its frame, with
    covariance Sigma_d (3, 3): from wheel odometry when given (``odometry_delta_xyt``, with
    ``odometry_cov`` or the odometry noise model of the config), otherwise -- the flying case
-   -- from the scan matcher: the new scan matched against the previous processed one
-   (``cfg.laser_odometry``, by default :func:`~hoverfly.scan_matching.matcher.wide_window_config`
-   for logs with a metre between scans), its relative pose and covariance (paper §5.3).
-   Sigma_d is scaled by ``motion_cov_scale`` and floored by ``motion_floor_*``.
+   -- from laser odometry (below).  Sigma_d is scaled by ``motion_cov_scale`` and floored by
+   ``motion_floor_*``.
 2. Improved proposal (Grisetti 2007 §III).  For each particle i at pose x_i: predicted pose
    x_i (+) d; the new scan is matched against the particle's own local map around it (see
    below) with :func:`~hoverfly.scan_matching.matcher.match_table`, in a window of 3 sigma
    of the motion (clipped to ``window_xy_min_m``..``window_xy_max_m`` and likewise in
    angle).  The proposal is the Gaussian product of the match (mean and covariance from
    the matcher) and the motion prediction, and the new pose is sampled from it.
+   A match whose covariance is degenerate (``accept_degenerate_matches``: the matcher's
+   ``max_std_*`` exceeded but still finite and positive definite -- a corridor, where the
+   along-track position is unknown) is used the same way: the Gaussian product takes the
+   along-track position from the motion and the rest from the match.
 3. Weights.  log w_i += (n_eff / n) L_i + log N(mu_match; mu_pred, Sigma_match + Sigma_pred),
    with L_i the match's log-likelihood (nats, n thinned points) and n_eff =
    ``weight_effective_points``: the points of one scan are far from independent, and
@@ -31,6 +33,42 @@ or ``angular_update_rad``):
    match samples from the motion model and adds the score floor of every point.
 4. Selective resampling (Grisetti 2007 §IV): when N_eff / N = 1 / (N sum w^2) falls below
    ``resample_threshold``, low-variance (systematic) resampling.
+
+Laser odometry (no wheel odometry).  Each scan is matched against the previous one with
+``cfg.laser_odometry`` (:func:`default_laser_odometry_matcher`: +-1.6 m, +-80°, for logs with a
+metre between scans), in a window centred on no motion.  The causes of failure found on the
+real logs, and what is done about each:
+
+* corridors (ACES, 19 of 440 scans): the covariance is degenerate along the corridor and the
+  matcher rejects the match, which used to lose the whole step and, with the proposal's
+  matches also rejected, break the map.  Such a match is kept (``accept_degenerate_matches``)
+  unless it lies at the window's edge, and fused with a constant-velocity prior: the
+  component-wise median of the last ``motion_prior_scans`` motions, with standard deviations
+  ``motion_prior_std_xy_m`` / ``motion_prior_std_theta_rad`` (the median, so that one wrong
+  match does not become the next prior; 0.5 m / 30°: the step-to-step change of motion on the
+  ten logs has a median of 0.10-0.20 m but a 90th percentile of 0.3-1.3 m);
+* steps longer than the window (Örebro: up to 3 m) or weak scores: when the prior lies
+  beyond half the window, or the first match failed, the scan is also matched around the
+  prior, and that match is taken when the first lies at its window's edge (truncated) and this
+  one does not, when it scores ``lo_alt_score_ratio`` times better per point, or when the
+  first is degenerate and this one scores at least 1 / ``lo_alt_score_ratio`` as well: along a
+  corridor every shift scores about the same except that the walls' ends, cut at the range
+  limit, overlap best with no shift at all, so a degenerate match drifts towards its window's
+  centre, which should then be the prior rather than no motion;
+* clutter at a turn (Seattle: a metre and 25° score 0.27 at the right pose): matches are
+  accepted down to a score per point of 0.2;
+* no usable match: the prior alone, and the proposal searches the wide window.
+The fused motion's covariance then sets the proposal window as above.
+
+Far beams.  A scan with fewer than ``far_below_points`` query points within the proposal's
+``range_max_m`` (outdoors: 19 % of the Freiburg campus scans within 12 m) is matched and
+stored with its beams up to ``far_range_m``.
+
+Range-limit bias.  Where walls run beyond the range limit (a corridor), the scan and its
+reference both end at that limit; shifting the scan forward moves its far ends past the
+reference's, which costs score, so the match prefers no motion (a 60 m corridor at 1 m per
+scan: the filter stalled after 12 m).  The query points are therefore taken only up to
+``query_range_margin_m`` short of the reference's range (proposal and laser odometry alike).
 
 The local map of a particle.  GMapping scan-matches against the particle's occupancy grid.
 Here the same map is represented by what determines it: the particle's poses of the scans
@@ -78,14 +116,14 @@ from hoverfly.config import ConfigError, ScanMatcherConfig
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching.likelihood import LikelihoodTable, build_likelihood_table, chain_starts
-from hoverfly.scan_matching.matcher import ScanMatcher, match_table, wide_window_config
+from hoverfly.scan_matching.matcher import FAIL_DEGENERATE, MatchResult, match_table, wide_window_config
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["Rbpf", "RbpfConfig", "default_proposal_matcher", "systematic_resample"]
+__all__ = ["Rbpf", "RbpfConfig", "default_laser_odometry_matcher", "default_proposal_matcher", "systematic_resample"]
 
 
 def default_proposal_matcher() -> ScanMatcherConfig:
@@ -108,6 +146,13 @@ def default_proposal_matcher() -> ScanMatcherConfig:
         max_std_xy_m=0.3,
         max_std_theta_rad=math.radians(5.0),
     )
+
+
+def default_laser_odometry_matcher() -> ScanMatcherConfig:
+    """The laser odometry without wheel odometry: :func:`~hoverfly.scan_matching.matcher.wide_window_config`
+    (+-1.6 m, +-80°, each scan against the previous one) accepting a score per point down to 0.2 (a metre and
+    25° between scans in clutter scores 0.27 on Seattle at the right pose)."""
+    return dataclasses.replace(wide_window_config(), min_score_per_point=0.2)
 
 
 def _positive(name: str, v: float, lo: float = 0.0, hi: float = math.inf, closed: bool = False) -> None:
@@ -155,10 +200,19 @@ class RbpfConfig:
     loop_accept_ratio: float = 0.9
     loop_min_inlier_fraction: float = 0.5
     loop_motion_penalty: bool = True
+    accept_degenerate_matches: bool = True
+    motion_prior: bool = True
+    lo_alt_score_ratio: float = 1.15
+    far_range_m: float = 30.0
+    query_range_margin_m: float = 0.0
+    far_below_points: int = 40
+    motion_prior_scans: int = 5
+    motion_prior_std_xy_m: float = 0.5
+    motion_prior_std_theta_rad: float = math.radians(30.0)
     ref_point_spacing_m: float = 0.05
     seed: int = 0
     proposal: ScanMatcherConfig = field(default_factory=default_proposal_matcher)
-    laser_odometry: ScanMatcherConfig = field(default_factory=wide_window_config)
+    laser_odometry: ScanMatcherConfig = field(default_factory=default_laser_odometry_matcher)
 
     def __post_init__(self) -> None:
         if not isinstance(self.particles, int) or isinstance(self.particles, bool) or not 1 <= self.particles <= 10000:
@@ -185,13 +239,34 @@ class RbpfConfig:
         _positive("loop_window_theta_rad", self.loop_window_theta_rad, 0.0, math.pi)
         _positive("loop_accept_ratio", self.loop_accept_ratio, 0.0, 10.0, closed=True)
         _positive("loop_min_inlier_fraction", self.loop_min_inlier_fraction, 0.0, 1.0, closed=True)
-        for name in ("ref_recent_scans", "ref_max_old_scans", "loop_gap_scans", "loop_min_old_scans"):
+        _positive("far_range_m", self.far_range_m, 0.0, 1000.0)
+        _positive(
+            "query_range_margin_m", self.query_range_margin_m, 0.0, min(self.proposal.range_max_m, 100.0), closed=True
+        )
+        if self.query_range_margin_m >= self.laser_odometry.range_max_m:
+            raise ConfigError(
+                f"RbpfConfig.query_range_margin_m = {self.query_range_margin_m}: must be below "
+                f"laser_odometry.range_max_m = {self.laser_odometry.range_max_m}"
+            )
+        for name in (
+            "ref_recent_scans",
+            "ref_max_old_scans",
+            "loop_gap_scans",
+            "loop_min_old_scans",
+            "far_below_points",
+            "motion_prior_scans",
+        ):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or not 0 <= v <= 1000:
                 raise ConfigError(f"RbpfConfig.{name} = {v!r}: must be an integer in [0, 1000]")
+        if self.motion_prior_scans < 1:
+            raise ConfigError(f"RbpfConfig.motion_prior_scans = {self.motion_prior_scans}: must be >= 1")
         if self.ref_recent_scans < 1:
             raise ConfigError(f"RbpfConfig.ref_recent_scans = {self.ref_recent_scans}: must be >= 1")
         _positive("ref_radius_m", self.ref_radius_m, 0.0, 1000.0)
+        _positive("lo_alt_score_ratio", self.lo_alt_score_ratio, 0.0, 100.0)
+        _positive("motion_prior_std_xy_m", self.motion_prior_std_xy_m, 0.0, 100.0)
+        _positive("motion_prior_std_theta_rad", self.motion_prior_std_theta_rad, 0.0, 2 * math.pi)
         _positive("ref_point_spacing_m", self.ref_point_spacing_m, 0.0, 1.0, closed=True)
 
 
@@ -221,6 +296,28 @@ class _ScanData:
     scan: LaserScan
 
 
+def _is_pd(cov: FloatArray) -> bool:
+    """Whether ``cov`` (3, 3) is finite, symmetric and positive definite."""
+    if cov.shape != (3, 3) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-5, atol=1e-9):
+        return False
+    try:
+        np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _fuse(a: FloatArray, cov_a: FloatArray, b: FloatArray, cov_b: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Product of the Gaussians N(a, cov_a) and N(b, cov_b) over (x, y, theta) (theta difference wrapped)."""
+    diff = b - a
+    diff[2] = float(wrap_angle(diff[2]))
+    gain = cov_a @ np.linalg.inv(cov_a + cov_b)
+    mean = a + gain @ diff
+    mean[2] = float(wrap_angle(mean[2]))
+    cov = cov_a - gain @ cov_a
+    return mean, 0.5 * (cov + cov.T)
+
+
 def _rot_cov(cov: FloatArray, theta: float) -> FloatArray:
     c, s = math.cos(theta), math.sin(theta)
     j = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -246,7 +343,10 @@ class Rbpf:
         self._scans: list[_ScanData] = []
         self._pending = np.zeros(3)  # motion since the last processed scan, its frame
         self._pending_cov = np.zeros((3, 3))
-        self._odom_matcher: ScanMatcher | None = None
+        self._lo_table: LikelihoodTable | None = None
+        self.lo_failures = 0
+        self.failure_reasons: dict[str, int] = {}
+        self._motions: list[FloatArray] = []  # the last laser-odometry motions: the constant-velocity prior
         self.resamples = 0
         self.failed_matches = 0
         self.matches = 0
@@ -323,7 +423,14 @@ class Rbpf:
 
     def _scan_data(self, scan: LaserScan) -> _ScanData:
         pc = self.cfg.proposal
-        pts = scan_points(scan, pc.range_max_m)
+        range_m = pc.range_max_m
+        margin = self.cfg.query_range_margin_m
+        query = thin_points(scan_points(scan, min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
+        if query.shape[0] < self.cfg.far_below_points and self.cfg.far_range_m > range_m:
+            # Outdoors or in a hall little lies within the proposal's range: use the far beams too.
+            range_m = self.cfg.far_range_m
+            query = thin_points(scan_points(scan, min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
+        pts = scan_points(scan, range_m)
         starts = chain_starts(pts, pc.contour_gap_m, pc.contour_gap_ratio)
         if self.cfg.ref_point_spacing_m > 0.0 and pts.shape[0]:
             # Thin but keep chain breaks: a point starts a chain if it did or its kept predecessor is not adjacent.
@@ -338,7 +445,6 @@ class Rbpf:
             new_starts = starts[idx].copy()
             pts = pts[idx]
             starts = new_starts
-        query = thin_points(scan_points(scan, pc.range_max_m), pc.point_min_spacing_m)
         return _ScanData(scan.stamp_s, pts, starts, query, scan)
 
     def _motion_cov_from_odometry(self, d: FloatArray) -> FloatArray:
@@ -349,15 +455,80 @@ class Rbpf:
         s_t = c.odom_rot_per_rad * dth + c.odom_rot_per_m * dxy
         return np.diag([s_xy**2, s_xy**2, s_t**2])
 
+    def _lo_match(self, table: LikelihoodTable, pts: FloatArray, center: FloatArray) -> MatchResult | None:
+        """Laser-odometry match of ``pts`` (sensor frame) around ``center``: the result if usable (ok, or, with
+        ``accept_degenerate_matches``, a degenerate but positive definite covariance away from the window's
+        edge), else None."""
+        c = self.cfg
+        r = match_table(table, pts, center, c.laser_odometry)
+        if r.ok:
+            return r
+        if (
+            c.accept_degenerate_matches
+            and r.failure.startswith(FAIL_DEGENERATE)
+            and _is_pd(r.covariance)
+            and not self._at_edge(r, center)
+        ):
+            return r
+        return None
+
+    def _remember(self, d: FloatArray) -> None:
+        self._motions.append(d.copy())
+        del self._motions[: -self.cfg.motion_prior_scans]
+
+    def _at_edge(self, r: MatchResult, center: FloatArray) -> bool:
+        """Whether the match ``r`` lies within two steps of its search window's boundary around ``center`` (3,):
+        the best pose may be beyond the window."""
+        lc = self.cfg.laser_odometry
+        off = r.pose_xyt - center
+        lim_xy = lc.window_xy_m - 2.0 * lc.step_xy_m
+        return bool(
+            max(abs(off[0]), abs(off[1])) >= lim_xy
+            or abs(float(wrap_angle(off[2]))) >= lc.window_theta_rad - 2.0 * lc.step_theta_rad
+        )
+
     def _laser_motion(self, scan: LaserScan) -> tuple[FloatArray, FloatArray, bool]:
-        if self._odom_matcher is None:
-            self._odom_matcher = ScanMatcher(self.cfg.laser_odometry)
-        prev = self._odom_matcher.pose_xyt
-        est = self._odom_matcher.process(scan)
-        cov = np.asarray(est.covariance, dtype=np.float64)
-        # The matcher's covariance is of the pose in its odometry frame; the motion's is in the previous frame.
-        cov = _rot_cov(cov, -float(prev[2]))
-        return np.asarray(est.delta_xyt, dtype=np.float64), cov, bool(est.ok)
+        """The motion (3,) from the previous scan to ``scan``, its covariance (3, 3) in the previous scan's frame,
+        and whether a match measured it (see "Laser odometry" in the module docstring)."""
+        c = self.cfg
+        lc = c.laser_odometry
+        pts = scan_points(scan, lc.range_max_m)
+        query = scan_points(scan, min(lc.range_max_m, scan.range_max_m) - c.query_range_margin_m)
+        # Constant velocity: the median of the last few motions, so that one bad match does not become the next prior.
+        d_cv = np.median(np.array(self._motions), axis=0) if self._motions else np.zeros(3)
+        cov_cv = np.diag([c.motion_prior_std_xy_m**2, c.motion_prior_std_xy_m**2, c.motion_prior_std_theta_rad**2])
+        prev_table = self._lo_table
+        if pts.shape[0] >= lc.min_points:
+            self._lo_table = build_likelihood_table(
+                [pts], lc, starts=[chain_starts(pts, lc.contour_gap_m, lc.contour_gap_ratio)]
+            )
+        if prev_table is None:
+            return np.zeros(3), np.zeros((3, 3)), True
+        best: MatchResult | None = None
+        if query.shape[0] >= lc.min_points:
+            best = self._lo_match(prev_table, query, np.zeros(3))
+            far = math.hypot(d_cv[0], d_cv[1]) > 0.5 * lc.window_xy_m or abs(d_cv[2]) > 0.5 * lc.window_theta_rad
+            if c.motion_prior and (best is None or not best.ok or far):
+                # The window is centred on no motion; a scan beyond it (or a weak match) may be found around the
+                # constant-velocity prediction.
+                alt = self._lo_match(prev_table, query, d_cv)
+                if alt is not None and (
+                    best is None
+                    or (self._at_edge(best, np.zeros(3)) and not self._at_edge(alt, d_cv))
+                    or alt.score_per_point > c.lo_alt_score_ratio * best.score_per_point
+                    or (not best.ok and c.lo_alt_score_ratio * alt.score_per_point >= best.score_per_point)
+                ):
+                    best = alt
+        if best is None:
+            self.lo_failures += 1
+            self._remember(d_cv)
+            return d_cv.copy(), cov_cv, False
+        d = best.pose_xyt.copy()
+        cov = np.asarray(best.covariance, dtype=np.float64)
+        if c.motion_prior:
+            d, cov = _fuse(d, cov, d_cv, cov_cv)
+        self._remember(d)
+        return d, cov, True
 
     def process(
         self,
@@ -540,7 +711,10 @@ class Rbpf:
                         ]
                     )
                     dlogw[i] -= 0.5 * float(jump @ np.linalg.solve(s_l, jump))
-            elif res is not None and res.ok:
+            elif res is not None and (
+                res.ok
+                or (c.accept_degenerate_matches and res.failure.startswith(FAIL_DEGENERATE) and _is_pd(res.covariance))
+            ):
                 diff = res.pose_xyt - pred
                 diff[2] = float(wrap_angle(diff[2]))
                 cov_m = res.covariance
@@ -554,6 +728,8 @@ class Rbpf:
                 dlogw[i] = c.weight_effective_points / max(res.n_points, 1) * res.score + log_norm
             else:
                 self.failed_matches += 1
+                why = "no match" if res is None else res.failure.split(":")[0]
+                self.failure_reasons[why] = self.failure_reasons.get(why, 0) + 1
                 mean = pred
                 cov_prop = cov_pred
                 dlogw[i] = c.weight_effective_points * floor_nats

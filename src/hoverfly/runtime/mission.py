@@ -62,7 +62,8 @@ ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted")
 def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
     """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
     millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
-    from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice."""
+    from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice; the query points stop
+    2 m short of the proposal's range (corridors longer than it stall the matches otherwise)."""
     return RbpfConfig(
         particles=particles,
         linear_update_m=0.4,
@@ -72,6 +73,7 @@ def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
         loop_gap_scans=50,
         motion_floor_xy_m=0.003,
         motion_floor_theta_rad=math.radians(0.1),
+        query_range_margin_m=2.0,
         seed=seed,
     )
 
@@ -107,8 +109,12 @@ class SlamConfig:
     ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop), and only once
     ``apply_persistence`` results in a row have disagreed by offsets within ``apply_consistency_m`` of
     their mean (drift is persistent and smooth; a wrong particle or loop closure jumps: applied at once,
-    such corrections moved the estimate by 20-60 cm in ``lobby`` and ``hallways``, docs/results.md);
-    otherwise it is skipped.
+    such corrections moved the estimate by 20-60 cm in ``lobby`` and ``hallways``, docs/results.md),
+    and only when the correction's horizontal variance is below the filter's own: the correction
+    replaces the filter's pose, which is right only if SLAM knows it better (in the simulated worlds
+    the scan matcher and EKF stay at 1-2 cm while the RBPF's best particle wanders by tens of
+    centimetres, so corrections are rare; a drifting filter's growing covariance lets them in).
+    Otherwise it is skipped.
     """
 
     enabled: bool = True
@@ -436,6 +442,10 @@ class Mission:
             ) > max(c.apply_sigmas * sth, c.apply_min_theta_rad)
             # Drift is persistent and smooth; a wrong particle or a wrong loop closure jumps.  Apply only
             # after apply_persistence disagreeing results in a row that agree with each other.
+            # And only when SLAM is the more certain of the two: the correction replaces the filter's pose.
+            est_cov = self.stack.estimator.estimate().covariance
+            more_certain = float(r.cov[0, 0] + r.cov[1, 1]) < float(est_cov[0, 0] + est_cov[1, 1])
+            disagree = disagree and more_certain
             self._disagreements = [*self._disagreements, d] if disagree else []
             recent = np.array(self._disagreements[-c.apply_persistence :])
             apply = len(recent) >= c.apply_persistence and bool(
