@@ -37,7 +37,7 @@ from hoverfly.config import HoverflyConfig
 from hoverfly.world.builtin import builtin_world
 
 LOBBY_TOUR = "14,13;26,12;38,12;48,14;44,20;32,20;21,27;12,19;20,6;33,7;47,8;50,18;40,26;26,22;8,16"
-LAB_TOUR = "4,7.5;4,3;10,2.2;16,3;18,7.5;16,12;10,12.8;4,12;1.5,7.5"
+LAB_TOUR = "3.6,7.7;3.6,3.7;9.9,1.5;16.0,3.0;18.0,7.5;16.0,12.0;10.0,12.8;3.9,12.0;1.5,7.5"
 
 PAPER = {
     "lobby": "8 min, 208.6 m (operator goals)",
