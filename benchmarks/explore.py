@@ -16,7 +16,7 @@ coverage.csv); the tables are printed.
 
 Run:
   .venv/bin/python benchmarks/explore.py --experiments
-  .venv/bin/python benchmarks/explore.py --compare --worlds hallways --seeds 1 2 3 4 5
+  .venv/bin/python benchmarks/explore.py --compare --worlds hallways --seeds 1 2 3 4 5 [--jobs 2]
 """
 
 from __future__ import annotations
@@ -87,19 +87,29 @@ def experiments(a: argparse.Namespace) -> None:
         print(f"| {k} | " + " | ".join(fmt(m.get(c, math.nan)) for c in COLS) + f" | {PAPER[k]} |")
 
 
+def _job(args: tuple[str, Path, int, str, float]) -> tuple[str, str, dict[str, Any]]:
+    world, out, seed, strategy, max_duration = args
+    return world, strategy, one(world, out, seed, strategy=strategy, max_duration_s=max_duration)
+
+
 def compare(a: argparse.Namespace) -> None:
     table: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    for world in a.worlds:
-        for strategy in ("paper", "nearest"):
-            for seed in a.seeds:
-                m = one(
-                    world,
-                    a.out / f"{world}_{strategy}_{seed}",
-                    seed,
-                    strategy=strategy,
-                    max_duration_s=a.max_duration,
-                )
-                table.setdefault((world, strategy), []).append(m)
+    jobs = [
+        (world, a.out / f"{world}_{strategy}_{seed}", seed, strategy, a.max_duration)
+        for world in a.worlds
+        for seed in a.seeds
+        for strategy in ("paper", "nearest")
+    ]
+    if a.jobs > 1:
+        # One run per process, each single-threaded: the real-time factors are then those of a loaded machine.
+        import multiprocessing
+
+        with multiprocessing.get_context("spawn").Pool(a.jobs) as pool:
+            results = pool.map(_job, jobs, chunksize=1)
+    else:
+        results = [_job(j) for j in jobs]
+    for world, strategy, m in results:
+        table.setdefault((world, strategy), []).append(m)
     keys = [
         "time_to_95pct_s",
         "distance_to_95pct_m",
@@ -132,6 +142,7 @@ def main() -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5])
     ap.add_argument("--max-duration", type=float, default=600.0)
     ap.add_argument("--out", type=Path, default=Path("runs/bench_explore"))
+    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes) for --compare")
     a = ap.parse_args()
     if not (a.experiments or a.compare):
         ap.error("give --experiments and/or --compare")
