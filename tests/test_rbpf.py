@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -97,6 +98,32 @@ def test_process_errors() -> None:
         f.process(s, None, np.eye(3))
     with pytest.raises(ValueError, match="initial_pose_xyt"):
         Rbpf(RbpfConfig(particles=2), initial_pose_xyt=[0.0, 1.0])
+    with pytest.raises(ValueError, match="pitch_rad"):
+        f.process(s, roll_rad=0.0, pitch_rad=math.nan)
+
+
+def test_a_tilted_scan_is_levelled_before_it_is_matched() -> None:
+    """A scan plane pitched by 0.2 rad sees walls ahead and behind 1 / cos(0.2) farther (2 %, 12 cm at
+    6 m); levelled with its pitch, the scan is matched where it was taken."""
+    segs = _segments()
+
+    def tilted(pose: np.ndarray, pitch: float, stamp: float) -> LaserScan:
+        sc = _scan(pose, segs, stamp)
+        a = sc.angles_rad()
+        # The beam at bearing a on the plane tilted about the sensor's y axis: its horizontal projection
+        # is (r cos a cos p, r sin a), so the measured range is the level one over that factor.
+        f = np.sqrt((np.cos(a) * math.cos(pitch)) ** 2 + np.sin(a) ** 2)
+        return dataclasses.replace(sc, ranges_m=sc.ranges_m / f)
+
+    truth = np.array([0.6, 0.2, 0.05])
+    errors = []
+    for pitch_given in (0.2, 0.0):
+        f = Rbpf(RbpfConfig(particles=1, linear_update_m=0.0, angular_update_rad=0.0))
+        f.process(tilted(np.zeros(3), 0.2, 0.0), roll_rad=0.0, pitch_rad=pitch_given)
+        guess = truth + np.array([0.04, -0.03, 0.01])
+        f.process(tilted(truth, 0.2, 1.0), guess, np.diag([0.05**2, 0.05**2, 0.02**2]), 0.0, pitch_given)
+        errors.append(float(np.linalg.norm(f.best_pose()[:2] - truth[:2])))
+    assert errors[0] < 0.02 and errors[0] < errors[1], errors
 
 
 def test_a_loop_closes_better_than_odometry() -> None:

@@ -294,6 +294,8 @@ class _ScanData:
     starts: NDArray[np.bool_]  # (M,) contour chain starts
     query: FloatArray  # (Q, 2) sensor frame, for matching
     scan: LaserScan
+    roll_rad: float = 0.0
+    pitch_rad: float = 0.0
 
 
 def _is_pd(cov: FloatArray) -> bool:
@@ -408,7 +410,10 @@ class Rbpf:
         _, poses = self.best_trajectory()
         for sd, pose in zip(self._scans, poses, strict=True):
             sc = sd.scan
-            grid.insert_ranges(pose, sc.ranges_m, sc.angles_rad(), sc.range_max_m * 0.99)
+            if sd.roll_rad or sd.pitch_rad:
+                grid.insert_laser_scan(pose, sc, sd.roll_rad, sd.pitch_rad)
+            else:
+                grid.insert_ranges(pose, sc.ranges_m, sc.angles_rad(), sc.range_max_m * 0.99)
         return grid
 
     # ------------------------------------------------------------------ filter
@@ -421,16 +426,20 @@ class Rbpf:
         p[:, : self._k] = self._poses[:, : self._k]
         self._poses = p
 
-    def _scan_data(self, scan: LaserScan) -> _ScanData:
+    def _scan_data(self, scan: LaserScan, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> _ScanData:
         pc = self.cfg.proposal
         range_m = pc.range_max_m
         margin = self.cfg.query_range_margin_m
-        query = thin_points(scan_points(scan, min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
+
+        def points(r: float) -> FloatArray:
+            return scan_points(scan, r, roll_rad=roll_rad, pitch_rad=pitch_rad)
+
+        query = thin_points(points(min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
         if query.shape[0] < self.cfg.far_below_points and self.cfg.far_range_m > range_m:
             # Outdoors or in a hall little lies within the proposal's range: use the far beams too.
             range_m = self.cfg.far_range_m
-            query = thin_points(scan_points(scan, min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
-        pts = scan_points(scan, range_m)
+            query = thin_points(points(min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
+        pts = points(range_m)
         starts = chain_starts(pts, pc.contour_gap_m, pc.contour_gap_ratio)
         if self.cfg.ref_point_spacing_m > 0.0 and pts.shape[0]:
             # Thin but keep chain breaks: a point starts a chain if it did or its kept predecessor is not adjacent.
@@ -445,7 +454,7 @@ class Rbpf:
             new_starts = starts[idx].copy()
             pts = pts[idx]
             starts = new_starts
-        return _ScanData(scan.stamp_s, pts, starts, query, scan)
+        return _ScanData(scan.stamp_s, pts, starts, query, scan, roll_rad, pitch_rad)
 
     def _motion_cov_from_odometry(self, d: FloatArray) -> FloatArray:
         c = self.cfg
@@ -535,6 +544,8 @@ class Rbpf:
         scan: LaserScan,
         odometry_delta_xyt: ArrayLike | None = None,
         odometry_cov: ArrayLike | None = None,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
     ) -> bool:
         """Feed one scan; returns True if it was processed (enough motion since the last, or the first).
 
@@ -542,7 +553,12 @@ class Rbpf:
         this method, in the previous scan's frame (dx m, dy m, dtheta rad); ``odometry_cov``
         (3, 3) its covariance (default: the config's odometry noise model).  Without odometry
         the motion comes from matching this scan against the previous one (laser odometry).
+        ``roll_rad`` / ``pitch_rad``: the sensor's tilt, to level the points of a tilted scan plane (a
+        flying vehicle's; :func:`~hoverfly.scan_matching.points.scan_points`) before they are matched
+        and stored.
         """
+        if not (math.isfinite(roll_rad) and math.isfinite(pitch_rad)):
+            raise ValueError(f"Rbpf.process: roll_rad {roll_rad!r} and pitch_rad {pitch_rad!r} must be finite")
         self.scans_seen += 1
         if odometry_delta_xyt is not None:
             d = np.asarray(odometry_delta_xyt, dtype=np.float64)
@@ -573,7 +589,7 @@ class Rbpf:
                 and abs(float(wrap_angle(moved[2]))) < self.cfg.angular_update_rad
             ):
                 return False
-        sd = self._scan_data(scan)
+        sd = self._scan_data(scan, roll_rad, pitch_rad)
         self._grow()
         if self._k == 0:
             self._poses[:, 0] = self._p0

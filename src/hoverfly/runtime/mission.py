@@ -253,7 +253,7 @@ class SlamModule:
         n_per = max(1.0, 0.5 * c.rbpf.linear_update_m / max(dist, 1e-3))
         cov = np.diag([sxy**2 / n_per, sxy**2 / n_per, sth**2 / n_per])
         t0 = time.perf_counter()
-        processed = self.rbpf.process(scan, d, cov)
+        processed = self.rbpf.process(scan, d, cov, roll_rad, pitch_rad)
         if not processed:
             return
         compute = time.perf_counter() - t0
