@@ -41,3 +41,36 @@ def test_reference_bad_input() -> None:
         PathReference(np.zeros((3, 2)))
     with pytest.raises(ValueError, match="cruise_speed_mps = 0"):
         PathReferenceConfig(cruise_speed_mps=0)
+
+
+def test_the_reference_slows_for_a_bend_and_not_on_a_straight() -> None:
+    import math as _m
+
+    cfg = PathReferenceConfig(cruise_speed_mps=0.5, accel_max_mps2=0.5, lateral_accel_max_mps2=0.3)
+    bend = PathReference(np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [2.0, 2.0, 1.0]]), cfg)
+    straight = PathReference(np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [4.0, 0.0, 1.0]]), cfg)
+    v_bend, v_straight = [], []
+    for k in range(1, 600):
+        t = 0.01 * k
+        sb = bend.update(t, bend._point(bend._s)[0])
+        ss = straight.update(t, straight._point(straight._s)[0])
+        if abs(bend._s - 2.0) < 0.02:
+            v_bend.append(float(np.linalg.norm(sb.velocity_mps)))
+        if abs(straight._s - 2.0) < 0.02:
+            v_straight.append(float(np.linalg.norm(ss.velocity_mps)))
+    # The corner's limit: sqrt(0.3 m/s^2 x 2 m / (pi / 2)) = 0.62 m/s > cruise: make it tighter.
+    assert v_straight and min(v_straight) > 0.45
+    tight = PathReference(
+        np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [2.1, 0.1, 1.0], [2.1, 2.0, 1.0]]),
+        PathReferenceConfig(cruise_speed_mps=0.5, accel_max_mps2=0.5, lateral_accel_max_mps2=0.3),
+    )
+    v_corner = []
+    for k in range(1, 800):
+        sp = tight.update(0.01 * k, tight._point(tight._s)[0])
+        if abs(tight._s - 2.0) < 0.03:
+            v_corner.append(float(np.linalg.norm(sp.velocity_mps)))
+    limit = _m.sqrt(0.3 * 0.5 * (2.0 + _m.hypot(0.1, 0.1)) / (_m.pi / 4))
+    assert v_corner and max(v_corner) <= limit + 0.02
+    assert v_bend and max(v_bend) <= 0.5 + 1e-9
+    with pytest.raises(ValueError, match="lateral_accel_max_mps2"):
+        PathReferenceConfig(lateral_accel_max_mps2=-1.0)

@@ -21,10 +21,13 @@ def _room(n: int = 60) -> GridView:
 
 def test_lethal_inside_inflation_and_cost_decays_outside() -> None:
     view = _room()
-    cfg = CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1, cost_decay_m=0.5, obstacle_cost_weight=2.0)
+    cfg = CostmapConfig(
+        vehicle_radius_m=0.3, margin_m=0.1, cost_decay_m=0.5, obstacle_cost_weight=2.0, margin_lethal=True
+    )
     cm = build_costmap(view, cfg)
     d = cm.distance_m
     assert np.all(cm.lethal == (d <= 0.4 + 1e-9))
+    assert np.array_equal(cm.inflated, cm.lethal)
     ok = ~cm.lethal
     expected = 2.0 * np.exp(-(d[ok] - 0.4) / 0.5)
     assert np.allclose(cm.cost[ok], expected)
@@ -33,6 +36,43 @@ def test_lethal_inside_inflation_and_cost_decays_outside() -> None:
     fin = row[np.isfinite(row)]
     assert fin.size > 5 and np.all(np.diff(fin) <= 1e-12)
     assert cm.distance_m[30, 30] == pytest.approx(29 * 0.05)
+
+
+def test_soft_margin_band_is_costly_and_rises_towards_the_lethal_core() -> None:
+    view = _room()
+    cfg = CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1, cost_decay_m=0.5, obstacle_cost_weight=2.0)
+    cm = build_costmap(view, cfg)
+    d = cm.distance_m
+    assert not cfg.margin_lethal and cfg.lethal_m == 0.3 and cfg.inflation_m == pytest.approx(0.4)
+    assert np.all(cm.lethal == (d <= 0.3 + 1e-9))
+    band = (d > 0.3 + 1e-9) & (d <= 0.4 + 1e-9)
+    assert band.any() and np.all(np.isfinite(cm.cost[band]))
+    assert np.array_equal(cm.inflated, cm.lethal | band)
+    expected = 2.0 * np.exp(-(d[band] - 0.4) / 0.5) + cfg.margin_cost * (1.0 + (0.4 - d[band]) / 0.1)
+    assert np.allclose(cm.cost[band], expected)
+    assert np.all(cm.cost[band] >= cfg.margin_cost)
+    outside = np.isfinite(cm.cost) & ~band
+    assert np.allclose(cm.cost[outside], 2.0 * np.exp(-(d[outside] - 0.4) / 0.5))
+    # Along a row from the wall to the centre the cost never rises, band included.
+    row = cm.cost[30, :30]
+    fin = row[np.isfinite(row)]
+    assert np.all(np.diff(fin) <= 1e-12) and fin[0] > cfg.margin_cost
+
+
+def test_soft_margin_keeps_a_narrowed_door_open() -> None:
+    # A wall across a 4 x 3 m room with a door whose map shows 0.75 m between the jambs' cell centres
+    # (a 0.9 m door with phantom cells): the 0.4 m inflation closes it, the 0.3 m lethal core does not.
+    occ = np.zeros((60, 80), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 40] = True
+    occ[25:40, 40] = False  # cells 25..39 open: jamb centres at rows 24 and 40, 0.8 m apart
+    occ[39, 40] = True  # a phantom cell: 0.75 m
+    view = GridView.from_masks(occ, ~occ, (0.0, 0.0), 0.05)
+    hard = build_costmap(view, CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1, margin_lethal=True))
+    soft = build_costmap(view, CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1))
+    door = (slice(25, 39), 40)
+    assert np.all(hard.lethal[door])
+    assert not np.all(soft.lethal[door]) and np.all(soft.inflated[door])
 
 
 @pytest.mark.parametrize("mode", ["free", "obstacle", "costly"])
@@ -46,7 +86,8 @@ def test_unknown_modes(mode: str) -> None:
         assert np.all(cm.cost == 0.0)
     elif mode == "obstacle":
         assert np.all(cm.lethal[:, 30:])
-        assert np.all(cm.lethal[:, 21:30])  # within 0.5 m of the unknown cells: inflated
+        assert np.all(cm.inflated[:, 21:30])  # within 0.5 m of the unknown cells: inflated
+        assert np.all(cm.lethal[:, 23:30]) and not np.any(cm.lethal[:, :23])  # lethal within 0.35 m
         assert np.all(np.isfinite(cm.cost[:, :20]))
     else:
         assert np.all(cm.cost[:, 30:] == 7.0)
@@ -93,6 +134,8 @@ def test_view_from_occupancy_grid() -> None:
         ({"obstacle_cost_weight": -1.0}, "obstacle_cost_weight = -1.0"),
         ({"unknown": "maybe"}, "unknown = 'maybe': must be one of free, obstacle, costly"),
         ({"unknown_cost": "x"}, "unknown_cost: expected a finite number"),
+        ({"margin_lethal": 1}, "margin_lethal = 1: must be true or false"),
+        ({"margin_cost": -1.0}, "margin_cost = -1.0: must be >= 0"),
     ],
 )
 def test_config_errors(kwargs: dict[str, object], match: str) -> None:

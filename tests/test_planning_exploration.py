@@ -45,11 +45,29 @@ def _view(occ: np.ndarray, free: np.ndarray) -> GridView:
     return GridView.from_masks(occ, free, (0.0, 0.0), RES)
 
 
-def test_done_when_everything_is_known() -> None:
+def test_done_when_everything_is_known_over_the_confirmations() -> None:
     occ, free = _room()
-    d = Explorer(_cfg()).update(_view(occ, free), (3.5, 2.0, 0.0), COV, 0.0)
+    ex = Explorer(_cfg())
+    for i in range(1, 3):
+        d = ex.update(_view(occ, free), (3.5, 2.0, 0.0), COV, float(i))
+        assert not d.done and d.goal_xyt is None and f"confirming the end ({i}/3)" in d.reason
+    d = ex.update(_view(occ, free), (3.5, 2.0, 0.0), COV, 3.0)
     assert d.done and d.goal_xyt is None and d.plan is None
     assert d.reason.startswith(NO_FRONTIER) and "0 frontier regions" in d.reason
+
+
+def test_a_briefly_closed_door_does_not_end_exploration() -> None:
+    occ, free = _room(("right",))
+    closed_occ, closed_free = occ.copy(), free.copy()
+    closed_occ[30:50, 130] = True  # the map briefly shows the opening closed (phantom returns)
+    ex = Explorer(_cfg())
+    d = ex.update(_view(closed_occ, closed_free), (2.0, 2.0, 0.0), COV, 0.0)
+    assert not d.done and "confirming the end (1/3)" in d.reason
+    d = ex.update(_view(occ, free), (2.0, 2.0, 0.0), COV, 1.0)
+    assert not d.done and d.goal_xyt is not None and d.plan is not None
+    # The count starts again: two more closed maps are not the end either.
+    for t in (2.0, 3.0):
+        assert not ex.update(_view(closed_occ, closed_free), (2.0, 2.0, 0.0), COV, t).done
 
 
 @pytest.mark.parametrize("strategy", ["paper", "nearest"])
@@ -62,6 +80,23 @@ def test_goal_at_the_opening_with_a_plan(strategy: str) -> None:
     assert np.allclose(d.plan.waypoints_xy[-1], d.goal_xyt[:2]) and len(d.goals) == 1
     if strategy == "nearest":
         assert d.goal_xyt[0] == pytest.approx(129.5 * RES)  # a frontier cell itself
+
+
+def test_nearest_goal_prefers_clearance_from_the_jambs() -> None:
+    occ, free = _room(("right",))
+    occ[30:50, 130] = False
+    free[11:70, 130] = True  # the whole right wall gone: a 3 m wide frontier, corners at the walls
+    occ[10:71, 130] = False
+    occ[10, 130] = occ[70, 130] = True
+    view = _view(occ, free)
+    tight = Explorer(_cfg(strategy="nearest", frontier=FrontierConfig(goal_clearance_m=0.0)))
+    roomy = Explorer(_cfg(strategy="nearest", frontier=FrontierConfig(goal_clearance_m=0.6)))
+    pose = (6.1, 0.9, 0.0)  # next to the lower corner of the opening
+    a = tight.update(view, pose, COV, 0.0).goal_xyt
+    b = roomy.update(view, pose, COV, 0.0).goal_xyt
+    assert a is not None and b is not None
+    # The lower wall's cell centres are at y = 0.525 m.
+    assert a[1] - 0.525 < 0.6 - 1e-9 and b[1] - 0.525 >= 0.6 - 1e-9 and a[0] == b[0] == pytest.approx(130.5 * RES)
 
 
 def test_nearest_region_first_and_goal_kept_then_reached() -> None:
@@ -92,17 +127,20 @@ def test_goal_dropped_when_its_frontier_vanishes() -> None:
     assert "vanished" in d.reason and d.goal_xyt is not None and d.goal_xyt[0] > 3.5
 
 
-def test_unreachable_frontier_is_blacklisted_and_exploration_ends() -> None:
+def test_unreachable_frontier_ends_exploration_without_blacklisting() -> None:
     occ, free = _room(("right",))
-    occ[11:70, 70] = True  # seal the vehicle into the left half; the opening is on the right
-    free[11:70, 70] = False
-    ex = Explorer(_cfg())
-    d = ex.update(_view(occ, free), (1.5, 2.0, 0.0), COV, 0.0)
-    assert d.done and d.goal_xyt is None
-    assert d.reason.startswith(NO_FRONTIER) and "1 unreachable" in d.reason
-    assert len(ex.blacklist) >= 1  # the region's unreachable candidates
-    d = ex.update(_view(occ, free), (1.5, 2.0, 0.0), COV, 1.0)
-    assert d.done and d.reason.startswith(NO_FRONTIER)
+    sealed_occ, sealed_free = occ.copy(), free.copy()
+    sealed_occ[11:70, 70] = True  # seal the vehicle into the left half; the opening is on the right
+    sealed_free[11:70, 70] = False
+    ex = Explorer(_cfg(done_confirmations=2))
+    d = ex.update(_view(sealed_occ, sealed_free), (1.5, 2.0, 0.0), COV, 0.0)
+    assert not d.done and d.goal_xyt is None and "1 unreachable" in d.reason
+    d = ex.update(_view(sealed_occ, sealed_free), (1.5, 2.0, 0.0), COV, 1.0)
+    assert d.done and d.reason.startswith(NO_FRONTIER) and "1 unreachable" in d.reason
+    # Unreachable on one map is not unreachable for good: nothing was blacklisted.
+    assert ex.blacklist == []
+    d = Explorer(_cfg()).update(_view(occ, free), (1.5, 2.0, 0.0), COV, 0.0)
+    assert d.goal_xyt is not None and not ex.is_blacklisted(d.goal_xyt)
 
 
 def test_replan_failure_is_counted_and_blacklists() -> None:
@@ -115,7 +153,36 @@ def test_replan_failure_is_counted_and_blacklists() -> None:
     free[11:70, 70] = False
     d = ex.update(_view(occ, free), (1.5, 2.0, 0.0), COV, 1.0)
     assert "plan failed (1/1): goal unreachable" in d.reason and "goal blacklisted" in d.reason
-    assert ex.is_blacklisted(goal) and d.done
+    assert ex.is_blacklisted(goal) and not d.done and "confirming the end (1/3)" in d.reason
+
+
+def test_plan_kept_while_valid_and_replaced_when_blocked_or_old() -> None:
+    occ, free = _room(("right",))
+    ex = Explorer(_cfg(plan_keep_s=5.0))
+    a = ex.update(_view(occ, free), (1.0, 2.0, 0.0), COV, 0.0)
+    assert a.plan is not None and a.goal_xyt is not None
+    # The vehicle moved along the plan: the same plan (a new one would start again from rest).
+    on_path = a.plan.waypoints_xy[len(a.plan.waypoints_xy) // 3]
+    b = ex.update(_view(occ, free), (on_path[0], on_path[1], 0.0), COV, 1.0)
+    assert b.plan is a.plan and "plan kept" in b.reason
+    # Off the path by more than plan_keep_deviation_m: planned again from where the vehicle is.
+    c = ex.update(_view(occ, free), (on_path[0], on_path[1] + 0.8, 0.0), COV, 2.0)
+    assert c.plan is not a.plan and c.plan is not None and np.allclose(c.goal_xyt, a.goal_xyt)
+    assert np.allclose(c.plan.waypoints_xy[0], (on_path[0], on_path[1] + 0.8))
+    # A post appears on the rest of the path: planned again around it.
+    ahead = c.plan.waypoints_xy[(2 * len(c.plan.waypoints_xy)) // 3]
+    r, col = int(ahead[1] / RES), int(ahead[0] / RES)
+    occ2, free2 = occ.copy(), free.copy()
+    occ2[r - 1 : r + 2, col - 1 : col + 2] = True
+    free2[r - 1 : r + 2, col - 1 : col + 2] = False
+    start = c.plan.waypoints_xy[1]
+    d = ex.update(_view(occ2, free2), (start[0], start[1], 0.0), COV, 3.0)
+    assert d.plan is not None and d.plan is not c.plan and "plan kept" not in d.reason
+    # Older than plan_keep_s: planned again.
+    e = ex.update(_view(occ2, free2), (start[0], start[1], 0.0), COV, 4.0)
+    assert e.plan is d.plan
+    f = ex.update(_view(occ2, free2), (start[0], start[1], 0.0), COV, 8.5)
+    assert f.plan is not d.plan and f.plan is not None
 
 
 def test_replan_period_returns_the_previous_decision() -> None:
@@ -144,6 +211,10 @@ def test_update_accepts_an_occupancy_grid() -> None:
         ({"replan_period_s": -1.0}, "replan_period_s = -1.0"),
         ({"goal_reached_radius_m": 0.0}, "goal_reached_radius_m = 0.0: must be > 0"),
         ({"max_plan_failures": 0}, "max_plan_failures = 0: must be an integer >= 1"),
+        ({"done_confirmations": 0}, "done_confirmations = 0: must be an integer >= 1"),
+        ({"done_confirmations": 1.5}, "done_confirmations = 1.5: must be an integer >= 1"),
+        ({"plan_keep_s": -1.0}, "plan_keep_s = -1.0: must be >= 0"),
+        ({"plan_keep_deviation_m": 0.0}, "plan_keep_deviation_m = 0.0: must be > 0"),
         ({"frontier": "x"}, "frontier: expected a FrontierConfig"),
     ],
 )
@@ -220,5 +291,5 @@ def test_goal_that_becomes_lethal_is_replaced_without_counting_a_failure() -> No
     occ[r, c] = True  # a post appears at the goal
     free[r, c] = False
     d2 = ex.update(_view(occ, free), (2.0, 2.0, 0.0), COV, 1.0)
-    assert "goal now in a lethal cell" in d2.reason and "plan failed" not in d2.reason
+    assert "goal now in an inflated cell" in d2.reason and "plan failed" not in d2.reason
     assert d2.goal_xyt is not None and d2.plan is not None and not ex.is_blacklisted(d.goal_xyt)

@@ -23,6 +23,7 @@ from hoverfly.planning.frontiers import (
     sensor_uncertainty,
     sigma_points,
     simulate_scan,
+    visible_counts_reference,
 )
 
 RES = 0.05
@@ -128,6 +129,68 @@ def test_candidates_are_free_back_from_the_frontier_and_face_the_unknown() -> No
     assert near.shape == (5, 3) and np.all(near[:, 0] > 89 * RES - 5.0)
     blocked = build_costmap(view, CostmapConfig(vehicle_radius_m=2.0))
     assert sample_candidates(region, view, blocked, 5, np.random.default_rng(0), cfg).shape == (0, 3)
+
+
+def test_candidates_prefer_goal_clearance() -> None:
+    view = _room_with_opening(20)
+    cm = build_costmap(view, CostmapConfig(vehicle_radius_m=0.2, margin_m=0.05))
+    region = extract_frontiers(view)[0]
+    rng = np.random.default_rng(2)
+    roomy = sample_candidates(region, view, cm, 40, rng, FrontierConfig(goal_clearance_m=0.6, visibility_samples=0))
+    rc = view.cell_of(roomy[:, :2])
+    assert roomy.shape[0] == 40 and np.all(cm.distance_m[rc[:, 0], rc[:, 1]] > 0.6)
+    tight = sample_candidates(region, view, cm, 40, rng, FrontierConfig(goal_clearance_m=0.0, visibility_samples=0))
+    rc = view.cell_of(tight[:, :2])
+    assert np.any(cm.distance_m[rc[:, 0], rc[:, 1]] <= 0.6)
+    # No cell with that clearance: falls back to every cell outside the inflation.
+    far = sample_candidates(region, view, cm, 5, rng, FrontierConfig(goal_clearance_m=50.0))
+    assert far.shape == (5, 3)
+
+
+def test_visible_counts_kernel_matches_reference() -> None:
+    rng = np.random.default_rng(3)
+    blocked = np.where(rng.random((40, 50)) < 0.08, math.inf, 0.0)
+    src = rng.uniform(0.0, 40.0, (25, 2))
+    dst = rng.uniform(0.0, 40.0, (30, 2))
+    dst[:5] = src[:5] + 0.3  # some short segments
+    got = _kernels.visible_counts(blocked, src, dst)
+    ref = visible_counts_reference(blocked, src, dst)
+    assert np.array_equal(got, ref) and 0 < got.sum() < 25 * 30
+    # Across a wall nothing is seen; along an open row everything is.
+    wall = np.zeros((20, 20))
+    wall[:, 10] = math.inf
+    assert _kernels.visible_counts(wall, np.array([[5.5, 5.5]]), np.array([[15.5, 5.5], [8.5, 15.5]]))[0] == 1
+
+
+def test_free_cells_behind_a_wall_are_no_observable_frontier() -> None:
+    # A known room (free inside) whose right wall (2 cells thick) has a free fringe on its far side,
+    # then unknown: the fringe is a frontier region that no candidate inside the room can see.
+    ny, nx = 80, 110
+    occ = np.zeros((ny, nx), dtype=bool)
+    free = np.zeros((ny, nx), dtype=bool)
+    occ[10, 10:91] = occ[70, 10:91] = True
+    occ[10:71, 10] = True
+    occ[10:71, 88:90] = True
+    free[11:70, 11:88] = True
+    free[12:69, 90:92] = True  # the fringe behind the wall
+    view = GridView.from_masks(occ, free, (0.0, 0.0), RES)
+    cm = build_costmap(view, CostmapConfig(vehicle_radius_m=0.2, margin_m=0.05))
+    cfg = FrontierConfig(standoff_min_m=0.3, standoff_max_m=1.5)
+    regions = extract_frontiers(view, cfg)
+    assert len(regions) == 1 and regions[0].cells_rc[:, 1].min() >= 90
+    rng = np.random.default_rng(0)
+    assert sample_candidates(regions[0], view, cm, 12, rng, cfg).shape == (0, 3)
+    # Without the line-of-sight test the room offers candidates facing the wall.
+    blind = FrontierConfig(standoff_min_m=0.3, standoff_max_m=1.5, visibility_samples=0)
+    assert sample_candidates(regions[0], view, cm, 12, rng, blind).shape[0] > 0
+    # A gap in the wall makes the fringe observable through it.
+    occ[38:43, 88:90] = False
+    free[38:43, 88:90] = True
+    view = GridView.from_masks(occ, free, (0.0, 0.0), RES)
+    cm = build_costmap(view, CostmapConfig(vehicle_radius_m=0.05, margin_m=0.0))
+    region = extract_frontiers(view, cfg)[0]
+    cand = sample_candidates(region, view, cm, 12, rng, cfg)
+    assert cand.shape[0] > 0
 
 
 def test_max_scan_cells_and_i_ur_bounds() -> None:
@@ -251,6 +314,8 @@ def test_choose_goals_one_per_region_best_score() -> None:
         ({"range_sigma_m": -1.0}, "range_sigma_m = -1.0"),
         ({"sigma_scale": math.nan}, "sigma_scale: expected a finite number"),
         ({"weight_su": -0.5}, "weight_su = -0.5"),
+        ({"visibility_samples": -1}, "visibility_samples = -1: must be an integer in"),
+        ({"goal_clearance_m": -0.1}, "goal_clearance_m = -0.1: must be >= 0"),
     ],
 )
 def test_config_errors(kwargs: dict[str, object], match: str) -> None:

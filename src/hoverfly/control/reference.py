@@ -22,18 +22,33 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class PathReferenceConfig:
-    """Speed limits of the path reference."""
+    """Speed limits of the path reference.
+
+    ``lateral_accel_max_mps2`` (default inf: off) slows the reference before bends: at waypoint i,
+    where the path turns by theta_i over the mean length l_i of its two segments (curvature
+    theta_i / l_i), the speed is at most sqrt(lateral_accel_max_mps2 / curvature), not below
+    ``corner_speed_min_mps``, and the reference brakes for it at ``accel_max_mps2``.
+    """
 
     cruise_speed_mps: float = 0.6
     accel_max_mps2: float = 1.0
     max_lag_m: float = 1.0
     waypoint_radius_m: float = 0.3
     face_motion: bool = True
+    lateral_accel_max_mps2: float = math.inf
+    corner_speed_min_mps: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("cruise_speed_mps", "accel_max_mps2", "max_lag_m", "waypoint_radius_m"):
+        for name in (
+            "cruise_speed_mps",
+            "accel_max_mps2",
+            "max_lag_m",
+            "waypoint_radius_m",
+            "lateral_accel_max_mps2",
+            "corner_speed_min_mps",
+        ):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, (int, float)) and v > 0 and (math.isfinite(v) or name == "lateral_accel_max_mps2")):
                 raise ValueError(f"PathReferenceConfig.{name} = {v!r}: must be a positive number")
 
 
@@ -57,6 +72,18 @@ class PathReference:
         self.length_m = float(self._cum[-1])
         self._wp: list[list[float]] = w.tolist()
         self._cum_list: list[float] = self._cum.tolist()
+        # Corner speed limits (K,) at the waypoints (inf where the path is straight or the option off).
+        self._v_corner = np.full(len(w), np.inf)
+        c = self.cfg
+        if math.isfinite(c.lateral_accel_max_mps2) and len(w) >= 3:
+            d = np.diff(w[:, :2], axis=0)
+            h = np.arctan2(d[:, 1], d[:, 0])
+            turn = np.abs((np.diff(h) + np.pi) % (2.0 * np.pi) - np.pi)
+            lengths = np.hypot(d[:, 0], d[:, 1])
+            mean_len = np.maximum(0.5 * (lengths[:-1] + lengths[1:]), 1e-6)
+            with np.errstate(divide="ignore"):
+                v = np.sqrt(c.lateral_accel_max_mps2 * mean_len / np.maximum(turn, 1e-12))
+            self._v_corner[1:-1] = np.maximum(v, c.corner_speed_min_mps)
         self._s = 0.0
         # The reference's speed at the start (a new path taken over in flight), at most the cruise speed.
         self._v = min(max(float(v0_mps), 0.0), self.cfg.cruise_speed_mps)
@@ -90,6 +117,13 @@ class PathReference:
         px, py, pz = (float(v) for v in position_m)
         remaining = self.length_m - self._s
         v_target = min(c.cruise_speed_mps, math.sqrt(max(0.0, c.accel_max_mps2 * remaining)))
+        if math.isfinite(c.lateral_accel_max_mps2):
+            # Brake for the bends ahead: v^2 <= v_corner^2 + 2 a (s_corner - s).
+            i0 = bisect.bisect_right(self._cum_list, self._s)
+            ahead = self._cum[i0:] - self._s
+            if ahead.size:
+                allow = np.sqrt(self._v_corner[i0:] ** 2 + 2.0 * c.accel_max_mps2 * ahead)
+                v_target = min(v_target, float(allow.min()))
         p_ref, _ = self._point(self._s)
         if math.dist(p_ref, (px, py, pz)) > c.max_lag_m:
             v_target = 0.0

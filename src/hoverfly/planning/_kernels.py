@@ -4,7 +4,8 @@ Call them only through :mod:`hoverfly.planning.dp` and :mod:`hoverfly.planning.f
 which validate input.  Plain-numpy / heapq references, compared with these kernels by the
 tests: :func:`hoverfly.planning.dp.cost_to_goal_reference`,
 :func:`hoverfly.planning.dp.descend_reference`, :func:`hoverfly.planning.dp.shortcut_reference`,
-:func:`hoverfly.planning.frontiers.cast_scans_reference`.
+:func:`hoverfly.planning.frontiers.cast_scans_reference`,
+:func:`hoverfly.planning.frontiers.visible_counts_reference`.
 
 Conventions: arrays are (ny, nx) = (rows, cols), row growing with map y; positions are
 in cell units with cell (r, c) covering x in [c, c + 1), y in [r, r + 1).
@@ -351,3 +352,22 @@ def cast_scans(
                     cnt += 1
         counts[p] = cnt
     return ranges, hits, counts
+
+
+@numba.njit(cache=True)
+def visible_counts(blocked: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """(K,) int64: for each source point (K, 2) (x, y cell units), how many target points (M, 2) it sees.
+
+    A target is seen when the straight segment to it touches no blocked cell (``blocked``
+    (ny, nx) float64, +inf = blocked, else finite): :func:`segment_max_cost` is finite.
+    """
+    k = src.shape[0]
+    m = dst.shape[0]
+    out = np.zeros(k, dtype=np.int64)
+    for i in range(k):
+        cnt = 0
+        for j in range(m):
+            if math.isfinite(segment_max_cost(blocked, src[i, 0], src[i, 1], dst[j, 0], dst[j, 1])):
+                cnt += 1
+        out[i] = cnt
+    return out

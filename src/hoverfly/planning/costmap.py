@@ -6,10 +6,21 @@ by the robot's size and a cost that rises near obstacles.  This module builds th
 
 * ``d(cell)`` is the Euclidean distance (m) from the cell centre to the centre of the
   nearest obstacle cell (``scipy.ndimage.distance_transform_edt``; 0 on obstacle cells).
-* A cell is *lethal* (cost +inf, never entered) when ``d <= vehicle_radius_m + margin_m``.
-* Outside it the cost is ``obstacle_cost_weight * exp(-(d - vehicle_radius_m - margin_m) / cost_decay_m)``,
-  so it is ``obstacle_cost_weight`` at the edge of the inflated obstacle and decays
-  with distance; the planner pays ``length * (1 + cost)``.
+* A cell is *lethal* (cost +inf, never entered) when ``d <= vehicle_radius_m`` (the
+  vehicle's body would touch the obstacle).
+* The *margin* band ``vehicle_radius_m < d <= vehicle_radius_m + margin_m`` is the safety
+  margin.  With ``margin_lethal`` it is lethal too (the classic inflation by radius plus
+  margin).  Without (the default) it is traversable at a high cost added to the obstacle cost
+  below, ``margin_cost`` at the band's outer edge rising linearly to ``2 margin_cost`` at the
+  lethal core: the planner keeps the margin wherever it can, but a passage
+  narrower than twice the inflation and wider than the vehicle (a 0.9 m door whose map
+  shows a phantom occupied cell at the jamb) stays open, and the path crosses it where the
+  clearance is largest.  This is the "inscribed radius lethal, inflation costly" cost map
+  of ROS's costmap_2d (Marder-Eppstein et al., "The Office Marathon", ICRA 2010).
+* Outside the lethal core the cost is ``obstacle_cost_weight * exp(-(d - vehicle_radius_m - margin_m) / cost_decay_m)``
+  (plus ``margin_cost`` in the band), so it is ``obstacle_cost_weight`` at the edge of the
+  inflated obstacle and decays with distance; the planner pays ``length * (1 + cost)``.
+  :attr:`Costmap.inflated` marks the lethal core and the band: goals are chosen outside it.
 * Unknown cells (neither free nor occupied, and everything outside the map) follow
   ``CostmapConfig.unknown``: ``"free"`` (like free space), ``"obstacle"`` (obstacles,
   inflated and lethal like walls) or ``"costly"`` (traversable, ``unknown_cost`` added to
@@ -143,7 +154,8 @@ class CostmapConfig:
     """Cost map parameters (module docstring has the formulas).
 
     ``unknown`` is one of "free", "obstacle", "costly"; ``unknown_cost`` is the extra
-    cost of an unknown cell in "costly" mode.
+    cost of an unknown cell in "costly" mode.  ``margin_lethal``: the margin band is lethal
+    (else it costs ``margin_cost`` extra).
     """
 
     vehicle_radius_m: float = 0.35
@@ -152,6 +164,8 @@ class CostmapConfig:
     obstacle_cost_weight: float = 4.0
     unknown: Literal["free", "obstacle", "costly"] = "costly"
     unknown_cost: float = 3.0
+    margin_lethal: bool = False
+    margin_cost: float = 20.0
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -162,11 +176,19 @@ class CostmapConfig:
         if self.unknown not in UNKNOWN_MODES:
             raise ConfigError(f"{n}.unknown = {self.unknown!r}: must be one of {', '.join(UNKNOWN_MODES)}")
         _finite(n, "unknown_cost", self.unknown_cost, 0.0)
+        if not isinstance(self.margin_lethal, bool):
+            raise ConfigError(f"{n}.margin_lethal = {self.margin_lethal!r}: must be true or false")
+        _finite(n, "margin_cost", self.margin_cost, 0.0)
 
     @property
     def inflation_m(self) -> float:
-        """Distance (m) from an obstacle cell centre within which cells are lethal."""
+        """Distance (m) from an obstacle cell centre within which cells are inflated (lethal or margin)."""
         return self.vehicle_radius_m + self.margin_m
+
+    @property
+    def lethal_m(self) -> float:
+        """Distance (m) from an obstacle cell centre within which cells are lethal."""
+        return self.inflation_m if self.margin_lethal else self.vehicle_radius_m
 
 
 @dataclass(frozen=True)
@@ -193,6 +215,11 @@ class Costmap:
     def lethal(self) -> BoolArray:
         """(ny, nx) cells the vehicle must not enter."""
         return np.asarray(~np.isfinite(self.cost), dtype=np.bool_)
+
+    @property
+    def inflated(self) -> BoolArray:
+        """(ny, nx) lethal cells and cells of the margin band (within the full inflation of an obstacle)."""
+        return np.asarray(~np.isfinite(self.cost) | (self.distance_m <= self.cfg.inflation_m + 1e-9), dtype=np.bool_)
 
     def world_to_cell(self, xy_m: ArrayLike) -> IntArray:
         """(row, col) int64 of world points: (2,) -> (2,), (K, 2) -> (K, 2); may lie outside the map."""
@@ -237,8 +264,13 @@ def build_costmap(view: GridView, cfg: CostmapConfig | None = None) -> Costmap:
         cost = cfg.obstacle_cost_weight * np.exp(-(distance - inflation) / cfg.cost_decay_m)
     if cfg.unknown == "costly":
         cost = cost + np.where(view.unknown, cfg.unknown_cost, 0.0)
-    # A tiny tolerance so a cell exactly at the inflation distance is lethal despite rounding.
-    cost[distance <= inflation + 1e-9] = math.inf
+    # A tiny tolerance so a cell exactly at the inflation distance is inflated despite rounding.
+    # The margin band costs margin_cost at its outer edge rising to twice that at the lethal core: a path
+    # forced into it (a narrow door) crosses where the clearance is largest.
+    band = distance <= inflation + 1e-9
+    depth = (inflation - distance[band]) / cfg.margin_m if cfg.margin_m > 0.0 else 0.0
+    cost[band] += cfg.margin_cost * (1.0 + np.clip(depth, 0.0, 1.0))
+    cost[distance <= cfg.lethal_m + 1e-9] = math.inf
     return Costmap(
         cost=np.ascontiguousarray(cost, dtype=np.float64),
         distance_m=distance,

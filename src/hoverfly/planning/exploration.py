@@ -7,19 +7,26 @@ Two strategies, selectable by :attr:`ExplorerConfig.strategy`:
   the vehicle flies to the *nearest* region's goal, nearest by path cost from one DP pass
   from the vehicle (:func:`hoverfly.planning.dp.cost_to_goal`, symmetric step costs).
 * ``"nearest"`` (Yamauchi 1997): the goal is the frontier cell with the smallest path
-  cost from the vehicle; no information terms.  Its yaw faces the region's unknown side.
+  cost from the vehicle (among those with ``FrontierConfig.goal_clearance_m`` from obstacles
+  when the region has any, else outside the inflation); no information terms.  Its yaw faces the region's unknown side.
 
 Bookkeeping (all positions in the map frame):
 
 * The current goal is kept until it is reached (within ``goal_reached_radius_m``), its
   frontier vanished (no frontier cell of a kept region within ``frontier_keep_radius_m``
-  of it), it fell into a lethal cell (a wall appeared next to it), or a replan finds it
+  of it), it fell into an inflated cell (a wall appeared next to it), or a replan finds it
   unreachable; this avoids dithering between goals of similar cost as the map grows.
-* Goals found unreachable by the DP at selection time are blacklisted (a disc of
-  ``blacklist_radius_m``); a goal whose plan fails ``max_plan_failures`` times is
-  blacklisted; a reached goal is blacklisted too (what could be seen from there has been
-  seen: a frontier that persists there is not observable from it).
-* Exploration ends (``done``) when no reachable, non-blacklisted frontier remains; the
+* Its plan is kept too (the decision carries the same :class:`~hoverfly.planning.dp.Plan`
+  object) while it is younger than ``plan_keep_s``, the vehicle is within
+  ``plan_keep_deviation_m`` of it and the rest of it touches no lethal cell of the new cost
+  map: a new plan would start the vehicle's reference again from rest every second.
+* A goal whose plan fails ``max_plan_failures`` times is blacklisted (a disc of
+  ``blacklist_radius_m``), and so is a reached goal (what could be seen from there has been
+  seen: a frontier that persists there is not observable from it).  Candidates that are
+  unreachable when a goal is chosen are skipped, not blacklisted: the map grows, and a
+  door closed by a phantom cell in one map is open in the next.
+* Exploration ends (``done``) when no reachable, non-blacklisted frontier remains on
+  ``done_confirmations`` consecutive updates (one wrong map must not end a mission); the
   decision's ``reason`` says why.
 
 :class:`Explorer` holds only that state; the geometry is in the free functions of
@@ -37,6 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.config import ConfigError
+from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, MapLike, as_view, build_costmap
 from hoverfly.planning.dp import Plan, PlannerConfig, cost_to_goal, try_plan
 from hoverfly.planning.frontiers import (
@@ -76,6 +84,9 @@ class ExplorerConfig:
     blacklist_radius_m: float = 0.75
     max_plan_failures: int = 3
     frontier_keep_radius_m: float = 2.0
+    plan_keep_s: float = 10.0
+    plan_keep_deviation_m: float = 0.5
+    done_confirmations: int = 3
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     frontier: FrontierConfig = field(default_factory=FrontierConfig)
@@ -92,6 +103,12 @@ class ExplorerConfig:
         if self.max_plan_failures < 1:
             raise ConfigError(f"{n}.max_plan_failures = {self.max_plan_failures}: must be an integer >= 1")
         _num(n, "frontier_keep_radius_m", self.frontier_keep_radius_m, 0.0, lo_open=True)
+        _num(n, "plan_keep_s", self.plan_keep_s, 0.0)
+        _num(n, "plan_keep_deviation_m", self.plan_keep_deviation_m, 0.0, lo_open=True)
+        if not isinstance(self.done_confirmations, int) or isinstance(self.done_confirmations, bool):
+            raise ConfigError(f"{n}.done_confirmations = {self.done_confirmations!r}: must be an integer >= 1")
+        if self.done_confirmations < 1:
+            raise ConfigError(f"{n}.done_confirmations = {self.done_confirmations}: must be an integer >= 1")
         for name, cls in (("costmap", CostmapConfig), ("planner", PlannerConfig), ("frontier", FrontierConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{n}.{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
@@ -120,6 +137,8 @@ class ExplorationDecision:
 class _Goal:
     pose_xyt: FloatArray
     failures: int = 0
+    plan: Plan | None = None
+    plan_t_s: float = 0.0
 
 
 class Explorer:
@@ -133,6 +152,7 @@ class Explorer:
         self.reached: list[FloatArray] = []
         self.last: ExplorationDecision | None = None
         self._failures: list[tuple[FloatArray, int]] = []
+        self._none_left = 0  # consecutive updates that found no reachable frontier
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -178,6 +198,39 @@ class Explorer:
 
     # ------------------------------------------------------------------ goal choice
 
+    @staticmethod
+    def _inflated_at(costmap: Costmap, xy_m: FloatArray) -> bool:
+        """Whether the point (2,) m lies outside the map or in an inflated cell (lethal or margin band)."""
+        rc = costmap.world_to_cell(np.asarray(xy_m[:2], dtype=np.float64))
+        if not bool(costmap.in_bounds(rc)):
+            return True
+        r, c = int(rc[0]), int(rc[1])
+        return not math.isfinite(costmap.cost[r, c]) or costmap.distance_m[r, c] <= costmap.cfg.inflation_m + 1e-9
+
+    def _plan_still_valid(self, costmap: Costmap, pose: FloatArray, t_s: float) -> bool:
+        """Whether the current goal's plan can be flown on: younger than ``plan_keep_s``, the vehicle within
+        ``plan_keep_deviation_m`` of it, and its remaining path clear of lethal cells on ``costmap``."""
+        g = self.goal
+        cfg = self.cfg
+        if g is None or g.plan is None or t_s - g.plan_t_s >= cfg.plan_keep_s:
+            return False
+        wp = g.plan.waypoints_xy
+        if wp.shape[0] < 2:
+            return False
+        # The nearest point of the polyline to the vehicle, then the path on from there.
+        a, b = wp[:-1], wp[1:]
+        ab = b - a
+        u = np.clip(np.sum((pose[:2] - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-12), 0.0, 1.0)
+        near = a + u[:, None] * ab
+        d = np.hypot(near[:, 0] - pose[0], near[:, 1] - pose[1])
+        k = int(np.argmin(d))
+        if d[k] > cfg.plan_keep_deviation_m:
+            return False
+        rest = np.vstack([near[k], wp[k + 1 :]])
+        cells = (rest - np.asarray(costmap.origin_xy_m)) / costmap.resolution_m
+        worst = _kernels.polyline_max_costs(costmap.cost, np.ascontiguousarray(cells, dtype=np.float64))
+        return bool(np.all(np.isfinite(worst)))
+
     def _frontier_near(self, regions: list[FrontierRegion], view: GridView, xy: FloatArray) -> bool:
         r = self.cfg.frontier_keep_radius_m
         for region in regions:
@@ -204,7 +257,12 @@ class Explorer:
                 if not keep.any():
                     n_black += 1
                     continue
-                d = np.where(keep, dist[cells[:, 0], cells[:, 1]], math.inf)
+                room = costmap.distance_m[cells[:, 0], cells[:, 1]]
+                d = np.where(keep & (room > costmap.cfg.inflation_m + 1e-9), dist[cells[:, 0], cells[:, 1]], math.inf)
+                # Prefer frontier cells with goal_clearance_m from obstacles (as the paper's candidates).
+                roomy = np.where(room > self.cfg.frontier.goal_clearance_m, d, math.inf)
+                if np.isfinite(roomy).any():
+                    d = roomy
                 k = int(np.argmin(d))
                 if not math.isfinite(d[k]):
                     n_unreach += 1
@@ -240,10 +298,9 @@ class Explorer:
                 cost = dist[rc[:, 0], rc[:, 1]]
                 ok = np.isfinite(cost)
                 if not ok.any():
+                    # Not blacklisted: unreachable on this map is not unreachable (the map grows, a
+                    # phantom cell in a door clears); a goal is blacklisted only when its plans fail.
                     n_unreach += 1
-                    for c in cand:
-                        if not self.is_blacklisted(c):
-                            self._blacklist(c)
                     continue
                 staged.append((float(cost[ok].min()), region, cand[ok], cost[ok]))
             staged.sort(key=lambda item: item[0])
@@ -258,7 +315,7 @@ class Explorer:
                     best = (float(cost[k]), g.pose_xyt)
         if best is None:
             why = f"{NO_FRONTIER} ({len(regions)} frontier regions: {n_black} blacklisted, {n_unreach} unreachable"
-            why += f", {n_empty} without a free candidate)" if self.cfg.strategy == "paper" else ")"
+            why += f", {n_empty} without a free, observable candidate)" if self.cfg.strategy == "paper" else ")"
             return None, tuple(goals), why
         why = f"new goal at path cost {best[0]:.2f} ({len(regions)} frontier regions"
         if self.cfg.strategy == "paper":
@@ -308,16 +365,29 @@ class Explorer:
                 new, goals, why = self._choose(view, costmap, regions, pose, cov)
                 notes.append(why)
                 if new is None:
-                    done = why.startswith(NO_FRONTIER)
+                    # The end only when it persists over done_confirmations updates: a map that is
+                    # briefly wrong (a phantom cell closing a door) must not end the mission.
+                    self._none_left = self._none_left + 1 if why.startswith(NO_FRONTIER) else 0
+                    done = self._none_left >= cfg.done_confirmations
+                    if why.startswith(NO_FRONTIER) and not done:
+                        notes.append(f"confirming the end ({self._none_left}/{cfg.done_confirmations})")
                     return self._decide(t_s, "; ".join(notes), done=done, goals=goals, costmap=costmap)
+                self._none_left = 0
                 self.goal = _Goal(new)
-            if not np.isfinite(costmap.cost_at(self.goal.pose_xyt[None, :2])[0]):
+            if self._inflated_at(costmap, self.goal.pose_xyt):
                 # The map grew a wall next to the goal: choose again (not a planning failure).
-                notes.append("goal now in a lethal cell")
+                notes.append("goal now in an inflated cell")
                 self.goal = None
                 continue
+            if self._plan_still_valid(costmap, pose, t_s):
+                assert self.goal.plan is not None
+                notes.append("plan kept")
+                return self._decide(
+                    t_s, "; ".join(notes), self.goal.pose_xyt, self.goal.plan, goals=goals, costmap=costmap
+                )
             plan, why = try_plan(costmap, pose[:2], self.goal.pose_xyt[:2], cfg.planner)
             if plan is not None:
+                self.goal.plan, self.goal.plan_t_s = plan, t_s
                 return self._decide(t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=costmap)
             n = self._fail(self.goal.pose_xyt)
             notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {why}")

@@ -10,10 +10,14 @@ edge: the holes left between diverging beams far from the laser) count as known,
 regions of fewer than ``min_region_cells`` cells are dropped.
 
 *Candidates*: in each region, ``samples_per_region`` poses are drawn uniformly among the
-free, non-lethal cells whose distance to the region is in [standoff_min_m, standoff_max_m]
-(back from the frontier into free space); the yaw points at the region's unknown side
-(the mean of the unit vectors to the unknown cells next to the region) plus a Gaussian
-spread ``yaw_spread_rad``.
+free cells outside the inflated obstacles (lethal core and margin band,
+:attr:`~hoverfly.planning.costmap.Costmap.inflated`) whose distance to the region is in
+[standoff_min_m, standoff_max_m] (back from the frontier into free space), keeping those
+with a line of sight to at least one of ``visibility_samples`` of the region's cells; the
+yaw points at the region's unknown side (the mean of the unit vectors to the unknown cells
+next to the region) plus a Gaussian spread ``yaw_spread_rad``.  Cells farther than
+``goal_clearance_m`` from every obstacle are preferred when the band has any: a goal at the
+edge of a door jamb's inflation makes the vehicle turn tightly around the jamb.
 
 *Simulated scans* (:func:`simulate_scan`): ``n_beams`` beams over ``fov_rad`` centred on
 the yaw, cast on the current map by exact grid traversal (numba kernel
@@ -104,6 +108,8 @@ class FrontierConfig:
     min_sigma_yaw_rad: float = 0.05
     weight_ur: float = 1.0
     weight_su: float = 1.0
+    visibility_samples: int = 16
+    goal_clearance_m: float = 0.6
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -123,6 +129,8 @@ class FrontierConfig:
         _num(n, "min_sigma_yaw_rad", self.min_sigma_yaw_rad, 0.0)
         _num(n, "weight_ur", self.weight_ur, 0.0)
         _num(n, "weight_su", self.weight_su, 0.0)
+        _int(n, "visibility_samples", self.visibility_samples, 0, 10_000)
+        _num(n, "goal_clearance_m", self.goal_clearance_m, 0.0)
 
     def beam_angles_rad(self) -> FloatArray:
         """(n_beams,) beam angles relative to the yaw, evenly over [-fov/2, fov/2]."""
@@ -271,7 +279,9 @@ def sample_candidates(
 ) -> FloatArray:
     """Up to ``n`` candidate poses (K, 3) (x m, y m, yaw rad) for ``region`` (see the module docstring).
 
-    When no free non-lethal cell lies in the standoff band, cells closer than
+    Candidates that see none of ``visibility_samples`` of the region's cells (evenly spread;
+    a straight line of sight touching no occupied cell) are dropped.
+    When no free cell outside the inflated obstacles lies in the standoff band, cells closer than
     ``standoff_min_m`` (the region's own cells included) are used; (0, 3) when none at all.
     """
     cfg = cfg or FrontierConfig()
@@ -283,15 +293,38 @@ def sample_candidates(
     sub = np.ones((r1 - r0, c1 - c0), dtype=bool)
     sub[region.cells_rc[:, 0] - r0, region.cells_rc[:, 1] - c0] = False
     d = np.asarray(ndimage.distance_transform_edt(sub), dtype=np.float64) * res
-    ok = view.free[r0:r1, c0:c1] & np.isfinite(costmap.cost[r0:r1, c0:c1])
+    inflation = costmap.cfg.inflation_m + 1e-9
+    clear = np.isfinite(costmap.cost[r0:r1, c0:c1]) & (costmap.distance_m[r0:r1, c0:c1] > inflation)
+    ok = view.free[r0:r1, c0:c1] & clear
     band = ok & (d >= cfg.standoff_min_m) & (d <= cfg.standoff_max_m)
-    if not band.any():
+    # Prefer cells with goal_clearance_m from obstacles (not at the edge of a door jamb's inflation).
+    roomy = band & (costmap.distance_m[r0:r1, c0:c1] > cfg.goal_clearance_m)
+    if roomy.any():
+        band = roomy
+    elif not band.any():
         band = ok & (d <= cfg.standoff_max_m)
     rc = np.argwhere(band).astype(np.int64) + np.array([r0, c0])
     if rc.shape[0] == 0:
         return np.zeros((0, 3))
-    pick = rng.choice(rc.shape[0], size=min(n, rc.shape[0]), replace=False)
-    xy = view.centre_of(rc[np.sort(pick)])
+    # Three times as many draws as needed when the line-of-sight test below may drop some.
+    draws = min(n * (3 if cfg.visibility_samples > 0 else 1), rc.shape[0])
+    pick = rc[np.sort(rng.choice(rc.shape[0], size=draws, replace=False))]
+    if cfg.visibility_samples > 0:
+        # A candidate must see part of its frontier: free cells behind a wall (a map whose scans
+        # were placed a few centimetres apart draws walls thick, with free cells on their far side)
+        # border unknown space that no pose in the corridor can observe.
+        cells = region.cells_rc
+        if cells.shape[0] > cfg.visibility_samples:
+            cells = cells[np.linspace(0, cells.shape[0] - 1, cfg.visibility_samples).astype(np.int64)]
+        blocked = np.where(view.occupied[r0:r1, c0:c1], math.inf, 0.0)
+        src = np.ascontiguousarray((pick - np.array([r0, c0]))[:, ::-1] + 0.5, dtype=np.float64)
+        dst = np.ascontiguousarray((cells - np.array([r0, c0]))[:, ::-1] + 0.5, dtype=np.float64)
+        pick = pick[_kernels.visible_counts(blocked, src, dst) > 0]
+        if pick.shape[0] == 0:
+            return np.zeros((0, 3))
+    if pick.shape[0] > n:
+        pick = pick[np.sort(rng.choice(pick.shape[0], size=n, replace=False))]
+    xy = view.centre_of(pick)
     yaw = unknown_side_yaw(region, view, xy) + rng.normal(0.0, cfg.yaw_spread_rad, xy.shape[0])
     yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
     return np.column_stack([xy, yaw])
@@ -349,6 +382,18 @@ def cast_scans_reference(
                     seen.add((rr, cc))
         counts[p] = len(seen)
     return ranges, hits, counts
+
+
+def visible_counts_reference(blocked: FloatArray, src: FloatArray, dst: FloatArray) -> IntArray:
+    """Plain-Python reference of :func:`hoverfly.planning._kernels.visible_counts` (same arguments, result)."""
+    from hoverfly.planning.dp import segment_max_cost_reference
+
+    out = np.zeros(src.shape[0], dtype=np.int64)
+    for i, (sx, sy) in enumerate(src):
+        for ex, ey in dst:
+            if math.isfinite(segment_max_cost_reference(blocked, (float(sx), float(sy)), (float(ex), float(ey)))):
+                out[i] += 1
+    return out
 
 
 def _window(view: GridView, poses_xyt: FloatArray, range_cells: int) -> tuple[BoolArray, BoolArray, FloatArray]:
@@ -508,7 +553,7 @@ def choose_goals(
 
     ``pose_xyt`` is the vehicle's pose (only used for ``FrontierGoal.distance_m``);
     ``regions`` defaults to :func:`extract_frontiers` of ``view``.  Regions without a
-    free non-lethal candidate get no goal.  Sorted by region size, largest first.
+    free candidate outside the inflated obstacles get no goal.  Sorted by region size, largest first.
     """
     cfg = cfg or FrontierConfig()
     rng = rng if rng is not None else np.random.default_rng(0)

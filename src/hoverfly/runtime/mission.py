@@ -165,8 +165,8 @@ class MissionConfig:
 
     slam: SlamConfig = field(default_factory=SlamConfig)
     explorer: ExplorerConfig = field(default_factory=lambda: mission_explorer_config())
-    # Inside the cost map's 0.4 m inflation, so a planned path past a door frame does not trigger it.
-    reactive: ReactiveConfig = field(default_factory=lambda: ReactiveConfig(safety_radius_m=0.33))
+    # Inside the cost map's inflation, so a path through a 0.9 m door (0.45 m to each jamb) does not trigger it.
+    reactive: ReactiveConfig = field(default_factory=lambda: ReactiveConfig(safety_radius_m=0.30))
     planning_rate_hz: float = 1.0
     planning_latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 0.2))
     height_m: float = 1.0
@@ -348,7 +348,10 @@ class Mission:
         self.mcfg = mission or MissionConfig()
         m = self.mcfg
         sx, sy, _, syaw = start_xyz_yaw
-        self._ref_cfg = PathReferenceConfig(cruise_speed_mps=m.cruise_speed_mps, waypoint_radius_m=0.3)
+        # Bends flown within 0.3 m/s^2 of lateral acceleration: at cruise speed a turn into a door overshot.
+        self._ref_cfg = PathReferenceConfig(
+            cruise_speed_mps=m.cruise_speed_mps, waypoint_radius_m=0.3, lateral_accel_max_mps2=0.3
+        )
         hold = np.array([[sx, sy, m.height_m]])
         self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0, onboard)
         slam_cfg = dataclasses.replace(m.slam, rbpf=dataclasses.replace(m.slam.rbpf, seed=seed))
@@ -542,7 +545,12 @@ class Mission:
         wp = np.column_stack([xy, np.full(len(xy), self.mcfg.height_m)])
         # Start from where the vehicle is, so the reference does not jump back along the old path.
         wp = np.vstack([[est.position_m[0], est.position_m[1], self.mcfg.height_m], wp])
-        v0 = min(float(np.hypot(est.velocity_mps[0], est.velocity_mps[1])), self.mcfg.cruise_speed_mps)
+        # Only the part of the current velocity along the new path's first leg carries over (a goal
+        # switch near a door would otherwise carry the vehicle sideways into the jamb).
+        leg = wp[1, :2] - wp[0, :2] if len(wp) > 1 else np.zeros(2)
+        n = float(np.hypot(leg[0], leg[1]))
+        v_along = float(est.velocity_mps[:2] @ leg) / n if n > 1e-9 else 0.0
+        v0 = min(max(v_along, 0.0), self.mcfg.cruise_speed_mps)
         self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, v0 if keep_speed else 0.0))
 
     def _check_lost(self, t: float) -> None:
