@@ -7,7 +7,7 @@ chi-square bounds for >= 90% of the run; no collision; the whole loop >= 10x rea
 The NEES mean (6 if consistent) and the fractions below and above the bounds are printed
 too: below means the filter claims less than it knows, above more.
 
-Run: `.venv/bin/python benchmarks/ekf_room.py [--seeds 5] [--duration 60] [--out runs/ekf_room] [--log]`
+Run: `.venv/bin/python benchmarks/ekf_room.py [--seeds 5] [--repeats 3] [--duration 60] [--out runs/ekf_room] [--log]`
 (seeds 1..N; `--log` also writes each run's flight.log, whose text output is not part of
 the real-time loop but costs ~10% of the wall time).
 
@@ -77,8 +77,23 @@ def benchmark(a: argparse.Namespace) -> int:
         m = run_fly(
             world, out, cfg, seed=seed, duration_s=a.duration, controller=a.controller, quiet=True, write_log=a.log
         )
+        # The flight is deterministic for its seed; only its wall time varies (a shared 2-core VM moves it by
+        # +-20 %): the real-time factor is the median over ``--repeats`` runs of the same flight.
+        rts = [float(m["realtime_factor"])]
+        for _ in range(a.repeats - 1):
+            again = run_fly(
+                world, out, cfg, seed=seed, duration_s=a.duration, controller=a.controller, quiet=True, write_log=a.log
+            )
+            if again.get("pos_error_mean_m") != m.get("pos_error_mean_m"):
+                raise RuntimeError(f"seed {seed}: a repeated flight differs from the first; flights must be repeatable")
+            rts.append(float(again["realtime_factor"]))
+        m["realtime_factor"] = statistics.median(rts)
+        m["realtime_factor_runs"] = rts
         rows.append(m)
-        print(f"seed {seed}: " + ", ".join(f"{c}={m.get(c, float('nan')):.4g}" for c in COLS), flush=True)
+        print(
+            f"seed {seed}: " + ", ".join(f"{c}={m.get(c, float('nan')):.4g}" for c in COLS) + f" (runs {rts})",
+            flush=True,
+        )
     print(
         f"\n§5.2 experiment: {a.duration:.0f} s waypoint flight in room, seeds 1-{a.seeds}, controller {a.controller}"
         f"{', flight.log written' if a.log else ''}"
@@ -210,6 +225,7 @@ def main() -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/ekf_room"))
     ap.add_argument("--controller", default="lqr")
     ap.add_argument("--log", action="store_true", help="also write each run's flight.log")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per seed; the real-time factor is their median")
     ap.add_argument("--calibrate", action="store_true", help="measure the odometry's drift statistics instead")
     ap.add_argument("--first-seed", type=int, default=11, help="first calibration seed (never 1..5)")
     a = ap.parse_args()
