@@ -74,3 +74,17 @@ def test_the_reference_slows_for_a_bend_and_not_on_a_straight() -> None:
     assert v_bend and max(v_bend) <= 0.5 + 1e-9
     with pytest.raises(ValueError, match="lateral_accel_max_mps2"):
         PathReferenceConfig(lateral_accel_max_mps2=-1.0)
+
+
+def test_speed_caps_slow_the_reference_where_given() -> None:
+    wp = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [4.0, 0.0, 1.0]])
+    caps = np.array([0.5, 0.15, 0.5])
+    ref = PathReference(wp, PathReferenceConfig(cruise_speed_mps=0.5, accel_max_mps2=0.5), speed_caps_mps=caps)
+    near = []
+    for k in range(1, 1500):
+        sp = ref.update(0.01 * k, ref._point(ref._s)[0])
+        if abs(ref._s - 2.0) < 0.02:
+            near.append(float(np.linalg.norm(sp.velocity_mps)))
+    assert near and max(near) <= 0.15 + 0.02
+    with pytest.raises(ValueError, match="speed_caps_mps"):
+        PathReference(wp, speed_caps_mps=np.array([0.5, 0.0, 0.5]))

@@ -61,6 +61,7 @@ class PathReference:
         cfg: PathReferenceConfig | None = None,
         yaw0_rad: float = 0.0,
         v0_mps: float = 0.0,
+        speed_caps_mps: FloatArray | None = None,
     ) -> None:
         w = np.asarray(waypoints_m, dtype=np.float64)
         if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
@@ -74,6 +75,7 @@ class PathReference:
         self._cum_list: list[float] = self._cum.tolist()
         # Corner speed limits (K,) at the waypoints (inf where the path is straight or the option off).
         self._v_corner = np.full(len(w), np.inf)
+        self._caps_only = False
         c = self.cfg
         if math.isfinite(c.lateral_accel_max_mps2) and len(w) >= 3:
             d = np.diff(w[:, :2], axis=0)
@@ -84,6 +86,14 @@ class PathReference:
             with np.errstate(divide="ignore"):
                 v = np.sqrt(c.lateral_accel_max_mps2 * mean_len / np.maximum(turn, 1e-12))
             self._v_corner[1:-1] = np.maximum(v, c.corner_speed_min_mps)
+        if speed_caps_mps is not None:
+            # Caps (K,) at the waypoints from outside (e.g. slower where obstacles are near), braked for alike.
+            caps = np.asarray(speed_caps_mps, dtype=np.float64)
+            if caps.shape != (len(w),) or np.any(~(caps > 0.0)):
+                raise ValueError(f"speed_caps_mps: expected {len(w)} positive speeds, got shape {caps.shape}")
+            self._v_corner = np.minimum(self._v_corner, caps)
+            if not math.isfinite(c.lateral_accel_max_mps2):
+                self._caps_only = True
         self._s = 0.0
         # The reference's speed at the start (a new path taken over in flight), at most the cruise speed.
         self._v = min(max(float(v0_mps), 0.0), self.cfg.cruise_speed_mps)
@@ -117,8 +127,8 @@ class PathReference:
         px, py, pz = (float(v) for v in position_m)
         remaining = self.length_m - self._s
         v_target = min(c.cruise_speed_mps, math.sqrt(max(0.0, c.accel_max_mps2 * remaining)))
-        if math.isfinite(c.lateral_accel_max_mps2):
-            # Brake for the bends ahead: v^2 <= v_corner^2 + 2 a (s_corner - s).
+        if math.isfinite(c.lateral_accel_max_mps2) or self._caps_only:
+            # Brake for the bends (and caps) ahead: v^2 <= v_corner^2 + 2 a (s_corner - s).
             i0 = bisect.bisect_right(self._cum_list, self._s)
             ahead = self._cum[i0:] - self._s
             if ahead.size:

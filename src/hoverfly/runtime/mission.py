@@ -177,13 +177,23 @@ class MissionConfig:
     reactive_hold_s: float = 1.0
     map_source: str = "estimate"
     map_every_scans: int = 10
+    slow_clearance_m: float = 0.4
+    slow_speed_mps: float = 0.15
 
     def __post_init__(self) -> None:
         if self.map_source not in ("estimate", "slam"):
             raise ConfigError(f"MissionConfig.map_source = {self.map_source!r}: must be 'estimate' or 'slam'")
         if not isinstance(self.map_every_scans, int) or self.map_every_scans < 1:
             raise ConfigError(f"MissionConfig.map_every_scans = {self.map_every_scans!r}: must be an integer >= 1")
-        for name in ("planning_rate_hz", "height_m", "cruise_speed_mps", "goal_radius_m", "lost_std_m"):
+        for name in (
+            "planning_rate_hz",
+            "height_m",
+            "cruise_speed_mps",
+            "goal_radius_m",
+            "lost_std_m",
+            "slow_clearance_m",
+            "slow_speed_mps",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number")
@@ -516,6 +526,8 @@ class Mission:
             goal = d.goal_xyt
             p = d.plan
             costmap = d.costmap
+            if costmap is not None:
+                self._costmap = costmap
         else:
             p = d
             goal = None if p is None else np.array([*p.goal_xy, math.nan])
@@ -551,7 +563,23 @@ class Mission:
         n = float(np.hypot(leg[0], leg[1]))
         v_along = float(est.velocity_mps[:2] @ leg) / n if n > 1e-9 else 0.0
         v0 = min(max(v_along, 0.0), self.mcfg.cruise_speed_mps)
-        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, v0 if keep_speed else 0.0))
+        caps = self._clearance_caps(wp[:, :2])
+        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, v0 if keep_speed else 0.0, caps))
+
+    def _clearance_caps(self, xy: FloatArray) -> FloatArray | None:
+        """Speed caps (K,) at path points from the cost map's obstacle distance: cruise speed from
+        ``slow_clearance_m`` of free space beyond the vehicle's radius, down to ``slow_speed_mps`` at none
+        (a 0.9 m door leaves 0.17 m: about 0.2 m/s)."""
+        cm = self._costmap
+        if cm is None:
+            return None
+        m = self.mcfg
+        rc = np.atleast_2d(cm.world_to_cell(xy))
+        ok = cm.in_bounds(rc)
+        d = np.full(len(xy), np.inf)
+        d[ok] = cm.distance_m[rc[ok, 0], rc[ok, 1]]
+        free = np.clip((d - self.cfg.sim.vehicle.radius_m) / m.slow_clearance_m, 0.0, 1.0)
+        return np.asarray(np.maximum(m.cruise_speed_mps * free, m.slow_speed_mps), dtype=np.float64)
 
     def _check_lost(self, t: float) -> None:
         if self.ended:
