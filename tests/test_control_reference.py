@@ -80,11 +80,16 @@ def test_speed_caps_slow_the_reference_where_given() -> None:
     wp = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 1.0], [4.0, 0.0, 1.0]])
     caps = np.array([0.5, 0.15, 0.5])
     ref = PathReference(wp, PathReferenceConfig(cruise_speed_mps=0.5, accel_max_mps2=0.5), speed_caps_mps=caps)
-    near = []
+    excess, speeds = [], []
     for k in range(1, 1500):
+        s_before = ref._s
         sp = ref.update(0.01 * k, ref._point(ref._s)[0])
-        if abs(ref._s - 2.0) < 0.02:
-            near.append(float(np.linalg.norm(sp.velocity_mps)))
-    assert near and max(near) <= 0.15 + 0.02
+        if 1.0 < s_before <= 2.0:
+            # Braking at accel_max for the cap at s = 2 m: v^2 <= cap^2 + 2 a (2 - s).
+            bound = np.sqrt(0.15**2 + 2.0 * 0.5 * (2.0 - s_before))
+            excess.append(float(np.linalg.norm(sp.velocity_mps)) - bound)
+            speeds.append(float(np.linalg.norm(sp.velocity_mps)))
+    assert excess and max(excess) <= 0.01
+    assert max(speeds) > 0.45  # and it cruises until it must brake
     with pytest.raises(ValueError, match="speed_caps_mps"):
         PathReference(wp, speed_caps_mps=np.array([0.5, 0.0, 0.5]))
