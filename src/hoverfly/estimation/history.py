@@ -33,8 +33,9 @@ from __future__ import annotations
 import bisect
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,6 +56,7 @@ from hoverfly.estimation.ekf import (
 from hoverfly.messages import AttitudeSample, ImuSample, StateEstimate
 
 FloatArray = NDArray[np.float64]
+T = TypeVar("T")
 
 IMU, ATTITUDE, POSE, HEIGHT, CORRECTION = range(5)
 _KIND_NAMES = ("imu", "attitude", "pose", "height", "correction")
@@ -377,39 +379,33 @@ class Estimator:
         s = self.history.snapshot(i)
         return s.roll_rad, s.pitch_rad
 
+    def _at(self, stamp_s: float, read: Callable[[Ekf], T]) -> T | None:
+        """``read(ekf)`` on the stored state at or just before ``stamp_s`` (the live filter if ``stamp_s`` is
+        now or later); None if nothing is stored that early.  The live state is restored afterwards."""
+        ekf = self.ekf
+        if stamp_s >= ekf.stamp_s:
+            return read(ekf)
+        i = self.history.insertion_index(stamp_s) - 1
+        if i < 0:
+            return None
+        live = ekf.get_state()
+        ekf.set_state(self.history.snapshot(i))
+        try:
+            return read(ekf)
+        finally:
+            ekf.set_state(live)
+
     def odom_pose_at(self, stamp_s: float) -> tuple[FloatArray, FloatArray] | None:
         """The filter's prediction of the scan-matcher pose (3,) odometry frame and its covariance (3, 3)
         at the stored state at or just before ``stamp_s`` (now if ``stamp_s`` is now or later), as
         :meth:`Ekf.predicted_odom_pose`; None before the odometry frame is anchored or if nothing is stored
         that early."""
-        ekf = self.ekf
-        if stamp_s >= ekf.stamp_s:
-            return ekf.predicted_odom_pose()
-        i = self.history.insertion_index(stamp_s) - 1
-        if i < 0:
-            return None
-        live = ekf.get_state()
-        ekf.set_state(self.history.snapshot(i))
-        try:
-            return ekf.predicted_odom_pose()
-        finally:
-            ekf.set_state(live)
+        return self._at(stamp_s, lambda ekf: ekf.predicted_odom_pose())
 
     def laser_pose_at(self, stamp_s: float) -> FloatArray | None:
         """The filter's laser pose (3,) world at the stored state at or just before ``stamp_s`` (now if
         ``stamp_s`` is now or later); None if nothing is stored that early."""
-        ekf = self.ekf
-        if stamp_s >= ekf.stamp_s:
-            return ekf.laser_pose_xyt()
-        i = self.history.insertion_index(stamp_s) - 1
-        if i < 0:
-            return None
-        live = ekf.get_state()
-        ekf.set_state(self.history.snapshot(i))
-        try:
-            return ekf.laser_pose_xyt()
-        finally:
-            ekf.set_state(live)
+        return self._at(stamp_s, lambda ekf: ekf.laser_pose_xyt())
 
     def estimate(self) -> StateEstimate:
         return self.ekf.estimate()

@@ -46,7 +46,7 @@ from hoverfly.estimation.history import CorrectionResult
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
-from hoverfly.planning.costmap import Costmap, CostmapConfig, build_costmap
+from hoverfly.planning.costmap import Costmap, CostmapConfig, as_view, build_costmap
 from hoverfly.planning.dp import Plan, plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
 from hoverfly.planning.reactive import ReactiveConfig, check_scan
@@ -505,7 +505,7 @@ class Mission:
             self._goal_i += 1
         if self._goal_i >= len(self.goals_xy):
             return "every goal was visited"
-        cm = build_costmap(_view(self.map.grid), self.mcfg.explorer.costmap)
+        cm = build_costmap(as_view(self.map.grid), self.mcfg.explorer.costmap)
         self._costmap = cm
         return plan(cm, pose[:2], self.goals_xy[self._goal_i], self.mcfg.explorer.planner)
 
@@ -602,12 +602,6 @@ class Mission:
     def stop(self) -> bool:
         """For the simulator's ``stop_when``: the mission has ended."""
         return bool(self.ended)
-
-
-def _view(grid: OccupancyGrid) -> Any:
-    from hoverfly.planning.costmap import GridView
-
-    return GridView.from_grid(grid)
 
 
 def run_mission(
