@@ -28,8 +28,6 @@ failed to match).
 from __future__ import annotations
 
 import dataclasses
-import heapq
-import itertools
 import math
 import time
 from collections.abc import Callable
@@ -51,7 +49,7 @@ from hoverfly.planning.dp import Plan, plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
 from hoverfly.planning.reactive import ReactiveConfig, check_scan
 from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
-from hoverfly.runtime.scheduler import LatencyConfig
+from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
@@ -212,30 +210,6 @@ class SlamResult:
     compute_s: float
 
 
-class _Delayed:
-    """Results released at a ready time (a min-heap on it)."""
-
-    def __init__(self) -> None:
-        self._heap: list[tuple[float, int, Any]] = []
-        self._seq = itertools.count()
-
-    def push(self, ready_s: float, value: Any) -> None:
-        heapq.heappush(self._heap, (ready_s, next(self._seq), value))
-
-    def pop_ready(self, now_s: float) -> list[Any]:
-        out = []
-        while self._heap and self._heap[0][0] <= now_s + 1e-12:
-            out.append(heapq.heappop(self._heap)[2])
-        return out
-
-    def __len__(self) -> int:
-        return len(self._heap)
-
-
-def _latency(cfg: LatencyConfig, compute_s: float) -> float:
-    return cfg.delay_s + (compute_s * cfg.measured_scale if cfg.mode == "measured" else 0.0)
-
-
 class SlamModule:
     """The RBPF fed with the scan matcher's motion; results released after the configured latency."""
 
@@ -243,10 +217,9 @@ class SlamModule:
         self.cfg = cfg
         self.rbpf = Rbpf(cfg.rbpf, initial_laser_pose_xyt)
         self._last_odom: FloatArray | None = None
-        self._queue = _Delayed()
+        self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
         self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
         self.compute_s: list[float] = []
-        self.latency_s: list[float] = []
 
     def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
         """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
@@ -275,14 +248,17 @@ class SlamModule:
         dp[:, 2] = (dp[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
         cov_p = (dp * w[:, None]).T @ dp / max(float(w.sum()), 1e-300)
         cov_p += np.diag([c.correction_floor_xy_m**2, c.correction_floor_xy_m**2, c.correction_floor_theta_rad**2])
-        delay = _latency(c.latency, compute)
         self.compute_s.append(compute)
-        self.latency_s.append(delay)
         k = len(self.scans) - 1
-        self._queue.push(scan.stamp_s + delay, SlamResult(k, scan.stamp_s, best, cov_p, compute))
+        self._queue.push(scan.stamp_s, SlamResult(k, scan.stamp_s, best, cov_p, compute), compute)
+
+    @property
+    def latency_s(self) -> list[float]:
+        """The delay (s) of each processed scan's result."""
+        return self._queue.latencies_s
 
     def ready(self, now_s: float) -> list[SlamResult]:
-        return list(self._queue.pop_ready(now_s))
+        return self._queue.pop_ready(now_s)
 
 
 class MapBuilder:
@@ -377,7 +353,9 @@ class Mission:
         self._disagreements: list[FloatArray] = []
         self._path_goal: tuple[float, float] | None = None
         self._costmap: Costmap | None = None
-        self._plans = _Delayed()
+        self._plans: DelayedQueue[tuple[float, ExplorationDecision | Plan | str | None]] = DelayedQueue(
+            self.mcfg.planning_latency
+        )
         self._next_plan_s = 1.0  # let the first scans build a map
         self._hold_until_s = -1.0
         self._failed_run = 0
@@ -495,7 +473,7 @@ class Mission:
         compute = time.perf_counter() - w
         self.log.planning_compute_s.append(compute)
         self.log.decisions += 1
-        self._plans.push(t + _latency(self.mcfg.planning_latency, compute), (t, decision))
+        self._plans.push(t, (t, decision), compute)
 
     def _goal_plan(self, pose: FloatArray) -> Plan | str | None:
         assert self.goals_xy is not None

@@ -100,14 +100,22 @@ class DelayedQueue(Generic[T]):
         self._seq = itertools.count()
         self.latencies_s: list[float] = []
 
+    def delay_s(self, compute_s: float) -> float:
+        """How late a result computed in ``compute_s`` of wall time arrives (see :class:`LatencyConfig`)."""
+        return self.cfg.delay_s + (compute_s * self.cfg.measured_scale if self.cfg.mode == "measured" else 0.0)
+
+    def push(self, t_s: float, value: T, compute_s: float) -> float:
+        """Queue ``value``, computed from the data of time ``t_s`` in ``compute_s``; returns its delay."""
+        delay = self.delay_s(compute_s)
+        self.latencies_s.append(delay)
+        heapq.heappush(self._heap, _Item(t_s + delay, next(self._seq), value))
+        return delay
+
     def run(self, t_s: float, fn: Callable[[], T]) -> T:
         """Run ``fn`` now (its input is the data of time ``t_s``) and queue its result for when it is ready."""
         w = time.perf_counter()
         value = fn()
-        compute = time.perf_counter() - w
-        delay = self.cfg.delay_s + (compute * self.cfg.measured_scale if self.cfg.mode == "measured" else 0.0)
-        self.latencies_s.append(delay)
-        heapq.heappush(self._heap, _Item(t_s + delay, next(self._seq), value))
+        self.push(t_s, value, time.perf_counter() - w)
         return value
 
     def pop_ready(self, now_s: float) -> list[T]:
