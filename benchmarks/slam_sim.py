@@ -72,7 +72,7 @@ def run(world_name: str, seed: int) -> dict[str, float]:
     e = np.linalg.norm((est - true)[:, :2], axis=1)
     assert m.slam is not None
     stamps = np.array([s.stamp_s for s, _, _ in m.slam.scans])
-    _, traj = m.slam.rbpf.best_trajectory()
+    traj = m.slam.best_trajectory()
     traj = np.asarray(traj)[: len(stamps)]
     # The true laser pose at each processed scan: the body pose moved by the mount offset.
     pos = interpolate_truth(res.stamps_s, res.positions_m, stamps)

@@ -198,3 +198,21 @@ def test_real_logs_read(rel: str, n_scans: int, beams: int) -> None:
         assert np.sum(np.diff(log.raw_stamps_s) < 0) == 4  # the README's out-of-order pairs, kept as they are
     if "laserazos" in rel:
         assert not log.stamps_from_log and log.odometry.shape == (0, 6)
+
+
+def test_robotlaser1_ranges_are_written_to_the_millimetre() -> None:
+    from hoverfly.io.carmen import format_robotlaser1
+
+    rng = np.random.default_rng(0)
+    r = rng.uniform(0.02, 29.9, 541)
+    r[3], r[7], r[11] = np.inf, 31.0, 1.0005
+    line = format_robotlaser1(r, -2.35, 4.7, 30.0, 0.01, (1.0, 2.0, 0.3), (1.0, 2.0, 0.3), 5.0, "sim")
+    tok = line.split()
+    assert tok[0] == "ROBOTLASER1" and int(tok[8]) == 541
+    written = np.array([float(v) for v in tok[9 : 9 + 541]])
+    assert all(len(v.split(".")[1]) == 3 for v in tok[9 : 9 + 541])
+    expected = np.where(np.isfinite(r), np.minimum(r, 30.0), 30.0)
+    assert np.max(np.abs(written - expected)) <= 0.0005 + 1e-12
+    # Beyond the strings' table (a longer-range sensor) the same format.
+    far = format_robotlaser1(np.array([70.0, 80.1234]), 0.0, 1.0, 100.0, 0.01, (0, 0, 0), (0, 0, 0), 1.0, "sim")
+    assert " 70.000 80.123 " in far

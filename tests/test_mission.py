@@ -13,6 +13,8 @@ from hoverfly.commands.explore import parse_goals, run_explore, start_pose
 from hoverfly.commands.fly import default_model
 from hoverfly.config import ConfigError, HoverflyConfig
 from hoverfly.runtime.mission import ENDINGS, MissionConfig, SlamConfig, run_mission
+from hoverfly.runtime.scheduler import LatencyConfig
+from hoverfly.runtime.slam import SlamWorker
 from hoverfly.world.builtin import builtin_world
 
 
@@ -59,3 +61,25 @@ def test_bad_goals_start_and_config_are_refused_with_the_reason() -> None:
         SlamConfig(apply_sigmas=0.0)
     with pytest.raises(ConfigError, match="planning_rate_hz"):
         MissionConfig(planning_rate_hz=-1.0)
+    with pytest.raises(ConfigError, match="run_in"):
+        SlamConfig(run_in="thread")
+    with pytest.raises(ConfigError, match="measured"):
+        SlamConfig(latency=LatencyConfig("measured", 0.0))
+    assert SlamConfig(latency=LatencyConfig("measured", 0.0), run_in="inline").run_in == "inline"
+
+
+def test_slam_in_a_worker_process_flies_exactly_as_inline() -> None:
+    world = builtin_world("room")
+    sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
+    goals = np.array([[sx + 1.5, sy], [sx + 1.5, sy + 1.0]])
+    runs = {}
+    for run_in in ("worker", "inline"):
+        mcfg = MissionConfig(slam=SlamConfig(run_in=run_in))
+        runs[run_in] = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 0, 25.0, goals)
+    (mw, rw), (mi, ri) = runs["worker"], runs["inline"]
+    assert isinstance(mw.slam, SlamWorker) and not isinstance(mi.slam, SlamWorker)
+    assert mw.slam is not None and mi.slam is not None and len(mw.slam.scans) == len(mi.slam.scans) >= 2
+    np.testing.assert_array_equal(mw.slam.best_trajectory(), mi.slam.best_trajectory())
+    assert mw.slam.latency_s == mi.slam.latency_s
+    np.testing.assert_array_equal(rw.positions_m, ri.positions_m)
+    np.testing.assert_array_equal(np.array(mw.stack.log.position_m), np.array(mi.stack.log.position_m))

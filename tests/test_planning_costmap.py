@@ -9,7 +9,15 @@ import pytest
 
 from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
-from hoverfly.planning.costmap import CostmapConfig, GridView, as_view, build_costmap
+from hoverfly.planning.costmap import (
+    CostmapConfig,
+    GridView,
+    as_view,
+    build_costmap,
+    cell_costs_reference,
+    obstacle_distance_m,
+    obstacle_distance_reference,
+)
 
 
 def _room(n: int = 60) -> GridView:
@@ -157,3 +165,42 @@ def test_view_errors() -> None:
         GridView(lo, occ, free, ~free, (0.0, math.inf), 0.05)
     with pytest.raises(ValueError, match="must be 2-D"):
         GridView(lo[0], occ[0], free[0], ~free[0], (0.0, 0.0), 0.05)
+
+
+def _random_obstacles(rng: np.random.Generator, shape: tuple[int, int], p: float) -> np.ndarray:
+    return rng.random(shape) < p
+
+
+@pytest.mark.parametrize("shape, p", [((1, 1), 0.5), ((7, 1), 0.3), ((1, 9), 0.3), ((40, 55), 0.02), ((61, 37), 0.2)])
+def test_obstacle_distance_kernel_matches_scipy(shape: tuple[int, int], p: float) -> None:
+    rng = np.random.default_rng(shape[0] * 100 + shape[1])
+    for _ in range(5):
+        obstacle = _random_obstacles(rng, shape, p)
+        fast = obstacle_distance_m(obstacle, 0.05)
+        ref = obstacle_distance_reference(obstacle, 0.05)
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12)
+    assert np.all(np.isinf(obstacle_distance_m(np.zeros((4, 5), dtype=bool), 0.1)))
+    with pytest.raises(ValueError, match="2-D"):
+        obstacle_distance_m(np.zeros(4, dtype=bool), 0.1)
+    with pytest.raises(ValueError, match="resolution_m"):
+        obstacle_distance_m(np.zeros((4, 4), dtype=bool), 0.0)
+
+
+@pytest.mark.parametrize("unknown", ["free", "obstacle", "costly"])
+@pytest.mark.parametrize("margin_lethal", [False, True])
+def test_cell_cost_kernel_matches_the_numpy_definition(unknown: str, margin_lethal: bool) -> None:
+    rng = np.random.default_rng(3)
+    occ = rng.random((50, 60)) < 0.005
+    unk = np.zeros((50, 60), dtype=bool)
+    unk[:, 45:] = True  # a block of unknown space (scattered unknown cells would make "obstacle" all lethal)
+    occ &= ~unk
+    view = GridView(
+        np.where(occ, 2.0, np.where(unk, 0.0, -2.0)).astype(np.float32), occ, ~occ & ~unk, unk, (0.0, 0.0), 0.05
+    )
+    cfg = CostmapConfig(unknown=unknown, margin_lethal=margin_lethal)  # type: ignore[arg-type]
+    cm = build_costmap(view, cfg)
+    ref = cell_costs_reference(cm.distance_m, view.unknown, cfg)
+    assert np.array_equal(np.isinf(cm.cost), np.isinf(ref))
+    finite = np.isfinite(ref)
+    np.testing.assert_allclose(cm.cost[finite], ref[finite], rtol=1e-12, atol=0)
+    assert np.isinf(cm.cost).any() and finite.any()

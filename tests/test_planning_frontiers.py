@@ -15,6 +15,7 @@ from hoverfly.planning.frontiers import (
     cast_scans_reference,
     choose_goals,
     extract_frontiers,
+    extract_frontiers_reference,
     frontier_mask,
     information_localization,
     information_unexplored,
@@ -326,3 +327,40 @@ def test_config_errors(kwargs: dict[str, object], match: str) -> None:
 def test_simulate_scan_rejects_bad_pose() -> None:
     with pytest.raises(ValueError, match="simulate_scan: pose_xyt must be 3 finite numbers"):
         simulate_scan(_corridor(), (1.0, math.inf, 0.0))
+
+
+def _random_map(rng: np.random.Generator, shape: tuple[int, int]) -> GridView:
+    """Blobs of free space in unknown space, with scattered occupied cells (many regions, holes, edges)."""
+    from scipy import ndimage
+
+    seeds = rng.random(shape) < 0.02
+    free = ndimage.binary_dilation(seeds, iterations=int(rng.integers(2, 6)))
+    occ = free & (rng.random(shape) < 0.05)
+    free &= ~occ
+    return GridView.from_masks(occ, free, (0.0, 0.0), RES)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_frontier_extraction_matches_the_region_by_region_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    view = _random_map(rng, (int(rng.integers(20, 90)), int(rng.integers(20, 90))))
+    for cfg in (FrontierConfig(), FrontierConfig(min_region_cells=1, wall_gap_cells=0, min_unknown_cells=0)):
+        fast, ref = extract_frontiers(view, cfg), extract_frontiers_reference(view, cfg)
+        assert len(fast) == len(ref)
+        for a, b in zip(fast, ref, strict=True):
+            assert a.region_id == b.region_id
+            np.testing.assert_array_equal(a.cells_rc, b.cells_rc)
+            np.testing.assert_array_equal(a.unknown_rc, b.unknown_rc)
+            np.testing.assert_allclose(a.centroid_xy, b.centroid_xy)
+    assert len(extract_frontiers(view, FrontierConfig(min_region_cells=1))) > 0
+
+
+@pytest.mark.parametrize("k", [0, 1, 2, 4])
+def test_square_dilation_kernel_matches_scipy(k: int) -> None:
+    from scipy import ndimage
+
+    rng = np.random.default_rng(k)
+    for shape in ((1, 1), (5, 3), (30, 41)):
+        mask = rng.random(shape) < 0.05
+        ref = ndimage.binary_dilation(mask, structure=np.ones((2 * k + 1, 2 * k + 1), dtype=bool)) if k else mask
+        assert np.array_equal(_kernels.dilate_square(mask, k), ref)

@@ -161,6 +161,7 @@ def mission_metrics(world: World, m: Mission, res: Any, start: tuple[float, floa
             "slam_scans": len(slam.compute_s) if slam else 0,
             "slam_compute_mean_s": float(np.mean(slam.compute_s)) if slam and slam.compute_s else math.nan,
             "slam_latency_mean_s": float(np.mean(slam.latency_s)) if slam and slam.latency_s else math.nan,
+            "slam_wait_s": slam.wait_s if slam else 0.0,
             "slam_corrections_applied": len(m.log.corrections),
             "slam_corrections_skipped": m.log.corrections_skipped,
             "slam_disagreement_mean_m": float(np.mean(m.log.slam_disagreement_m))
@@ -209,7 +210,7 @@ def run_explore(
     if latency == "measured":
         mcfg = dataclasses.replace(
             mcfg,
-            slam=dataclasses.replace(mcfg.slam, latency=LatencyConfig("measured", 0.0)),
+            slam=dataclasses.replace(mcfg.slam, latency=LatencyConfig("measured", 0.0), run_in="inline"),
             planning_latency=LatencyConfig("measured", 0.0),
         )
     what = f"flying to {len(goals)} goals" if goals is not None else f"exploring ({strategy})"

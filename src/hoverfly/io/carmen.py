@@ -14,6 +14,7 @@ return.  hoverfly keeps +inf internally and writes ``maximum_range`` to the file
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,6 +45,16 @@ class CarmenLaser:
         return self.fov_rad / (n - 1) if n > 1 else 0.0
 
 
+# Ranges are written to the millimetre; the strings of 0 .. 65.535 m are made once (formatting 1081 floats
+# per scan was a tenth of a simulated flight's time).
+_MM_TABLE_SIZE = 65536
+
+
+@functools.cache
+def _mm_strings() -> tuple[str, ...]:
+    return tuple(f"{k // 1000}.{k % 1000:03d} " for k in range(_MM_TABLE_SIZE))
+
+
 def format_robotlaser1(
     ranges_m: FloatArray,
     angle_min_rad: float,
@@ -60,7 +71,12 @@ def format_robotlaser1(
     r = np.where(np.isfinite(ranges_m), np.minimum(ranges_m, range_max_m), range_max_m)
     res = fov_rad / (n - 1) if n > 1 else 0.0
     head = f"ROBOTLASER1 0 {angle_min_rad:.6f} {fov_rad:.6f} {res:.8f} {range_max_m:.3f} {accuracy_m:.3f} 0 {n} "
-    body = ("%.3f " * n) % tuple(r.tolist())
+    mm = np.rint(r * 1000.0)
+    if n and 0.0 <= float(mm.min()) and float(mm.max()) < _MM_TABLE_SIZE:
+        table = _mm_strings()
+        body = "".join(map(table.__getitem__, mm.astype(np.int64).tolist()))
+    else:
+        body = ("%.3f " * n) % tuple((mm / 1000.0).tolist())
     lp = laser_pose
     rp = robot_pose
     tail = (

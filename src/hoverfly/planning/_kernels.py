@@ -371,3 +371,128 @@ def visible_counts(blocked: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.
                 cnt += 1
         out[i] = cnt
     return out
+
+
+@numba.njit(cache=True)
+def distance_sq(obstacle: np.ndarray) -> np.ndarray:
+    """(ny, nx) squared Euclidean distance (cells^2) from each cell centre to the nearest obstacle cell's
+    centre (0 on obstacles, +inf when there is none); exact, Felzenszwalb & Huttenlocher (2012): the
+    distance along each column by two sweeps, then per row the lower envelope of the parabolas
+    (q - p)^2 + g(p)^2."""
+    ny, nx = obstacle.shape
+    inf = math.inf
+    g = np.empty((ny, nx), dtype=np.float64)
+    last = np.full(nx, -1, dtype=np.int64)
+    for r in range(ny):
+        for c in range(nx):
+            if obstacle[r, c]:
+                last[c] = r
+            g[r, c] = float(r - last[c]) if last[c] >= 0 else inf
+    last[:] = -1
+    for r in range(ny - 1, -1, -1):
+        for c in range(nx):
+            if obstacle[r, c]:
+                last[c] = r
+            if last[c] >= 0:
+                d = float(last[c] - r)
+                if d < g[r, c]:
+                    g[r, c] = d
+    out = np.empty((ny, nx), dtype=np.float64)
+    v = np.empty(nx, dtype=np.int64)
+    z = np.empty(nx + 1, dtype=np.float64)
+    f = np.empty(nx, dtype=np.float64)
+    for r in range(ny):
+        for c in range(nx):
+            f[c] = g[r, c] * g[r, c]
+        k = -1
+        for q in range(nx):
+            if f[q] == inf:
+                continue
+            s = -inf
+            while k >= 0:
+                p = v[k]
+                s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+                if s <= z[k]:
+                    k -= 1
+                else:
+                    break
+            k += 1
+            v[k] = q
+            z[k] = s if k > 0 else -inf
+            z[k + 1] = inf
+        if k < 0:
+            out[r, :] = inf
+            continue
+        j = 0
+        for q in range(nx):
+            while z[j + 1] < q:
+                j += 1
+            p = v[j]
+            out[r, q] = (q - p) * (q - p) + f[p]
+    return out
+
+
+@numba.njit(cache=True)
+def dilate_square(mask: np.ndarray, k: int) -> np.ndarray:
+    """(ny, nx) bool: cells within Chebyshev distance k of a True cell of ``mask`` (a (2k + 1)^2 square
+    dilation, outside the array counting False); separable, a running count per row then per column."""
+    ny, nx = mask.shape
+    tmp = np.zeros((ny, nx), dtype=np.bool_)
+    for r in range(ny):
+        cnt = 0
+        for c in range(min(k, nx)):
+            cnt += mask[r, c]
+        for c in range(nx):
+            if c + k < nx:
+                cnt += mask[r, c + k]
+            if c - k - 1 >= 0:
+                cnt -= mask[r, c - k - 1]
+            tmp[r, c] = cnt > 0
+    out = np.zeros((ny, nx), dtype=np.bool_)
+    cnt_c = np.zeros(nx, dtype=np.int64)
+    for r in range(min(k, ny)):
+        for c in range(nx):
+            cnt_c[c] += tmp[r, c]
+    for r in range(ny):
+        if r + k < ny:
+            for c in range(nx):
+                cnt_c[c] += tmp[r + k, c]
+        if r - k - 1 >= 0:
+            for c in range(nx):
+                cnt_c[c] -= tmp[r - k - 1, c]
+        for c in range(nx):
+            out[r, c] = cnt_c[c] > 0
+    return out
+
+
+@numba.njit(cache=True)
+def cell_costs(
+    distance: np.ndarray,
+    unknown: np.ndarray,
+    weight: float,
+    inflation: float,
+    decay: float,
+    unknown_cost: float,
+    margin: float,
+    margin_cost: float,
+    lethal: float,
+) -> np.ndarray:
+    """(ny, nx) the cost map's cell costs from the obstacle distance (m); see
+    :func:`hoverfly.planning.costmap.cell_costs_reference` for the definition."""
+    ny, nx = distance.shape
+    out = np.empty((ny, nx), dtype=np.float64)
+    for r in range(ny):
+        for c in range(nx):
+            d = distance[r, c]
+            if d <= lethal + 1e-9:
+                out[r, c] = math.inf
+                continue
+            x = -(d - inflation) / decay
+            v = weight * math.exp(x) if x < 709.0 else math.inf
+            if unknown[r, c]:
+                v += unknown_cost
+            if d <= inflation + 1e-9:
+                depth = (inflation - d) / margin if margin > 0.0 else 0.0
+                v += margin_cost * (1.0 + min(max(depth, 0.0), 1.0))
+            out[r, c] = v
+    return out

@@ -5,7 +5,7 @@ The planner of Bachrach, He and Roy (§5.4) is CARMEN's dynamic-programming plan
 by the robot's size and a cost that rises near obstacles.  This module builds that map:
 
 * ``d(cell)`` is the Euclidean distance (m) from the cell centre to the centre of the
-  nearest obstacle cell (``scipy.ndimage.distance_transform_edt``; 0 on obstacle cells).
+  nearest obstacle cell (:func:`obstacle_distance_m`, exact; 0 on obstacle cells).
 * A cell is *lethal* (cost +inf, never entered) when ``d <= vehicle_radius_m`` (the
   vehicle's body would touch the obstacle).
 * The *margin* band ``vehicle_radius_m < d <= vehicle_radius_m + margin_m`` is the safety
@@ -44,6 +44,7 @@ from scipy import ndimage
 
 from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import OccupancyGrid, logit
+from hoverfly.planning import _kernels
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -250,20 +251,38 @@ class Costmap:
         return out
 
 
-def build_costmap(view: GridView, cfg: CostmapConfig | None = None) -> Costmap:
-    """The :class:`Costmap` of ``view`` under ``cfg`` (default :class:`CostmapConfig`)."""
-    cfg = cfg or CostmapConfig()
-    obstacle = view.occupied | view.unknown if cfg.unknown == "obstacle" else view.occupied
-    res = view.resolution_m
-    if np.any(obstacle):
-        distance = np.asarray(ndimage.distance_transform_edt(~obstacle), dtype=np.float64) * res
-    else:
-        distance = np.full(view.shape, math.inf)
+def obstacle_distance_m(obstacle: ArrayLike, resolution_m: float) -> FloatArray:
+    """(ny, nx) Euclidean distance (m) from each cell's centre to the nearest ``obstacle`` (ny, nx) bool cell's
+    centre: 0 on obstacle cells, +inf everywhere when there is none.  Exact (a numba kernel, Felzenszwalb
+    and Huttenlocher 2012); :func:`obstacle_distance_reference` is scipy's transform."""
+    a = np.ascontiguousarray(obstacle, dtype=np.bool_)
+    if a.ndim != 2:
+        raise ValueError(f"obstacle_distance_m: obstacle must be 2-D (ny, nx), got shape {a.shape}")
+    if not (math.isfinite(resolution_m) and resolution_m > 0.0):
+        raise ValueError(f"obstacle_distance_m: resolution_m = {resolution_m}: must be a finite number > 0")
+    return np.asarray(np.sqrt(_kernels.distance_sq(a)) * resolution_m, dtype=np.float64)
+
+
+def obstacle_distance_reference(obstacle: ArrayLike, resolution_m: float) -> FloatArray:
+    """The same as :func:`obstacle_distance_m` by ``scipy.ndimage.distance_transform_edt``."""
+    a = np.asarray(obstacle, dtype=np.bool_)
+    if not a.any():
+        return np.full(a.shape, math.inf)
+    return np.asarray(ndimage.distance_transform_edt(~a), dtype=np.float64) * resolution_m
+
+
+def cell_costs_reference(distance_m: FloatArray, unknown: BoolArray, cfg: CostmapConfig) -> FloatArray:
+    """(ny, nx) the cell costs of a cost map from the obstacle distance (m) and the unknown mask (numpy; the
+    numba kernel :func:`build_costmap` uses is compared with it by a test): ``obstacle_cost_weight`` exp(-(d -
+    inflation) / cost_decay_m), plus ``unknown_cost`` on unknown cells when ``unknown`` is "costly", plus
+    ``margin_cost`` (1 + depth into the margin band / margin_m, capped at 2) inside the inflation, +inf within
+    the lethal distance."""
+    distance = distance_m
     inflation = cfg.inflation_m
     with np.errstate(over="ignore"):
         cost = cfg.obstacle_cost_weight * np.exp(-(distance - inflation) / cfg.cost_decay_m)
     if cfg.unknown == "costly":
-        cost = cost + np.where(view.unknown, cfg.unknown_cost, 0.0)
+        cost = cost + np.where(unknown, cfg.unknown_cost, 0.0)
     # A tiny tolerance so a cell exactly at the inflation distance is inflated despite rounding.
     # The margin band costs margin_cost at its outer edge rising to twice that at the lethal core: a path
     # forced into it (a narrow door) crosses where the clearance is largest.
@@ -271,6 +290,27 @@ def build_costmap(view: GridView, cfg: CostmapConfig | None = None) -> Costmap:
     depth = (inflation - distance[band]) / cfg.margin_m if cfg.margin_m > 0.0 else 0.0
     cost[band] += cfg.margin_cost * (1.0 + np.clip(depth, 0.0, 1.0))
     cost[distance <= cfg.lethal_m + 1e-9] = math.inf
+    return np.asarray(cost, dtype=np.float64)
+
+
+def build_costmap(view: GridView, cfg: CostmapConfig | None = None) -> Costmap:
+    """The :class:`Costmap` of ``view`` under ``cfg`` (default :class:`CostmapConfig`)."""
+    cfg = cfg or CostmapConfig()
+    obstacle = view.occupied | view.unknown if cfg.unknown == "obstacle" else view.occupied
+    res = view.resolution_m
+    distance = obstacle_distance_m(obstacle, res)
+    unknown_cost = cfg.unknown_cost if cfg.unknown == "costly" else 0.0
+    cost = _kernels.cell_costs(
+        distance,
+        np.ascontiguousarray(view.unknown, dtype=np.bool_),
+        cfg.obstacle_cost_weight,
+        cfg.inflation_m,
+        cfg.cost_decay_m,
+        unknown_cost,
+        cfg.margin_m,
+        cfg.margin_cost,
+        cfg.lethal_m,
+    )
     return Costmap(
         cost=np.ascontiguousarray(cost, dtype=np.float64),
         distance_m=distance,

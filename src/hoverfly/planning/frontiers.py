@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,7 @@ from scipy import ndimage
 
 from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
-from hoverfly.planning.costmap import Costmap, GridView
+from hoverfly.planning.costmap import Costmap, GridView, obstacle_distance_m
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -193,6 +194,33 @@ class FrontierGoal:
 # ---------------------------------------------------------------------------------- frontiers
 
 
+def _dilate(mask: BoolArray, k: int) -> BoolArray:
+    """Cells within Chebyshev distance k of a True cell (numba, :func:`_dilate_reference` is scipy's)."""
+    return np.asarray(_kernels.dilate_square(np.ascontiguousarray(mask, dtype=np.bool_), k), dtype=np.bool_)
+
+
+def _dilate_reference(mask: BoolArray, k: int) -> BoolArray:
+    size = 2 * k + 1
+    return np.asarray(ndimage.binary_dilation(mask, structure=np.ones((size, size), dtype=bool)), dtype=np.bool_)
+
+
+def _open_unknown(view: GridView, cfg: FrontierConfig, dilate: Callable[[BoolArray, int], BoolArray]) -> BoolArray:
+    unk = view.unknown
+    if cfg.wall_gap_cells > 0 and view.occupied.any():
+        unk = unk & ~dilate(view.occupied, cfg.wall_gap_cells)
+    pad = np.pad(unk, 1, constant_values=True)
+    if cfg.min_unknown_cells > 1:
+        labels, n = ndimage.label(pad, structure=_EIGHT)
+        flat = labels.ravel()
+        sizes = np.bincount(flat[flat > 0], minlength=n + 1)  # (bincount is slow on the many zeros)
+        small = sizes < cfg.min_unknown_cells
+        small[0] = False
+        small[labels[0, 0]] = False  # the component of the padding: reaches the edge
+        if small.any():
+            pad = pad & ~small[labels]
+    return np.asarray(pad, dtype=np.bool_)
+
+
 def open_unknown(view: GridView, cfg: FrontierConfig | None = None) -> BoolArray:
     """(ny + 2, nx + 2) the unknown cells that count for frontiers, padded by one unknown cell on each side.
 
@@ -201,33 +229,78 @@ def open_unknown(view: GridView, cfg: FrontierConfig | None = None) -> BoolArray
     components (8-connected) of fewer than ``min_unknown_cells`` cells that do not reach
     the map's edge are taken as known (the holes left between diverging beams).
     """
-    cfg = cfg or FrontierConfig()
-    unk = view.unknown
-    if cfg.wall_gap_cells > 0 and view.occupied.any():
-        size = 2 * cfg.wall_gap_cells + 1
-        unk = unk & ~ndimage.binary_dilation(view.occupied, structure=np.ones((size, size), dtype=bool))
-    pad = np.pad(unk, 1, constant_values=True)
-    if cfg.min_unknown_cells > 1:
-        labels, n = ndimage.label(pad, structure=_EIGHT)
-        sizes = np.bincount(labels.ravel(), minlength=n + 1)
-        small = sizes < cfg.min_unknown_cells
-        small[0] = False
-        small[labels[0, 0]] = False  # the component of the padding: reaches the edge
-        pad = pad & ~small[labels]
-    return np.asarray(pad, dtype=np.bool_)
+    return _open_unknown(view, cfg or FrontierConfig(), _dilate)
 
 
 def frontier_mask(view: GridView, cfg: FrontierConfig | None = None) -> BoolArray:
     """(ny, nx) free cells 8-adjacent to an open unknown cell (:func:`open_unknown`; outside the map counts)."""
-    near = ndimage.binary_dilation(open_unknown(view, cfg), structure=_EIGHT)[1:-1, 1:-1]
+    near = _dilate(open_unknown(view, cfg), 1)[1:-1, 1:-1]
     return np.asarray(view.free & near, dtype=np.bool_)
 
 
 def extract_frontiers(view: GridView, cfg: FrontierConfig | None = None) -> list[FrontierRegion]:
-    """Frontier regions of ``view`` with at least ``cfg.min_region_cells`` cells, largest first."""
+    """Frontier regions of ``view`` with at least ``cfg.min_region_cells`` cells, largest first.
+
+    Each region's cells and unknown neighbours are listed in row-major order.  One pass over the
+    whole map (the 8 neighbour offsets of every labelled cell), not one per region;
+    :func:`extract_frontiers_reference` is the region-by-region scipy version, compared by a test.
+    """
     cfg = cfg or FrontierConfig()
     unk_pad = open_unknown(view, cfg)
-    mask = view.free & ndimage.binary_dilation(unk_pad, structure=_EIGHT)[1:-1, 1:-1]
+    mask = view.free & _dilate(unk_pad, 1)[1:-1, 1:-1]
+    labels, n = ndimage.label(mask, structure=_EIGHT)
+    if n == 0:
+        return []
+    flat_labels = labels.ravel()
+    sizes = np.bincount(flat_labels[flat_labels > 0], minlength=n + 1)
+    keep = sizes >= cfg.min_region_cells
+    keep[0] = False
+    if not keep.any():
+        return []
+    ny, nx = labels.shape
+    flat = np.flatnonzero(flat_labels)
+    lab_of = flat_labels[flat]
+    flat, lab_of = flat[keep[lab_of]], lab_of[keep[lab_of]]
+    order = np.argsort(lab_of, kind="stable")
+    cells_all = np.column_stack(np.divmod(flat[order], nx)).astype(np.int64)
+    cell_bounds = np.searchsorted(lab_of[order], np.arange(n + 2))
+    # Unknown neighbours: (label, padded flat index) of every open unknown cell 8-adjacent to a kept cell.
+    pw = nx + 2
+    cell_lab = lab_of[order].astype(np.int64)
+    keys = []
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr == 0 and dc == 0:
+                continue
+            pr = cells_all[:, 0] + 1 + dr
+            pc = cells_all[:, 1] + 1 + dc
+            hit = unk_pad[pr, pc]
+            keys.append(cell_lab[hit] * (pw * (ny + 2)) + pr[hit] * pw + pc[hit])
+    uk = np.unique(np.concatenate(keys))
+    u_lab, u_idx = np.divmod(uk, pw * (ny + 2))
+    unk_bounds = np.searchsorted(u_lab, np.arange(n + 2))
+    out = []
+    for lab in np.flatnonzero(keep):
+        cells = cells_all[cell_bounds[lab] : cell_bounds[lab + 1]]
+        idx = u_idx[unk_bounds[lab] : unk_bounds[lab + 1]]
+        pr, pc = np.divmod(idx, pw)
+        out.append(
+            FrontierRegion(
+                region_id=int(lab),
+                cells_rc=cells,
+                unknown_rc=np.column_stack([pr - 1, pc - 1]).astype(np.int64),
+                centroid_xy=np.asarray(view.centre_of(cells).mean(axis=0), dtype=np.float64),
+            )
+        )
+    out.sort(key=lambda g: -g.size_cells)
+    return out
+
+
+def extract_frontiers_reference(view: GridView, cfg: FrontierConfig | None = None) -> list[FrontierRegion]:
+    """:func:`extract_frontiers` region by region with scipy's binary dilation (the reference)."""
+    cfg = cfg or FrontierConfig()
+    unk_pad = _open_unknown(view, cfg, _dilate_reference)
+    mask = view.free & _dilate_reference(unk_pad, 1)[1:-1, 1:-1]
     labels, n = ndimage.label(mask, structure=_EIGHT)
     if n == 0:
         return []
@@ -292,7 +365,7 @@ def sample_candidates(
     r1, c1 = np.minimum(region.cells_rc.max(axis=0) + k + 1, (ny, nx))
     sub = np.ones((r1 - r0, c1 - c0), dtype=bool)
     sub[region.cells_rc[:, 0] - r0, region.cells_rc[:, 1] - c0] = False
-    d = np.asarray(ndimage.distance_transform_edt(sub), dtype=np.float64) * res
+    d = obstacle_distance_m(~sub, res)
     inflation = costmap.cfg.inflation_m + 1e-9
     clear = np.isfinite(costmap.cost[r0:r1, c0:c1]) & (costmap.distance_m[r0:r1, c0:c1] > inflation)
     ok = view.free[r0:r1, c0:c1] & clear

@@ -3,12 +3,12 @@
 Real-time level (every sensor event, no waiting): the :class:`~hoverfly.runtime.onboard.OnboardStack`
 (scan matcher, EKF, position controller).  High level, asynchronous, with latency:
 
-* **SLAM** (:class:`SlamModule`): the scans the scan matcher has placed are offered to the
+* **SLAM** (:mod:`hoverfly.runtime.slam`): the scans the scan matcher has placed are offered to the
   RBPF (:mod:`hoverfly.mapping.rbpf`) with the matcher's relative motion as the motion model
-  (paper §5.3: no wheel odometry).  When a scan is processed, its result -- the best
-  particle's pose of that scan and the particles' spread -- is released ``latency`` later
-  in simulated time (a fixed delay, by default 1 s as the paper's 1-2 s, or the compute
-  time measured), and then goes to the EKF as a correction of the laser pose at the scan's
+  (paper §5.3: no wheel odometry), in a worker process by default.  When a scan is processed, its
+  result -- the best particle's pose of that scan and the particles' spread -- is released
+  ``latency`` later in simulated time (a fixed delay, by default 1 s as the paper's 1-2 s, or the
+  compute time measured), and then goes to the EKF as a correction of the laser pose at the scan's
   stamp, re-propagated through the state history (§5.3).  The controller never waits for it.
 * **Map** (:class:`MapBuilder`): the capped occupancy grid the planner uses, from the
   processed scans at the SLAM poses, updated as results arrive; rebuilt from every scan when
@@ -42,7 +42,6 @@ from hoverfly.control.model import LinearModel
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.estimation.history import CorrectionResult
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
-from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
 from hoverfly.planning.costmap import Costmap, CostmapConfig, as_view, build_costmap
 from hoverfly.planning.dp import Plan, plan
@@ -50,30 +49,11 @@ from hoverfly.planning.exploration import ExplorationDecision, Explorer, Explore
 from hoverfly.planning.reactive import ReactiveConfig, check_scan
 from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
-from hoverfly.transform import se2_relative
+from hoverfly.runtime.slam import SlamConfig, SlamModule, SlamResult, SlamWorker, make_slam
 
 FloatArray = NDArray[np.float64]
 
 ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted")
-
-
-def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
-    """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
-    millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
-    from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice; the query points stop
-    2 m short of the proposal's range (corridors longer than it stall the matches otherwise)."""
-    return RbpfConfig(
-        particles=particles,
-        linear_update_m=0.4,
-        angular_update_rad=0.3,
-        window_xy_min_m=0.06,
-        window_theta_min_rad=math.radians(2.0),
-        loop_gap_scans=50,
-        motion_floor_xy_m=0.003,
-        motion_floor_theta_rad=math.radians(0.1),
-        query_range_margin_m=2.0,
-        seed=seed,
-    )
 
 
 def mission_explorer_config(strategy: str = "paper") -> ExplorerConfig:
@@ -83,72 +63,6 @@ def mission_explorer_config(strategy: str = "paper") -> ExplorerConfig:
         strategy=strategy,  # type: ignore[arg-type]
         costmap=CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1),
     )
-
-
-def mission_grid_config() -> GridConfig:
-    """The planner's grid: SLAM processes a scan every 0.4 m, so one pass marks a cell free (l_free -1.2:
-    p 0.23 < free_threshold 0.25) and one return marks it occupied (l_occ 1.0: p 0.73), capped at +-3.5."""
-    return GridConfig(l_free=-1.2, l_occ=1.0)
-
-
-@dataclass(frozen=True)
-class SlamConfig:
-    """SLAM in the mission (see the module docstring).
-
-    ``motion_std_xy_m`` / ``motion_std_theta_rad``: the motion model's std per processed step, plus
-    ``motion_std_per_m`` times the distance moved (the matcher's drift); ``correction_floor_*`` floors
-    the covariance of a correction (a particle spread of zero would claim an exact pose);
-    ``rebuild_shift_m`` how far the best trajectory may move before the map is rebuilt.
-
-    A correction replaces the EKF's pose (§5.3), so it carries SLAM's own noise (its proposal matches
-    on a 5 cm table: ~1-3 cm) into an estimate that the scan matcher keeps to millimetres between
-    loops.  It is therefore applied only when it matters: when the SLAM pose and the filter's pose of
-    the scan differ by more than ``apply_sigmas`` of the correction's std and at least
-    ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop), and only once
-    ``apply_persistence`` results in a row have disagreed by offsets within ``apply_consistency_m`` of
-    their mean (drift is persistent and smooth; a wrong particle or loop closure jumps: applied at once,
-    such corrections moved the estimate by 20-60 cm in ``lobby`` and ``hallways``, docs/results.md),
-    and only when the correction's horizontal variance is below the filter's own: the correction
-    replaces the filter's pose, which is right only if SLAM knows it better (in the simulated worlds
-    the scan matcher and EKF stay at 1-2 cm while the RBPF's best particle wanders by tens of
-    centimetres, so corrections are rare; a drifting filter's growing covariance lets them in).
-    Otherwise it is skipped.
-    """
-
-    enabled: bool = True
-    rbpf: RbpfConfig = field(default_factory=flight_rbpf_config)
-    latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 1.0))
-    grid: GridConfig = field(default_factory=lambda: mission_grid_config())
-    motion_std_xy_m: float = 0.003
-    motion_std_theta_rad: float = math.radians(0.2)
-    motion_std_per_m: float = 0.01
-    correction_floor_xy_m: float = 0.05
-    correction_floor_theta_rad: float = math.radians(1.0)
-    rebuild_shift_m: float = 0.05
-    apply_min_xy_m: float = 0.05
-    apply_min_theta_rad: float = math.radians(1.0)
-    apply_sigmas: float = 3.0
-    apply_persistence: int = 5
-    apply_consistency_m: float = 0.05
-
-    def __post_init__(self) -> None:
-        for name in (
-            "motion_std_xy_m",
-            "motion_std_theta_rad",
-            "motion_std_per_m",
-            "correction_floor_xy_m",
-            "correction_floor_theta_rad",
-            "rebuild_shift_m",
-            "apply_min_xy_m",
-            "apply_min_theta_rad",
-            "apply_sigmas",
-            "apply_consistency_m",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise ConfigError(f"SlamConfig.{name} = {v!r}: must be a positive number")
-        if not isinstance(self.apply_persistence, int) or self.apply_persistence < 1:
-            raise ConfigError(f"SlamConfig.apply_persistence = {self.apply_persistence!r}: must be an integer >= 1")
 
 
 @dataclass(frozen=True)
@@ -197,68 +111,6 @@ class MissionConfig:
                 raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number")
         if not isinstance(self.lost_failed_scans, int) or self.lost_failed_scans < 1:
             raise ConfigError(f"MissionConfig.lost_failed_scans = {self.lost_failed_scans!r}: must be an integer >= 1")
-
-
-@dataclass(frozen=True)
-class SlamResult:
-    """One processed scan's SLAM output: the laser pose (3,) world at ``stamp_s`` and its covariance."""
-
-    index: int
-    stamp_s: float
-    pose_xyt: FloatArray
-    cov: FloatArray
-    compute_s: float
-
-
-class SlamModule:
-    """The RBPF fed with the scan matcher's motion; results released after the configured latency."""
-
-    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
-        self.cfg = cfg
-        self.rbpf = Rbpf(cfg.rbpf, initial_laser_pose_xyt)
-        self._last_odom: FloatArray | None = None
-        self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
-        self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
-        self.compute_s: list[float] = []
-
-    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
-        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
-        if self._last_odom is None:
-            d = np.zeros(3)
-        else:
-            d = se2_relative(self._last_odom, odom_pose_xyt)
-        self._last_odom = np.asarray(odom_pose_xyt, dtype=np.float64).copy()
-        c = self.cfg
-        dist = math.hypot(float(d[0]), float(d[1]))
-        sxy = c.motion_std_xy_m + c.motion_std_per_m * dist
-        sth = c.motion_std_theta_rad + c.motion_std_per_m * abs(float(d[2]))
-        # Per offered scan; the RBPF sums them until it processes one (0.4 m at 40 Hz: ~30 scans).
-        n_per = max(1.0, 0.5 * c.rbpf.linear_update_m / max(dist, 1e-3))
-        cov = np.diag([sxy**2 / n_per, sxy**2 / n_per, sth**2 / n_per])
-        t0 = time.perf_counter()
-        processed = self.rbpf.process(scan, d, cov, roll_rad, pitch_rad)
-        if not processed:
-            return
-        compute = time.perf_counter() - t0
-        self.scans.append((scan, roll_rad, pitch_rad))
-        poses = self.rbpf.particle_poses()
-        w = np.asarray(self.rbpf.weights, dtype=np.float64)
-        best = np.asarray(self.rbpf.best_pose(), dtype=np.float64)
-        dp = poses - best
-        dp[:, 2] = (dp[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
-        cov_p = (dp * w[:, None]).T @ dp / max(float(w.sum()), 1e-300)
-        cov_p += np.diag([c.correction_floor_xy_m**2, c.correction_floor_xy_m**2, c.correction_floor_theta_rad**2])
-        self.compute_s.append(compute)
-        k = len(self.scans) - 1
-        self._queue.push(scan.stamp_s, SlamResult(k, scan.stamp_s, best, cov_p, compute), compute)
-
-    @property
-    def latency_s(self) -> list[float]:
-        """The delay (s) of each processed scan's result."""
-        return self._queue.latencies_s
-
-    def ready(self, now_s: float) -> list[SlamResult]:
-        return self._queue.pop_ready(now_s)
 
 
 class MapBuilder:
@@ -342,7 +194,7 @@ class Mission:
         self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0, onboard)
         slam_cfg = dataclasses.replace(m.slam, rbpf=dataclasses.replace(m.slam.rbpf, seed=seed))
         laser0 = self.stack.estimator.ekf.laser_pose_xyt()
-        self.slam = SlamModule(slam_cfg, laser0) if m.slam.enabled else None
+        self.slam: SlamModule | SlamWorker | None = make_slam(slam_cfg, laser0) if m.slam.enabled else None
         self.map = MapBuilder(m.slam.grid, (float(laser0[0]), float(laser0[1])), m.slam.rebuild_shift_m)
         self.route = None if route_xyz is None else np.asarray(route_xyz, dtype=np.float64).reshape(-1, 3)
         if self.route is not None:
@@ -451,8 +303,7 @@ class Mission:
         else:
             self.log.corrections_skipped += 1
         if self.mcfg.map_source == "slam":
-            _, poses = self.slam.rbpf.best_trajectory()
-            self.map.update(self.slam.scans, np.asarray(poses, dtype=np.float64)[: r.index + 1])
+            self.map.update(self.slam.scans, self.slam.best_trajectory()[: r.index + 1])
 
     def _pose_cov(self) -> tuple[FloatArray, FloatArray]:
         est = self.stack.estimator.estimate()
@@ -611,18 +462,22 @@ def run_mission(
         if observer is not None:
             observer(t, m)
 
-    res = simulate_flight(
-        world,
-        cfg.sim,
-        None,
-        max_duration_s + 1.0,
-        seed,
-        start_xyz_yaw,
-        log_path=log_path,
-        onboard=m,
-        progress=tick if (progress is not None or observer is not None) else None,
-        stop_when=m.stop,
-    )
+    try:
+        res = simulate_flight(
+            world,
+            cfg.sim,
+            None,
+            max_duration_s + 1.0,
+            seed,
+            start_xyz_yaw,
+            log_path=log_path,
+            onboard=m,
+            progress=tick if (progress is not None or observer is not None) else None,
+            stop_when=m.stop,
+        )
+    finally:
+        if m.slam is not None:
+            m.slam.close()
     if not m.ended:
         if res.collision is not None:
             m.ended, m.reason = "collision", f"collided with {res.collision.what}"

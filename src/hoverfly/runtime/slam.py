@@ -1,0 +1,377 @@
+"""SLAM in a mission: the RBPF fed with the scan matcher's motion, off the real-time path (paper §5.3).
+
+The scans the scan matcher has placed are offered to the RBPF (:mod:`hoverfly.mapping.rbpf`) with
+the matcher's relative motion as the motion model (no wheel odometry).  When a scan is processed,
+its result -- the best particle's pose of that scan and the particles' spread -- is released
+``latency`` later in simulated time (a fixed delay, by default 1 s as the paper's 1-2 s, or the
+compute time measured).
+
+Where it runs (``SlamConfig.run_in``):
+
+* ``"worker"`` (default with a fixed latency): in a separate process, as the paper's SLAM ran on a
+  ground station.  The flight loop sends each scan and goes on; it waits for the worker only when
+  simulated time reaches a result's release time and the worker has not answered yet (at the
+  default 1 s latency it never has to).  The results, and so the flight, are identical to
+  ``"inline"``'s: the RBPF sees the same scans in the same order and is deterministic for its seed.
+* ``"inline"``: in the flight loop's process (required by the "measured" latency, whose delay is
+  the compute time of each call in this process).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import multiprocessing
+import signal
+import time
+import traceback
+from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from hoverfly.config import ConfigError
+from hoverfly.mapping.grid import GridConfig
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.messages import LaserScan
+from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
+from hoverfly.transform import se2_relative
+
+FloatArray = NDArray[np.float64]
+
+
+def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
+    """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
+    millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
+    from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice; the query points stop
+    2 m short of the proposal's range (corridors longer than it stall the matches otherwise)."""
+    return RbpfConfig(
+        particles=particles,
+        linear_update_m=0.4,
+        angular_update_rad=0.3,
+        window_xy_min_m=0.06,
+        window_theta_min_rad=math.radians(2.0),
+        loop_gap_scans=50,
+        motion_floor_xy_m=0.003,
+        motion_floor_theta_rad=math.radians(0.1),
+        query_range_margin_m=2.0,
+        seed=seed,
+    )
+
+
+def mission_grid_config() -> GridConfig:
+    """The planner's grid: SLAM processes a scan every 0.4 m, so one pass marks a cell free (l_free -1.2:
+    p 0.23 < free_threshold 0.25) and one return marks it occupied (l_occ 1.0: p 0.73), capped at +-3.5."""
+    return GridConfig(l_free=-1.2, l_occ=1.0)
+
+
+@dataclass(frozen=True)
+class SlamConfig:
+    """SLAM in the mission (see the module docstring).
+
+    ``motion_std_xy_m`` / ``motion_std_theta_rad``: the motion model's std per processed step, plus
+    ``motion_std_per_m`` times the distance moved (the matcher's drift); ``correction_floor_*`` floors
+    the covariance of a correction (a particle spread of zero would claim an exact pose);
+    ``rebuild_shift_m`` how far the best trajectory may move before the map is rebuilt; ``run_in``
+    "worker" (a separate process) or "inline" (see the module docstring).
+
+    A correction replaces the EKF's pose (§5.3), so it carries SLAM's own noise (its proposal matches
+    on a 5 cm table: ~1-3 cm) into an estimate that the scan matcher keeps to millimetres between
+    loops.  It is therefore applied only when it matters: when the SLAM pose and the filter's pose of
+    the scan differ by more than ``apply_sigmas`` of the correction's std and at least
+    ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop), and only once
+    ``apply_persistence`` results in a row have disagreed by offsets within ``apply_consistency_m`` of
+    their mean (drift is persistent and smooth; a wrong particle or loop closure jumps: applied at once,
+    such corrections moved the estimate by 20-60 cm in ``lobby`` and ``hallways``, docs/results.md),
+    and only when the correction's horizontal variance is below the filter's own: the correction
+    replaces the filter's pose, which is right only if SLAM knows it better (in the simulated worlds
+    the scan matcher and EKF stay at 1-2 cm while the RBPF's best particle wanders by tens of
+    centimetres, so corrections are rare; a drifting filter's growing covariance lets them in).
+    Otherwise it is skipped.
+    """
+
+    enabled: bool = True
+    rbpf: RbpfConfig = field(default_factory=flight_rbpf_config)
+    latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 1.0))
+    grid: GridConfig = field(default_factory=lambda: mission_grid_config())
+    run_in: str = "worker"
+    motion_std_xy_m: float = 0.003
+    motion_std_theta_rad: float = math.radians(0.2)
+    motion_std_per_m: float = 0.01
+    correction_floor_xy_m: float = 0.05
+    correction_floor_theta_rad: float = math.radians(1.0)
+    rebuild_shift_m: float = 0.05
+    apply_min_xy_m: float = 0.05
+    apply_min_theta_rad: float = math.radians(1.0)
+    apply_sigmas: float = 3.0
+    apply_persistence: int = 5
+    apply_consistency_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in (
+            "motion_std_xy_m",
+            "motion_std_theta_rad",
+            "motion_std_per_m",
+            "correction_floor_xy_m",
+            "correction_floor_theta_rad",
+            "rebuild_shift_m",
+            "apply_min_xy_m",
+            "apply_min_theta_rad",
+            "apply_sigmas",
+            "apply_consistency_m",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+                raise ConfigError(f"SlamConfig.{name} = {v!r}: must be a positive number")
+        if not isinstance(self.apply_persistence, int) or self.apply_persistence < 1:
+            raise ConfigError(f"SlamConfig.apply_persistence = {self.apply_persistence!r}: must be an integer >= 1")
+        if self.run_in not in ("worker", "inline"):
+            raise ConfigError(f"SlamConfig.run_in = {self.run_in!r}: must be 'worker' or 'inline'")
+        if self.run_in == "worker" and self.latency.mode == "measured":
+            raise ConfigError(
+                "SlamConfig.run_in = 'worker' with latency mode 'measured': the measured delay is the compute "
+                "time in the flight's own process; use run_in='inline'"
+            )
+
+
+@dataclass(frozen=True)
+class SlamResult:
+    """One processed scan's SLAM output: the laser pose (3,) world at ``stamp_s`` and its covariance (3, 3)."""
+
+    index: int
+    stamp_s: float
+    pose_xyt: FloatArray
+    cov: FloatArray
+    compute_s: float
+
+
+class SlamCore:
+    """The RBPF and its motion model: :meth:`offer` a placed scan, get its result when it was processed."""
+
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+        self.cfg = cfg
+        self.rbpf = Rbpf(cfg.rbpf, initial_laser_pose_xyt)
+        self._last_odom: FloatArray | None = None
+        self.n_processed = 0
+
+    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> SlamResult | None:
+        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame); its result if processed."""
+        if self._last_odom is None:
+            d = np.zeros(3)
+        else:
+            d = se2_relative(self._last_odom, odom_pose_xyt)
+        self._last_odom = np.asarray(odom_pose_xyt, dtype=np.float64).copy()
+        c = self.cfg
+        dist = math.hypot(float(d[0]), float(d[1]))
+        sxy = c.motion_std_xy_m + c.motion_std_per_m * dist
+        sth = c.motion_std_theta_rad + c.motion_std_per_m * abs(float(d[2]))
+        # Per offered scan; the RBPF sums them until it processes one (0.4 m at 40 Hz: ~30 scans).
+        n_per = max(1.0, 0.5 * c.rbpf.linear_update_m / max(dist, 1e-3))
+        cov = np.diag([sxy**2 / n_per, sxy**2 / n_per, sth**2 / n_per])
+        t0 = time.perf_counter()
+        processed = self.rbpf.process(scan, d, cov, roll_rad, pitch_rad)
+        if not processed:
+            return None
+        compute = time.perf_counter() - t0
+        poses = self.rbpf.particle_poses()
+        w = np.asarray(self.rbpf.weights, dtype=np.float64)
+        best = np.asarray(self.rbpf.best_pose(), dtype=np.float64)
+        dp = poses - best
+        dp[:, 2] = (dp[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        cov_p = (dp * w[:, None]).T @ dp / max(float(w.sum()), 1e-300)
+        cov_p += np.diag([c.correction_floor_xy_m**2, c.correction_floor_xy_m**2, c.correction_floor_theta_rad**2])
+        k = self.n_processed
+        self.n_processed += 1
+        return SlamResult(k, scan.stamp_s, best, cov_p, compute)
+
+
+class SlamModule:
+    """SLAM in the flight loop's process ("inline"): results released after the configured latency.
+
+    :class:`SlamWorker` has the same interface and runs the RBPF in another process."""
+
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+        self.cfg = cfg
+        self.core = SlamCore(cfg, initial_laser_pose_xyt)
+        self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
+        self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
+        self.compute_s: list[float] = []
+        self.wait_s = 0.0  # the flight loop never waits for inline SLAM (it pays its compute time instead)
+
+    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
+        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
+        r = self.core.offer(scan, odom_pose_xyt, roll_rad, pitch_rad)
+        if r is not None:
+            self.scans.append((scan, roll_rad, pitch_rad))
+            self.compute_s.append(r.compute_s)
+            self._queue.push(scan.stamp_s, r, r.compute_s)
+
+    @property
+    def latency_s(self) -> list[float]:
+        """The delay (s) of each processed scan's result."""
+        return self._queue.latencies_s
+
+    def ready(self, now_s: float) -> list[SlamResult]:
+        """The results released by ``now_s`` (simulated time), oldest first."""
+        return self._queue.pop_ready(now_s)
+
+    def best_trajectory(self) -> FloatArray:
+        """(K, 3) the best particle's poses of the K processed scans."""
+        _, poses = self.core.rbpf.best_trajectory()
+        return np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+
+    def close(self) -> None:
+        """Nothing to release (the worker's counterpart stops its process)."""
+
+
+# ------------------------------------------------------------------------------------ the worker
+
+
+def _worker_main(conn: Connection, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+    """The worker process: answer each offered scan in order with ("ack", result or None)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the flight's to handle; it stops us
+    try:
+        core = SlamCore(cfg, initial_laser_pose_xyt)
+        while True:
+            msg = conn.recv()
+            if msg[0] == "scan":
+                conn.send(("ack", core.offer(*msg[1:])))
+            elif msg[0] == "trajectory":
+                _, poses = core.rbpf.best_trajectory()
+                conn.send(("trajectory", np.asarray(poses, dtype=np.float64).reshape(-1, 3)))
+            else:
+                break
+    except EOFError:
+        pass
+    except BaseException:
+        try:
+            conn.send(("error", traceback.format_exc()))
+        except (BrokenPipeError, OSError):
+            pass
+    finally:
+        conn.close()
+
+
+class SlamWorkerError(RuntimeError):
+    """The SLAM worker process failed (its traceback is in the message)."""
+
+
+class SlamWorker:
+    """SLAM in a separate process ("worker"), with :class:`SlamModule`'s interface and results.
+
+    Each offered scan is sent to the worker at once; :meth:`ready` collects the answers, and blocks
+    only for a scan whose result would already be due in simulated time."""
+
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+        if cfg.latency.mode != "fixed":
+            raise ConfigError("SlamWorker: needs a fixed latency (SlamConfig.run_in='inline' for 'measured')")
+        self.cfg = cfg
+        # fork: the child starts at once with the parent's compiled kernels (spawn re-imports everything).
+        ctx: Any = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_worker_main,
+            args=(child, cfg, np.asarray(initial_laser_pose_xyt, dtype=np.float64)),
+            name="hoverfly-slam",
+            daemon=True,
+        )
+        self._proc.start()
+        child.close()
+        self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
+        self._pending: collections.deque[tuple[LaserScan, float, float]] = collections.deque()
+        self.scans: list[tuple[LaserScan, float, float]] = []
+        self.compute_s: list[float] = []
+        self._trajectory: FloatArray | None = None
+        self.wait_s = 0.0  # wall time the flight loop spent waiting for the worker
+        self._closed = False
+
+    # --- messages
+    def _recv(self) -> tuple[Any, ...]:
+        try:
+            msg: tuple[Any, ...] = self._conn.recv()
+        except EOFError:
+            raise SlamWorkerError(
+                f"the SLAM worker process ended unexpectedly (exit code {self._proc.exitcode})"
+            ) from None
+        if msg[0] == "error":
+            raise SlamWorkerError(f"the SLAM worker failed:\n{msg[1]}")
+        return msg
+
+    def _take(self, msg: tuple[Any, ...]) -> None:
+        scan, roll, pitch = self._pending.popleft()
+        r: SlamResult | None = msg[1]
+        if r is not None:
+            self.scans.append((scan, roll, pitch))
+            self.compute_s.append(r.compute_s)
+            self._queue.push(scan.stamp_s, r, r.compute_s)
+
+    def _drain(self) -> None:
+        while self._pending and self._conn.poll():
+            self._take(self._recv())
+
+    # --- the SlamModule interface
+    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
+        """Send a scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame) to the worker."""
+        self._drain()
+        self._pending.append((scan, roll_rad, pitch_rad))
+        self._conn.send(("scan", scan, np.asarray(odom_pose_xyt, dtype=np.float64), roll_rad, pitch_rad))
+
+    @property
+    def latency_s(self) -> list[float]:
+        """The delay (s) of each processed scan's result."""
+        return self._queue.latencies_s
+
+    def ready(self, now_s: float) -> list[SlamResult]:
+        """The results released by ``now_s`` (simulated time), oldest first; waits for the worker only
+        for a scan whose result would be due by now."""
+        self._drain()
+        due = now_s - self.cfg.latency.delay_s + 1e-12
+        if self._pending and self._pending[0][0].stamp_s <= due:
+            w = time.perf_counter()
+            while self._pending and self._pending[0][0].stamp_s <= due:
+                self._take(self._recv())
+            self.wait_s += time.perf_counter() - w
+        return self._queue.pop_ready(now_s)
+
+    def best_trajectory(self) -> FloatArray:
+        """(K, 3) the best particle's poses of the K scans processed so far (the last ones, once closed)."""
+        if self._closed:
+            assert self._trajectory is not None
+            return self._trajectory
+        while self._pending:
+            self._take(self._recv())
+        self._conn.send(("trajectory",))
+        msg = self._recv()
+        while msg[0] != "trajectory":
+            self._take(msg)
+            msg = self._recv()
+        return np.asarray(msg[1], dtype=np.float64)
+
+    def close(self) -> None:
+        """Collect the worker's last answers and final trajectory, then stop it (idempotent)."""
+        if self._closed:
+            return
+        try:
+            if self._proc.is_alive():
+                self._trajectory = self.best_trajectory()
+                self._conn.send(("stop",))
+        except (SlamWorkerError, BrokenPipeError, OSError):
+            self._trajectory = np.zeros((0, 3))
+        finally:
+            self._closed = True
+            if self._trajectory is None:
+                self._trajectory = np.zeros((0, 3))
+            self._proc.join(timeout=5.0)
+            if self._proc.is_alive():
+                self._proc.terminate()
+                self._proc.join(timeout=5.0)
+            self._conn.close()
+
+
+def make_slam(cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> SlamModule | SlamWorker:
+    """The SLAM module ``cfg.run_in`` asks for."""
+    if cfg.run_in == "worker":
+        return SlamWorker(cfg, initial_laser_pose_xyt)
+    return SlamModule(cfg, initial_laser_pose_xyt)
