@@ -213,6 +213,6 @@ def test_robotlaser1_ranges_are_written_to_the_millimetre() -> None:
     assert all(len(v.split(".")[1]) == 3 for v in tok[9 : 9 + 541])
     expected = np.where(np.isfinite(r), np.minimum(r, 30.0), 30.0)
     assert np.max(np.abs(written - expected)) <= 0.0005 + 1e-12
-    # Beyond the strings' table (a longer-range sensor) the same format.
-    far = format_robotlaser1(np.array([70.0, 80.1234]), 0.0, 1.0, 100.0, 0.01, (0, 0, 0), (0, 0, 0), 1.0, "sim")
-    assert " 70.000 80.123 " in far
+    assert tok[9 : 9 + 541] == ["%.3f" % (k / 1000.0) for k in np.rint(expected * 1000.0)]
+    far = format_robotlaser1(np.array([70.0, 80.1234, 0.0]), 0.0, 1.0, 100.0, 0.01, (0, 0, 0), (0, 0, 0), 1.0, "sim")
+    assert " 70.000 80.123 0.000 " in far

@@ -83,3 +83,16 @@ def test_slam_in_a_worker_process_flies_exactly_as_inline() -> None:
     assert mw.slam.latency_s == mi.slam.latency_s
     np.testing.assert_array_equal(rw.positions_m, ri.positions_m)
     np.testing.assert_array_equal(np.array(mw.stack.log.position_m), np.array(mi.stack.log.position_m))
+
+
+def test_a_failing_slam_worker_is_reported_with_its_traceback() -> None:
+    from hoverfly.messages import LaserScan
+    from hoverfly.runtime.slam import SlamWorkerError
+
+    w = SlamWorker(SlamConfig(), np.array([np.nan, 0.0, 0.0]))  # the worker's RBPF refuses this pose
+    scan = LaserScan(0.0, -1.0, 0.01, 0.1, 30.0, np.full(201, 5.0), np.zeros(201, dtype=bool))
+    w.offer(scan, np.zeros(3), 0.0, 0.0)
+    with pytest.raises(SlamWorkerError, match="initial_pose_xyt must be 3 finite numbers"):
+        w.ready(10.0)
+    w.close()
+    assert w.best_trajectory().shape == (0, 3)

@@ -14,11 +14,12 @@ return.  hoverfly keeps +inf internally and writes ``maximum_range`` to the file
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+from hoverfly.io import _kernels
 
 FloatArray = NDArray[np.float64]
 
@@ -45,16 +46,6 @@ class CarmenLaser:
         return self.fov_rad / (n - 1) if n > 1 else 0.0
 
 
-# Ranges are written to the millimetre; the strings of 0 .. 65.535 m are made once (formatting 1081 floats
-# per scan was a tenth of a simulated flight's time).
-_MM_TABLE_SIZE = 65536
-
-
-@functools.cache
-def _mm_strings() -> tuple[str, ...]:
-    return tuple(f"{k // 1000}.{k % 1000:03d} " for k in range(_MM_TABLE_SIZE))
-
-
 def format_robotlaser1(
     ranges_m: FloatArray,
     angle_min_rad: float,
@@ -71,10 +62,12 @@ def format_robotlaser1(
     r = np.where(np.isfinite(ranges_m), np.minimum(ranges_m, range_max_m), range_max_m)
     res = fov_rad / (n - 1) if n > 1 else 0.0
     head = f"ROBOTLASER1 0 {angle_min_rad:.6f} {fov_rad:.6f} {res:.8f} {range_max_m:.3f} {accuracy_m:.3f} 0 {n} "
+    # To the millimetre, by a numba kernel (formatting 1081 floats per scan in Python was a tenth of a
+    # simulated flight's time); the test compares it with "%.3f" of the same millimetres.
     mm = np.rint(r * 1000.0)
-    if n and 0.0 <= float(mm.min()) and float(mm.max()) < _MM_TABLE_SIZE:
-        table = _mm_strings()
-        body = "".join(map(table.__getitem__, mm.astype(np.int64).tolist()))
+    if n and float(mm.min()) >= 0.0 and float(mm.max()) < 1e15:
+        buf = np.empty(22 * n, dtype=np.uint8)
+        body = buf[: _kernels.format_mm(mm.astype(np.int64), buf)].tobytes().decode("ascii")
     else:
         body = ("%.3f " * n) % tuple((mm / 1000.0).tolist())
     lp = laser_pose

@@ -41,6 +41,8 @@ from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
 
+BATCH_SCANS = 16  # scans per message to the worker (see SlamWorker)
+
 
 def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
     """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
@@ -230,14 +232,14 @@ class SlamModule:
 
 
 def _worker_main(conn: Connection, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
-    """The worker process: answer each offered scan in order with ("ack", result or None)."""
+    """The worker process: answer each batch of offered scans with ("acks", [result or None per scan])."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the flight's to handle; it stops us
     try:
         core = SlamCore(cfg, initial_laser_pose_xyt)
         while True:
             msg = conn.recv()
-            if msg[0] == "scan":
-                conn.send(("ack", core.offer(*msg[1:])))
+            if msg[0] == "scans":
+                conn.send(("acks", [core.offer(*item) for item in msg[1]]))
             elif msg[0] == "trajectory":
                 _, poses = core.rbpf.best_trajectory()
                 conn.send(("trajectory", np.asarray(poses, dtype=np.float64).reshape(-1, 3)))
@@ -261,8 +263,8 @@ class SlamWorkerError(RuntimeError):
 class SlamWorker:
     """SLAM in a separate process ("worker"), with :class:`SlamModule`'s interface and results.
 
-    Each offered scan is sent to the worker at once; :meth:`ready` collects the answers, and blocks
-    only for a scan whose result would already be due in simulated time."""
+    Offered scans are sent to the worker in batches of ``BATCH_SCANS``; :meth:`ready` collects the
+    answers, and blocks only for a scan whose result would already be due in simulated time."""
 
     def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
         if cfg.latency.mode != "fixed":
@@ -279,6 +281,9 @@ class SlamWorker:
         )
         self._proc.start()
         child.close()
+        # Scans go in batches: one message per scan cost ~0.14 ms of the flight loop's time (waking the worker
+        # each time), one per 16 scans ~0.014 ms per scan.  A batch is sent early when a result is due.
+        self._batch: list[tuple[Any, ...]] = []
         self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
         self._pending: collections.deque[tuple[LaserScan, float, float]] = collections.deque()
         self.scans: list[tuple[LaserScan, float, float]] = []
@@ -288,6 +293,11 @@ class SlamWorker:
         self._closed = False
 
     # --- messages
+    def _flush(self) -> None:
+        if self._batch:
+            self._conn.send(("scans", self._batch))
+            self._batch = []
+
     def _recv(self) -> tuple[Any, ...]:
         try:
             msg: tuple[Any, ...] = self._conn.recv()
@@ -300,12 +310,13 @@ class SlamWorker:
         return msg
 
     def _take(self, msg: tuple[Any, ...]) -> None:
-        scan, roll, pitch = self._pending.popleft()
-        r: SlamResult | None = msg[1]
-        if r is not None:
-            self.scans.append((scan, roll, pitch))
-            self.compute_s.append(r.compute_s)
-            self._queue.push(scan.stamp_s, r, r.compute_s)
+        results: list[SlamResult | None] = msg[1]
+        for r in results:
+            scan, roll, pitch = self._pending.popleft()
+            if r is not None:
+                self.scans.append((scan, roll, pitch))
+                self.compute_s.append(r.compute_s)
+                self._queue.push(scan.stamp_s, r, r.compute_s)
 
     def _drain(self) -> None:
         while self._pending and self._conn.poll():
@@ -314,9 +325,11 @@ class SlamWorker:
     # --- the SlamModule interface
     def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
         """Send a scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame) to the worker."""
-        self._drain()
         self._pending.append((scan, roll_rad, pitch_rad))
-        self._conn.send(("scan", scan, np.asarray(odom_pose_xyt, dtype=np.float64), roll_rad, pitch_rad))
+        self._batch.append((scan, np.asarray(odom_pose_xyt, dtype=np.float64).copy(), roll_rad, pitch_rad))
+        if len(self._batch) >= BATCH_SCANS:
+            self._drain()
+            self._flush()
 
     @property
     def latency_s(self) -> list[float]:
@@ -329,6 +342,7 @@ class SlamWorker:
         self._drain()
         due = now_s - self.cfg.latency.delay_s + 1e-12
         if self._pending and self._pending[0][0].stamp_s <= due:
+            self._flush()
             w = time.perf_counter()
             while self._pending and self._pending[0][0].stamp_s <= due:
                 self._take(self._recv())
@@ -340,6 +354,7 @@ class SlamWorker:
         if self._closed:
             assert self._trajectory is not None
             return self._trajectory
+        self._flush()
         while self._pending:
             self._take(self._recv())
         self._conn.send(("trajectory",))
