@@ -96,3 +96,21 @@ def test_a_failing_slam_worker_is_reported_with_its_traceback() -> None:
         w.ready(10.0)
     w.close()
     assert w.best_trajectory().shape == (0, 3)
+
+
+def test_windowed_plan_checks_fly_exactly_as_whole_map_checks() -> None:
+    import dataclasses
+
+    from hoverfly.runtime.mission import mission_explorer_config
+
+    world = builtin_world("hallways")
+    sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
+    runs = []
+    for window in (True, False):
+        explorer = dataclasses.replace(mission_explorer_config(), window_checks=window)
+        mcfg = MissionConfig(explorer=explorer, slam=SlamConfig(enabled=False))
+        runs.append(run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 3, 40.0))
+    (mw, rw), (mf, rf) = runs
+    assert mw.log.decisions >= 20 and len(mw.log.plans) >= 2, (mw.ended, mw.reason, mw.log.decisions)
+    assert [p.waypoints_xy.tolist() for p in mw.log.plans] == [p.waypoints_xy.tolist() for p in mf.log.plans]
+    np.testing.assert_array_equal(rw.positions_m, rf.positions_m)

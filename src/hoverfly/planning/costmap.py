@@ -125,6 +125,26 @@ class GridView:
         """(ny, nx)."""
         return (int(self.occupied.shape[0]), int(self.occupied.shape[1]))
 
+    def window(self, xy_min_m: ArrayLike, xy_max_m: ArrayLike) -> GridView:
+        """The cells covering the box [xy_min_m, xy_max_m] (world x, y m), clipped to the map, as a view of its own
+        (contiguous copies; origin at its first cell).  Every cell keeps its state; what lies outside is unseen."""
+        lo = self.cell_of(np.asarray(xy_min_m, dtype=np.float64))
+        hi = self.cell_of(np.asarray(xy_max_m, dtype=np.float64))
+        ny, nx = self.shape
+        r0, c0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        r1, c1 = min(int(hi[0]) + 1, ny), min(int(hi[1]) + 1, nx)
+        if r1 <= r0 or c1 <= c0:
+            raise ValueError(f"GridView.window: the box {xy_min_m!r} - {xy_max_m!r} lies outside the map")
+        sl = (slice(r0, r1), slice(c0, c1))
+        return GridView(
+            log_odds=np.ascontiguousarray(self.log_odds[sl]),
+            occupied=np.ascontiguousarray(self.occupied[sl]),
+            free=np.ascontiguousarray(self.free[sl]),
+            unknown=np.ascontiguousarray(self.unknown[sl]),
+            origin_xy_m=(self.origin_xy_m[0] + c0 * self.resolution_m, self.origin_xy_m[1] + r0 * self.resolution_m),
+            resolution_m=self.resolution_m,
+        )
+
     def cell_of(self, xy_m: ArrayLike) -> IntArray:
         """(row, col) int64 of the cells holding world points: (2,) -> (2,), (K, 2) -> (K, 2); may lie outside."""
         p = np.asarray(xy_m, dtype=np.float64)

@@ -25,6 +25,14 @@ Bookkeeping (all positions in the map frame):
   seen: a frontier that persists there is not observable from it).  Candidates that are
   unreachable when a goal is chosen are skipped, not blacklisted: the map grows, and a
   door closed by a phantom cell in one map is open in the next.
+* While a goal and its plan are kept, the checks above run on windows of the map, not the whole of
+  it: the frontiers within ``frontier_keep_radius_m`` of the goal from a window around the goal
+  (wide enough that every small unknown component or frontier region the filters could drop lies
+  inside it, so the answer is the whole map's), and the cost map from a window around the plan,
+  the vehicle, the goal and ``keep_xy_m`` (the caller's current path) grown by ``window_margin_m``
+  (obstacle distances up to that margin are exact there: the lethal, inflation and any clearance test
+  below it are the whole map's).  The whole map is processed only when a goal is chosen or a plan
+  made.  ``window_checks=False`` always processes the whole map (the reference the tests compare).
 * Exploration ends (``done``) when no reachable, non-blacklisted frontier remains on
   ``done_confirmations`` consecutive updates (one wrong map must not end a mission); the
   decision's ``reason`` says why.
@@ -38,7 +46,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -87,6 +95,8 @@ class ExplorerConfig:
     plan_keep_s: float = 10.0
     plan_keep_deviation_m: float = 0.5
     done_confirmations: int = 3
+    window_checks: bool = True
+    window_margin_m: float = 1.5
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     frontier: FrontierConfig = field(default_factory=FrontierConfig)
@@ -109,6 +119,11 @@ class ExplorerConfig:
             raise ConfigError(f"{n}.done_confirmations = {self.done_confirmations!r}: must be an integer >= 1")
         if self.done_confirmations < 1:
             raise ConfigError(f"{n}.done_confirmations = {self.done_confirmations}: must be an integer >= 1")
+        if not self.window_margin_m >= self.costmap.inflation_m:
+            raise ConfigError(
+                f"{n}.window_margin_m = {self.window_margin_m}: must be >= the cost map's inflation "
+                f"({self.costmap.inflation_m} m)"
+            )
         for name, cls in (("costmap", CostmapConfig), ("planner", PlannerConfig), ("frontier", FrontierConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{n}.{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
@@ -325,13 +340,19 @@ class Explorer:
     # ------------------------------------------------------------------ the step
 
     def update(
-        self, map_: MapLike, pose_xyt: ArrayLike, cov_xyt: ArrayLike | None = None, t_s: float = 0.0
+        self,
+        map_: MapLike,
+        pose_xyt: ArrayLike,
+        cov_xyt: ArrayLike | None = None,
+        t_s: float = 0.0,
+        keep_xy_m: ArrayLike | None = None,
     ) -> ExplorationDecision:
         """Decide the goal and plan for the vehicle at ``pose_xyt`` (3,) (x m, y m, yaw rad, map frame).
 
         ``map_`` is a :class:`GridView` or an :class:`~hoverfly.mapping.grid.OccupancyGrid`;
         ``cov_xyt`` (3, 3) the pose covariance (default: the frontier config's minimum
-        sigmas only); ``t_s`` the time, for ``replan_period_s``.
+        sigmas only); ``t_s`` the time, for ``replan_period_s``; ``keep_xy_m`` (K, 2) points the
+        caller will test on the decision's cost map (its current path): a windowed cost map covers them.
         """
         cfg = self.cfg
         if self.last is not None and not self.last.done and t_s - self.last.t_s < cfg.replan_period_s:
@@ -346,8 +367,18 @@ class Explorer:
         if not view.free.any():
             # A map with no free cell yet (the first scans) has no frontier either; that is not the end.
             return self._decide(t_s, "the map has no free cells yet")
-        costmap = build_costmap(view, cfg.costmap)
-        regions = extract_frontiers(view, cfg.frontier)
+        whole: dict[str, Any] = {}
+
+        def full_costmap() -> Costmap:
+            if "costmap" not in whole:
+                whole["costmap"] = build_costmap(view, cfg.costmap)
+            return whole["costmap"]
+
+        def full_regions() -> list[FrontierRegion]:
+            if "regions" not in whole:
+                whole["regions"] = extract_frontiers(view, cfg.frontier)
+            return whole["regions"]
+
         notes = []
         if self.goal is not None:
             g = self.goal.pose_xyt
@@ -356,13 +387,17 @@ class Explorer:
                 self._blacklist(g)
                 notes.append("goal reached")
                 self.goal = None
-            elif not self._frontier_near(regions, view, g):
+            elif not (
+                self._frontier_near(*self._regions_near(view, g[:2]), g)
+                if cfg.window_checks
+                else (self._frontier_near(full_regions(), view, g))
+            ):
                 notes.append("goal's frontier vanished")
                 self.goal = None
         goals: tuple[FrontierGoal, ...] = self.last.goals if self.last is not None else ()
         for _ in range(3):
             if self.goal is None:
-                new, goals, why = self._choose(view, costmap, regions, pose, cov)
+                new, goals, why = self._choose(view, full_costmap(), full_regions(), pose, cov)
                 notes.append(why)
                 if new is None:
                     # The end only when it persists over done_confirmations updates: a map that is
@@ -371,9 +406,11 @@ class Explorer:
                     done = self._none_left >= cfg.done_confirmations
                     if why.startswith(NO_FRONTIER) and not done:
                         notes.append(f"confirming the end ({self._none_left}/{cfg.done_confirmations})")
-                    return self._decide(t_s, "; ".join(notes), done=done, goals=goals, costmap=costmap)
+                    return self._decide(t_s, "; ".join(notes), done=done, goals=goals, costmap=full_costmap())
                 self._none_left = 0
                 self.goal = _Goal(new)
+            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if "costmap" not in whole else None
+            costmap = costmap or full_costmap()
             if self._inflated_at(costmap, self.goal.pose_xyt):
                 # The map grew a wall next to the goal: choose again (not a planning failure).
                 notes.append("goal now in an inflated cell")
@@ -385,14 +422,45 @@ class Explorer:
                 return self._decide(
                     t_s, "; ".join(notes), self.goal.pose_xyt, self.goal.plan, goals=goals, costmap=costmap
                 )
-            plan, why = try_plan(costmap, pose[:2], self.goal.pose_xyt[:2], cfg.planner)
+            plan, why = try_plan(full_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
             if plan is not None:
                 self.goal.plan, self.goal.plan_t_s = plan, t_s
-                return self._decide(t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=costmap)
+                return self._decide(
+                    t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=full_costmap()
+                )
             n = self._fail(self.goal.pose_xyt)
             notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {why}")
             if n >= cfg.max_plan_failures:
                 self._blacklist(self.goal.pose_xyt)
                 notes.append("goal blacklisted")
             self.goal = None
-        return self._decide(t_s, "; ".join(notes), goals=goals, costmap=costmap)
+        return self._decide(t_s, "; ".join(notes), goals=goals, costmap=full_costmap())
+
+    def _regions_near(self, view: GridView, xy: FloatArray) -> tuple[list[FrontierRegion], GridView]:
+        """The frontier regions of a window around ``xy`` (2,) m, and the window: the regions' cells within
+        ``frontier_keep_radius_m`` of it are the whole map's (see the module docstring)."""
+        f = self.cfg.frontier
+        cells = max(f.min_unknown_cells, f.min_region_cells) + f.wall_gap_cells + 4
+        margin = self.cfg.frontier_keep_radius_m + view.resolution_m * cells
+        win = view.window(xy - margin, xy + margin)
+        return extract_frontiers(win, f), win
+
+    def _check_costmap(
+        self, view: GridView, pose: FloatArray, keep_xy_m: ArrayLike | None, t_s: float
+    ) -> Costmap | None:
+        """A cost map of the window that the kept plan's checks need, or None when the plan cannot be kept
+        (then the whole map's is needed anyway)."""
+        g = self.goal
+        cfg = self.cfg
+        if not cfg.window_checks or g is None or g.plan is None or t_s - g.plan_t_s >= cfg.plan_keep_s:
+            return None
+        pts = [g.plan.waypoints_xy, pose[None, :2], g.pose_xyt[None, :2]]
+        if keep_xy_m is not None:
+            pts.append(np.asarray(keep_xy_m, dtype=np.float64).reshape(-1, 2))
+        allp = np.vstack(pts)
+        m = cfg.window_margin_m + 2.0 * view.resolution_m
+        try:
+            win = view.window(allp.min(axis=0) - m, allp.max(axis=0) + m)
+        except ValueError:
+            return None
+        return build_costmap(win, cfg.costmap)

@@ -318,7 +318,9 @@ class Mission:
         w = time.perf_counter()
         decision: ExplorationDecision | Plan | str | None
         if self.explorer is not None:
-            decision = self.explorer.update(self.map.grid, pose, cov, t)
+            # The current path is tested on the decision's cost map (_apply_plan): a windowed one must cover it.
+            keep = self.stack.reference.waypoints_m[:, :2]
+            decision = self.explorer.update(self.map.grid, pose, cov, t, keep_xy_m=keep)
         else:
             decision = self._goal_plan(pose)
         compute = time.perf_counter() - w
