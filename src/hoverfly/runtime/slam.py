@@ -20,9 +20,12 @@ Where it runs (``SlamConfig.run_in``):
 from __future__ import annotations
 
 import collections
+import contextlib
 import math
 import multiprocessing
+import os
 import signal
+import socket
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -234,6 +237,7 @@ class SlamModule:
 def _worker_main(conn: Connection, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
     """The worker process: answer each batch of offered scans with ("acks", [result or None per scan])."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the flight's to handle; it stops us
+    _grow_buffers(conn)
     try:
         core = SlamCore(cfg, initial_laser_pose_xyt)
         while True:
@@ -254,6 +258,19 @@ def _worker_main(conn: Connection, cfg: SlamConfig, initial_laser_pose_xyt: Floa
             pass
     finally:
         conn.close()
+
+
+def _grow_buffers(conn: Connection, size: int = 4 << 20) -> None:
+    """Ask for larger socket buffers on a Pipe end (best effort; the kernel caps them at its maximum), so a
+    batch of scans does not wait for the worker to read the one before."""
+    try:
+        sock = socket.socket(fileno=os.dup(conn.fileno()))
+    except OSError:
+        return
+    with sock:
+        for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.SOL_SOCKET, opt, size)
 
 
 class SlamWorkerError(RuntimeError):
@@ -281,6 +298,7 @@ class SlamWorker:
         )
         self._proc.start()
         child.close()
+        _grow_buffers(self._conn)
         # Scans go in batches: one message per scan cost ~0.14 ms of the flight loop's time (waking the worker
         # each time), one per 16 scans ~0.014 ms per scan.  A batch is sent early when a result is due.
         self._batch: list[tuple[Any, ...]] = []
@@ -338,8 +356,8 @@ class SlamWorker:
 
     def ready(self, now_s: float) -> list[SlamResult]:
         """The results released by ``now_s`` (simulated time), oldest first; waits for the worker only
-        for a scan whose result would be due by now."""
-        self._drain()
+        for a scan whose result would be due by now.  (Answers not yet due are collected by :meth:`offer`:
+        polling the pipe at every control step cost more than the rest of this.)"""
         due = now_s - self.cfg.latency.delay_s + 1e-12
         if self._pending and self._pending[0][0].stamp_s <= due:
             self._flush()
@@ -386,7 +404,8 @@ class SlamWorker:
 
 
 def make_slam(cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> SlamModule | SlamWorker:
-    """The SLAM module ``cfg.run_in`` asks for."""
-    if cfg.run_in == "worker":
+    """The SLAM module ``cfg.run_in`` asks for; inline in a daemonic process (a ``multiprocessing.Pool``
+    worker may not start processes of its own), which flies the same (the results are identical)."""
+    if cfg.run_in == "worker" and not multiprocessing.current_process().daemon:
         return SlamWorker(cfg, initial_laser_pose_xyt)
     return SlamModule(cfg, initial_laser_pose_xyt)
