@@ -114,3 +114,30 @@ def test_windowed_plan_checks_fly_exactly_as_whole_map_checks() -> None:
     assert mw.log.decisions >= 20 and len(mw.log.plans) >= 2, (mw.ended, mw.reason, mw.log.decisions)
     assert [p.waypoints_xy.tolist() for p in mw.log.plans] == [p.waypoints_xy.tolist() for p in mf.log.plans]
     np.testing.assert_array_equal(rw.positions_m, rf.positions_m)
+
+
+def test_an_operator_goal_inside_an_obstacle_is_flown_to_as_near_as_the_map_allows() -> None:
+    world = builtin_world("room")
+    sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
+    shelf = next(p for p in world.prisms if p.name == "bookshelf").footprint_xy_m
+    x0, y0 = (float(v) for v in shelf.min(axis=0))
+    x1 = float(shelf[:, 0].max())
+    goals = np.array([[sx + 1.0, sy], [(x0 + x1) / 2.0, y0 + 0.05]])  # the second lies inside the bookshelf
+    mcfg = MissionConfig(slam=SlamConfig(enabled=False), goal_snap_m=1.0)
+    m, res = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 0, 60.0, goals)
+    assert res.collision is None
+    assert m.ended == "complete", m.reason
+    assert not m.log.skipped_goals
+    # It reached the free cell nearest to the goal: within the snap radius of the goal in the wall.
+    assert np.hypot(*(res.positions_m[-1, :2] - goals[1])) < mcfg.goal_snap_m + mcfg.goal_radius_m
+
+
+def test_an_unreachable_operator_goal_is_skipped_after_its_failures() -> None:
+    world = builtin_world("room")
+    sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
+    goals = np.array([[sx + 40.0, sy], [sx + 1.0, sy]])  # the first lies far outside the room (and its map)
+    mcfg = MissionConfig(slam=SlamConfig(enabled=False), goal_skip_failures=5)
+    m, res = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 0, 40.0, goals)
+    assert m.ended == "complete", m.reason
+    assert [i for i, _ in m.log.skipped_goals] == [0] and "outside the map" in m.log.skipped_goals[0][1]
+    assert np.hypot(*(res.positions_m[-1, :2] - goals[1])) < 0.6

@@ -18,6 +18,7 @@ from hoverfly.planning.dp import (
     cost_to_goal,
     cost_to_goal_reference,
     descend_reference,
+    nearest_reachable,
     plan,
     segment_max_cost_reference,
     shortcut_reference,
@@ -263,3 +264,25 @@ def test_plan_to_own_cell() -> None:
 def test_config_errors(kwargs: dict[str, object], match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         PlannerConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_nearest_reachable_moves_a_goal_out_of_an_obstacle_to_the_vehicles_side() -> None:
+    # A 6 x 4 m room split by a wall at x = 3 m; a sealed pocket (a closed box) right of the wall.
+    ny, nx = 80, 120
+    occ = np.zeros((ny, nx), dtype=bool)
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    occ[:, 60] = True  # the wall, x in [3.00, 3.05)
+    occ[30, 62:75] = occ[50, 62:75] = occ[30:51, 75] = True  # the pocket's box against the wall
+    cm = build_costmap(
+        GridView.from_masks(occ, ~occ, (0.0, 0.0), 0.05), CostmapConfig(vehicle_radius_m=0.2, margin_m=0.05)
+    )
+    goal = np.array([3.02, 2.0])  # inside the wall
+    p = nearest_reachable(cm, (1.0, 2.0), goal, 1.0)
+    assert p is not None and p[0] < 3.0  # on the vehicle's side, not inside the pocket
+    assert math.isfinite(cm.cost_at(p)[0]) and float(np.hypot(*(p - goal))) <= 1.0
+    assert plan(cm, (1.0, 2.0), p) is not None
+    # No reachable cell within 0.1 m of the goal; a free goal is itself; a goal outside the map has none.
+    assert nearest_reachable(cm, (1.0, 2.0), goal, 0.1) is None
+    free_goal = np.array([1.5, 1.5])
+    np.testing.assert_array_equal(nearest_reachable(cm, (1.0, 2.0), free_goal, 1.0), free_goal)
+    assert nearest_reachable(cm, (1.0, 2.0), (99.0, 2.0), 1.0) is None

@@ -158,6 +158,7 @@ def mission_metrics(world: World, m: Mission, res: Any, start: tuple[float, floa
             "goals": len(m.log.goals_xyt),
             "plans": len(m.log.plans),
             "reactive_stops": m.log.reactive_stops,
+            "goals_skipped": len(m.log.skipped_goals),
             "slam_scans": len(slam.compute_s) if slam else 0,
             "slam_compute_mean_s": float(np.mean(slam.compute_s)) if slam and slam.compute_s else math.nan,
             "slam_latency_mean_s": float(np.mean(slam.latency_s)) if slam and slam.latency_s else math.nan,

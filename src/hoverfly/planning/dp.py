@@ -380,6 +380,34 @@ def _fmt(xy: ArrayLike) -> str:
     return f"({p[0]:.3f}, {p[1]:.3f})"
 
 
+def nearest_reachable(
+    costmap: Costmap, from_xy: ArrayLike, xy_m: ArrayLike, radius_m: float, escape_radius_m: float = 0.0
+) -> FloatArray | None:
+    """The point itself (2,) m when its cell is non-lethal, else the centre of the cell within ``radius_m``
+    of it that is nearest to it among those reachable from ``from_xy`` (2,) m (one DP pass from there);
+    None when there is none or the point lies outside the map.  For goals drawn into an obstacle."""
+    p = np.asarray(xy_m, dtype=np.float64).reshape(-1)[:2]
+    rc = _cell(costmap, p, "nearest_reachable: xy_m")
+    if not bool(costmap.in_bounds(np.array(rc))):
+        return None
+    if math.isfinite(costmap.cost[rc]):
+        return p.copy()
+    res = costmap.resolution_m
+    k = math.ceil(radius_m / res) + 1
+    ny, nx = costmap.shape
+    r0, r1 = max(rc[0] - k, 0), min(rc[0] + k + 1, ny)
+    c0, c1 = max(rc[1] - k, 0), min(rc[1] + k + 1, nx)
+    dist = cost_to_goal(costmap, from_xy, escape_radius_m)[r0:r1, c0:c1]
+    rr, cc = np.nonzero(np.isfinite(dist))
+    if rr.size == 0:
+        return None
+    d2 = (rr + r0 - rc[0]) ** 2 + (cc + c0 - rc[1]) ** 2
+    j = int(np.argmin(d2))
+    if math.sqrt(float(d2[j])) * res > radius_m:
+        return None
+    return np.asarray(costmap.cell_to_world(np.array([rr[j] + r0, cc[j] + c0])), dtype=np.float64)
+
+
 def try_plan(
     costmap: Costmap, start_xy: ArrayLike, goal_xy: ArrayLike, cfg: PlannerConfig | None = None
 ) -> tuple[Plan | None, str]:
@@ -443,6 +471,7 @@ __all__ = [
     "cost_to_goal",
     "cost_to_goal_reference",
     "descend_reference",
+    "nearest_reachable",
     "plan",
     "segment_max_cost_reference",
     "shortcut_reference",

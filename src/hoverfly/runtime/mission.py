@@ -44,7 +44,7 @@ from hoverfly.estimation.history import CorrectionResult
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
 from hoverfly.planning.costmap import Costmap, CostmapConfig, as_view, build_costmap
-from hoverfly.planning.dp import Plan, plan
+from hoverfly.planning.dp import Plan, nearest_reachable, try_plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
 from hoverfly.planning.reactive import ReactiveConfig, check_scan
 from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
@@ -84,6 +84,8 @@ class MissionConfig:
     height_m: float = 1.0
     cruise_speed_mps: float = 0.5
     goal_radius_m: float = 0.4
+    goal_snap_m: float = 1.0
+    goal_skip_failures: int = 30
     lost_std_m: float = 0.5
     lost_failed_scans: int = 80
     reactive_hold_s: float = 1.0
@@ -109,6 +111,12 @@ class MissionConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number")
+        if not isinstance(self.goal_skip_failures, int) or self.goal_skip_failures < 1:
+            raise ConfigError(
+                f"MissionConfig.goal_skip_failures = {self.goal_skip_failures!r}: must be an integer >= 1"
+            )
+        if not (math.isfinite(self.goal_snap_m) and self.goal_snap_m >= 0.0):
+            raise ConfigError(f"MissionConfig.goal_snap_m = {self.goal_snap_m!r}: must be a number >= 0")
         if not isinstance(self.lost_failed_scans, int) or self.lost_failed_scans < 1:
             raise ConfigError(f"MissionConfig.lost_failed_scans = {self.lost_failed_scans!r}: must be an integer >= 1")
 
@@ -158,6 +166,7 @@ class MissionLog:
     slam_disagreement_m: list[float] = field(default_factory=list)
     reactive_stops: int = 0
     decisions: int = 0
+    skipped_goals: list[tuple[int, str]] = field(default_factory=list)  # (operator goal index, why)
     last_reason: str = ""
     last_goals: tuple[Any, ...] = ()
 
@@ -202,6 +211,7 @@ class Mission:
         self.explorer = Explorer(m.explorer, seed) if goals_xy is None and self.route is None else None
         self.goals_xy = None if goals_xy is None else np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
         self._goal_i = 0
+        self._goal_failures = 0
         self._disagreements: list[FloatArray] = []
         self._path_goal: tuple[float, float] | None = None
         self._costmap: Costmap | None = None
@@ -329,16 +339,40 @@ class Mission:
         self._plans.push(t, (t, decision), compute)
 
     def _goal_plan(self, pose: FloatArray) -> Plan | str | None:
+        """A plan to the current operator goal.  A goal in a lethal cell of the map (a wall drawn there, or
+        a phantom cell the vehicle has not yet flown close enough to clear) is moved to the nearest cell
+        within ``goal_snap_m`` that the vehicle can reach; reaching that counts as visiting it.  A goal
+        that stays unplannable for ``goal_skip_failures`` updates is skipped (noted in the log), so one
+        bad goal does not stop the tour."""
         assert self.goals_xy is not None
-        while self._goal_i < len(self.goals_xy) and math.dist(pose[:2], self.goals_xy[self._goal_i]) < (
-            self.mcfg.goal_radius_m
-        ):
+        m = self.mcfg
+        cm = build_costmap(as_view(self.map.grid), m.explorer.costmap)
+        self._costmap = cm
+        esc = m.explorer.planner.escape_radius_m
+        target = None
+        while self._goal_i < len(self.goals_xy):
+            goal = self.goals_xy[self._goal_i]
+            target = nearest_reachable(cm, pose[:2], goal, m.goal_snap_m, esc)
+            near = math.dist(pose[:2], goal) < m.goal_radius_m
+            if not near and target is not None:
+                near = math.dist(pose[:2], target) < m.goal_radius_m
+            if not near:
+                break
             self._goal_i += 1
+            self._goal_failures = 0
         if self._goal_i >= len(self.goals_xy):
             return "every goal was visited"
-        cm = build_costmap(as_view(self.map.grid), self.mcfg.explorer.costmap)
-        self._costmap = cm
-        return plan(cm, pose[:2], self.goals_xy[self._goal_i], self.mcfg.explorer.planner)
+        goal = self.goals_xy[self._goal_i]
+        p, why = try_plan(cm, pose[:2], goal if target is None else target, m.explorer.planner)
+        if p is None:
+            self._goal_failures += 1
+            if self._goal_failures >= m.goal_skip_failures:
+                self.log.skipped_goals.append((self._goal_i, why))
+                self._goal_i += 1
+                self._goal_failures = 0
+        else:
+            self._goal_failures = 0
+        return p
 
     def _apply_plan(self, item: tuple[float, ExplorationDecision | Plan | str | None]) -> None:
         t_made, d = item
