@@ -17,6 +17,11 @@ coverage.csv); the tables are printed.
 Run:
   .venv/bin/python benchmarks/explore.py --experiments
   .venv/bin/python benchmarks/explore.py --compare --worlds hallways --seeds 1 2 3 4 5 [--jobs 2]
+  .venv/bin/python benchmarks/explore.py --realtime --worlds hallways --seeds 1 2 3 4 5
+
+``--realtime``: the issue's speed target, `hoverfly explore --world hallways` at >= 5x real time: the
+defaults on each seed, one run at a time (nothing else of this benchmark running), and the reference
+build (SLAM in the flight's process, planning checks on the whole map) on the first seed, same flight.
 """
 
 from __future__ import annotations
@@ -134,22 +139,78 @@ def compare(a: argparse.Namespace) -> None:
         print(f"| {world} | {strategy} | {len(ms)} | {done} | {coll} | " + " | ".join(cells) + " |")
 
 
+def realtime(a: argparse.Namespace) -> None:
+    """``hoverfly explore --world W`` (the paper's strategy, the defaults) on each seed, one run at a time,
+    and on the first seed the reference build of the same mission: SLAM inline in the flight loop's process
+    and every planning check on the whole map (``SlamConfig.run_in="inline"``,
+    ``ExplorerConfig.window_checks=False``).  Both must fly the same flight (checked: same distance and
+    coverage); the ratio of their wall times is the speed-up.  CPU: the flight process's and its SLAM
+    worker's, from getrusage."""
+    import dataclasses
+    import resource
+
+    from hoverfly.runtime.mission import MissionConfig
+
+    def cpu(who: int) -> float:
+        r = resource.getrusage(who)
+        return float(r.ru_utime + r.ru_stime)
+
+    def run(world: str, seed: int, reference: bool) -> dict[str, Any]:
+        mcfg = MissionConfig()
+        if reference:
+            mcfg = dataclasses.replace(
+                mcfg,
+                slam=dataclasses.replace(mcfg.slam, run_in="inline"),
+                explorer=dataclasses.replace(mcfg.explorer, window_checks=False),
+            )
+        c0, k0 = cpu(resource.RUSAGE_SELF), cpu(resource.RUSAGE_CHILDREN)
+        tag = "reference" if reference else "default"
+        m = one(world, a.out / f"rt_{world}_{tag}_{seed}", seed, mission_cfg=mcfg, max_duration_s=a.max_duration)
+        m["cpu_flight_s"] = cpu(resource.RUSAGE_SELF) - c0
+        m["cpu_slam_worker_s"] = cpu(resource.RUSAGE_CHILDREN) - k0
+        return m
+
+    for world in a.worlds:
+        rows = [run(world, seed, False) for seed in a.seeds]
+        ref = run(world, a.seeds[0], True)
+        print("\n| seed | ended | explored | coll. | distance (m) | wall (s) | x real time | CPU (s) flight / worker |")
+        print("| ---: | --- | ---: | ---: | ---: | ---: | ---: | --- |")
+        for seed, m in [*zip(a.seeds, rows, strict=True), (f"{a.seeds[0]} (reference)", ref)]:
+            print(
+                f"| {seed} | {m['ended']} | {100 * m['explored_fraction']:.1f} % | {m['collisions']} | "
+                f"{m['distance_m']:.1f} | {m['wall_s']:.1f} | {m['realtime_factor']:.2f} | "
+                f"{m['cpu_flight_s']:.1f} / {m['cpu_slam_worker_s']:.1f} |"
+            )
+        rt = [float(m["realtime_factor"]) for m in rows]
+        ok = sum(m["explored_fraction"] >= 0.95 and m["collisions"] == 0 for m in rows)
+        same = ref["distance_m"] == rows[0]["distance_m"] and ref["explored_fraction"] == rows[0]["explored_fraction"]
+        print(
+            f"\n{world}: x real time median {statistics.median(rt):.2f} (min {min(rt):.2f}, max {max(rt):.2f}) "
+            f"over {len(rt)} seeds; >= 95 % explored with 0 collisions on {ok} of {len(rows)}; "
+            f"speed-up over the reference build on seed {a.seeds[0]}: {ref['wall_s'] / rows[0]['wall_s']:.2f}x "
+            f"({'the same flight' if same else 'a DIFFERENT flight'})"
+        )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--experiments", action="store_true")
     ap.add_argument("--compare", action="store_true")
+    ap.add_argument("--realtime", action="store_true", help="x real time of the defaults, seeds one at a time")
     ap.add_argument("--worlds", nargs="+", default=["hallways"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5])
     ap.add_argument("--max-duration", type=float, default=600.0)
     ap.add_argument("--out", type=Path, default=Path("runs/bench_explore"))
     ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes) for --compare")
     a = ap.parse_args()
-    if not (a.experiments or a.compare):
-        ap.error("give --experiments and/or --compare")
+    if not (a.experiments or a.compare or a.realtime):
+        ap.error("give --experiments, --compare and/or --realtime")
     if a.experiments:
         experiments(a)
     if a.compare:
         compare(a)
+    if a.realtime:
+        realtime(a)
     return 0
 
 
