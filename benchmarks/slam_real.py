@@ -1,7 +1,7 @@
 """SLAM (hoverfly replay) on GMapping's corrected real logs: relation errors, real-time factor, peak memory.
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
-       [--particles N] [--modes laser,odometry] [--out runs/bench-slam]
+       [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
@@ -19,12 +19,18 @@ Kümmerle's relations are made, so this column is the one comparable with the pu
 With several seeds (``--seeds``, applied to the logs of ``--seeds-for``, default Intel and
 ACES; the others run the first seed) a row gives the mean over seeds and, in brackets, the
 range (min-max) of the per-seed means.
+
+``--threads`` sets ``RbpfConfig.threads`` (default: the config's, min(2, CPUs)).  The real-time factor depends
+on what else runs on the machine: each run prints, on stderr, the 1-minute load average before it starts and
+after it ends (the run itself adds about 1, or up to 2 with two threads, to the second).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -59,6 +65,8 @@ from pathlib import Path
 from hoverfly.commands.replay import default_replay_config, run_replay
 a = json.loads(sys.argv[1])
 cfg = dataclasses.replace(default_replay_config(a["particles"]), seed=a["seed"])
+if a["threads"] is not None:
+    cfg = dataclasses.replace(cfg, threads=a["threads"])
 m = run_replay(a["log"], Path(a["out"]), cfg, odometry=a["odometry"],
                relations_path=a["relations"], time_offset_s=a["offset"], gfs_json=a["gfs_json"], quiet=True)
 """
@@ -79,7 +87,9 @@ def near_errors(run_dir: Path) -> dict[str, float]:
     }
 
 
-def run(name: str, odometry: bool, particles: int, out_root: Path, seed: int) -> dict[str, object]:
+def run(
+    name: str, odometry: bool, particles: int, out_root: Path, seed: int, threads: int | None = None
+) -> dict[str, object]:
     log = DATA / "carmen_corrected" / f"{name}-corrected.log.gz"
     args: dict[str, object] = {
         "log": str(log),
@@ -90,14 +100,23 @@ def run(name: str, odometry: bool, particles: int, out_root: Path, seed: int) ->
         "relations": None,
         "offset": 0.0,
         "gfs_json": None,
+        "threads": threads,
     }
     if name == "intel" and (DATA / "relations" / "intel.relations").exists():
         args["relations"] = str(DATA / "relations" / "intel.relations")
         args["offset"] = INTEL_OFFSET_S
         args["gfs_json"] = str(DATA / "gfs" / ("intel_gfs.json.gz" if odometry else "intel_corrected_log.json.gz"))
+    load_before = os.getloadavg()[0]
     subprocess.run([sys.executable, "-c", RUN_ONE, json.dumps(args)], check=True)
     out = Path(str(args["out"]))
     m = dict(json.loads((out / "metrics.json").read_text()))
+    print(
+        f"{name} {'odometry' if odometry else 'laser'} seed {seed}: "
+        f"realtime {m.get('realtime_factor', math.nan):.1f}x, "
+        f"wall {m.get('wall_s', math.nan):.1f} s, 1-min load {load_before:.2f} before, {os.getloadavg()[0]:.2f} after",
+        file=sys.stderr,
+        flush=True,
+    )
     m.update(near_errors(out))
     return m
 
@@ -110,6 +129,7 @@ def main() -> None:
     ap.add_argument("--seeds-for", default="intel,aces")
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--modes", default="laser,odometry")
+    ap.add_argument("--threads", type=int, default=None, help="RbpfConfig.threads (default: the config's)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-slam"))
     a = ap.parse_args()
     names = a.logs.split(",") if a.logs else (LOGS if a.all else LOGS[:2])
@@ -142,7 +162,10 @@ def main() -> None:
             print(f"skip {name}: log missing", file=sys.stderr)
             continue
         for mode in a.modes.split(","):
-            ms = [run(name, mode == "odometry", a.particles, a.out, s) for s in (seeds if name in multi else seeds[:1])]
+            ms = [
+                run(name, mode == "odometry", a.particles, a.out, s, a.threads)
+                for s in (seeds if name in multi else seeds[:1])
+            ]
             m = ms[0]
             kind = "file" if m.get("relations_kind") == "file" else "sampled"
             print(

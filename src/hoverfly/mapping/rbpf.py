@@ -101,29 +101,79 @@ than the grid; the occupancy grid (:mod:`hoverfly.mapping.grid`, capped log-odds
 best particle is built on demand by :meth:`Rbpf.best_map` from the scans along its trajectory.
 The two-stage match is ours: with proposals as narrow as a scan matcher's, particles alone do
 not spread enough to cover the drift accumulated around a loop.
+
+Speed (the same numbers bit for bit as the plain path; the tests compare them).  The particles' matches
+are independent: each step matches all particles first, on ``threads`` threads (the numba kernels release
+the GIL), and only then draws the proposals, weights and resampling in particle order, so the random
+draws, and with them the result for a seed, do not depend on the threads.  Each particle's table is
+built by one kernel (:func:`likelihood_table`: crop, contours, a rasterizer whose inner loop vectorizes,
+max-tables, segment index) and matched by another (:func:`fast_match`: search, refinement, covariance),
+so little Python runs per particle.  Each particle keeps its recent scans placed in the world (placed
+once, read ``ref_recent_scans`` times); copies made by resampling share one table and one match; the
+laser-odometry table of a scan, first needed by the next scan, is built on a thread meanwhile.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
+import os
+import threading
+from collections.abc import Callable, Hashable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.config import ConfigError, ScanMatcherConfig
+from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan
-from hoverfly.scan_matching.likelihood import LikelihoodTable, build_likelihood_table, chain_starts
-from hoverfly.scan_matching.matcher import FAIL_DEGENERATE, MatchResult, match_table, wide_window_config
+from hoverfly.scan_matching.likelihood import (
+    FULL_RES_LEVELS,
+    MAX_TABLE_CELLS,
+    QMAX,
+    LikelihoodTable,
+    SegmentIndex,
+    chain_starts,
+)
+from hoverfly.scan_matching.matcher import (
+    FAIL_DEGENERATE,
+    FAIL_LOW_SCORE,
+    MatchResult,
+    _covariance_failure,
+    match_table,
+    wide_window_config,
+)
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+BoolArray = NDArray[np.bool_]
+_T = TypeVar("_T")
+_R = TypeVar("_R")
 
-__all__ = ["Rbpf", "RbpfConfig", "default_laser_odometry_matcher", "default_proposal_matcher", "systematic_resample"]
+__all__ = [
+    "Rbpf",
+    "RbpfConfig",
+    "crop_chains",
+    "crop_chains_reference",
+    "default_laser_odometry_matcher",
+    "default_proposal_matcher",
+    "default_threads",
+    "fast_match",
+    "likelihood_table",
+    "systematic_resample",
+]
+
+
+def default_threads() -> int:
+    """Threads of the particle loop by default: min(2, the machine's CPU count)."""
+    return min(2, os.cpu_count() or 1)
 
 
 def default_proposal_matcher() -> ScanMatcherConfig:
@@ -211,12 +261,15 @@ class RbpfConfig:
     motion_prior_std_theta_rad: float = math.radians(30.0)
     ref_point_spacing_m: float = 0.05
     seed: int = 0
+    threads: int = field(default_factory=default_threads)
     proposal: ScanMatcherConfig = field(default_factory=default_proposal_matcher)
     laser_odometry: ScanMatcherConfig = field(default_factory=default_laser_odometry_matcher)
 
     def __post_init__(self) -> None:
         if not isinstance(self.particles, int) or isinstance(self.particles, bool) or not 1 <= self.particles <= 10000:
             raise ConfigError(f"RbpfConfig.particles = {self.particles!r}: must be an integer in [1, 10000]")
+        if not isinstance(self.threads, int) or isinstance(self.threads, bool) or not 1 <= self.threads <= 64:
+            raise ConfigError(f"RbpfConfig.threads = {self.threads!r}: must be an integer in [1, 64]")
         _positive("linear_update_m", self.linear_update_m, 0.0, 100.0, closed=True)
         _positive("angular_update_rad", self.angular_update_rad, 0.0, 2 * math.pi, closed=True)
         _positive("resample_threshold", self.resample_threshold, 0.0, 1.0, closed=True)
@@ -287,6 +340,209 @@ def systematic_resample(weights: ArrayLike, rng: np.random.Generator) -> IntArra
     return np.searchsorted(c, u, side="right").astype(np.int64)
 
 
+def _chains_args(
+    pts: ArrayLike, starts: ArrayLike, offsets: ArrayLike, where: str
+) -> tuple[FloatArray, BoolArray, IntArray]:
+    p = np.ascontiguousarray(pts, dtype=np.float64)
+    st = np.ascontiguousarray(starts, dtype=np.bool_)
+    off = np.ascontiguousarray(offsets, dtype=np.int64)
+    if p.ndim != 2 or p.shape[1] != 2:
+        raise ValueError(f"{where}: pts must have shape (P, 2), got {p.shape}")
+    if st.shape != (p.shape[0],):
+        raise ValueError(f"{where}: starts must have shape ({p.shape[0]},), got {st.shape}")
+    if off.ndim != 1 or off.size < 1 or off[0] != 0 or off[-1] != p.shape[0] or np.any(np.diff(off) < 0):
+        raise ValueError(f"{where}: offsets must rise from 0 to {p.shape[0]} (the points' count), got {off!r}")
+    return p, st, off
+
+
+def crop_chains(
+    pts: ArrayLike, starts: ArrayLike, offsets: ArrayLike, box: tuple[float, float, float, float]
+) -> tuple[FloatArray, BoolArray]:
+    """The points of several scans in one frame, pts (P, 2) with scan j in rows ``offsets[j]`` to
+    ``offsets[j + 1]``, that lie in ``box`` (x0, y0, x1, y1) m (edges included), in order, and their
+    contour chain starts (M,) bool: a kept point starts a chain if it did in ``starts`` (P,) or the point
+    before it in its scan was dropped (so no contour bridges a cut)."""
+    p, st, off = _chains_args(pts, starts, offsets, "crop_chains")
+    out, out_st = _rbpf_kernels.crop_chains(p, st, off, float(box[0]), float(box[1]), float(box[2]), float(box[3]))
+    return np.asarray(out), np.asarray(out_st)
+
+
+def crop_chains_reference(
+    pts: ArrayLike, starts: ArrayLike, offsets: ArrayLike, box: tuple[float, float, float, float]
+) -> tuple[FloatArray, BoolArray]:
+    """Plain-numpy reference of :func:`crop_chains` (the tests compare the two)."""
+    p, st, off = _chains_args(pts, starts, offsets, "crop_chains_reference")
+    pts_out: list[FloatArray] = [np.zeros((0, 2))]
+    st_out: list[BoolArray] = [np.zeros(0, dtype=np.bool_)]
+    for a, b in itertools.pairwise(off):
+        w = p[a:b]
+        m = (w[:, 0] >= box[0]) & (w[:, 0] <= box[2]) & (w[:, 1] >= box[1]) & (w[:, 1] <= box[3])
+        prev_kept = np.concatenate([[False], m[:-1]])
+        pts_out.append(w[m])
+        st_out.append((st[a:b] | ~prev_kept)[m])
+    return np.concatenate(pts_out), np.concatenate(st_out)
+
+
+def likelihood_table(pts: ArrayLike, starts: ArrayLike, cfg: ScanMatcherConfig) -> LikelihoodTable:
+    """:func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` of points (P >= 1, 2) in one frame
+    with their chain starts (P,) (e.g. from :func:`crop_chains`), the same table bit for bit, built by one
+    kernel that releases the GIL (the particles' tables are built on several threads)."""
+    p, st, _ = _chains_args(pts, starts, [0, np.shape(pts)[0]], "likelihood_table")
+    if p.shape[0] == 0:
+        raise ValueError("likelihood_table: the reference has no points")
+    res = cfg.table_resolution_m
+    m = round(cfg.step_xy_m / res)
+    dsat = -cfg.sigma_m * math.log(cfg.score_floor)
+    bucket = max(dsat, 0.1)
+    coarse = cfg.multires_levels if cfg.strategy == "multires" else 0
+    pyr, loff, shapes, shifts, ox, oy, segs, iox, ioy, nbx, nby, boff, ids, packed = _rbpf_kernels.table_arrays(
+        p, st, cfg.contour_tolerance_m, res, m, dsat, coarse, FULL_RES_LEVELS, QMAX, MAX_TABLE_CELLS, bucket
+    )
+    if pyr.size == 0:
+        h, w = (int(v) for v in shapes[0])
+        raise ValueError(
+            f"likelihood_table: the reference spans {h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower "
+            "ScanMatcherConfig.range_max_m or raise table_resolution_m"
+        )
+    index = SegmentIndex(segs, (float(iox), float(ioy)), bucket, (int(nbx), int(nby)), dsat, boff, ids, packed)
+    return LikelihoodTable(
+        origin_xy_m=(float(ox), float(oy)),
+        resolution_m=res,
+        sigma_m=cfg.sigma_m,
+        score_floor=cfg.score_floor,
+        cells_per_step=m,
+        pyramid=pyr,
+        level_offsets=loff,
+        level_shapes=shapes,
+        level_shifts=shifts,
+        index=index,
+        n_points=int(p.shape[0]),
+    )
+
+
+def fast_match(
+    table: LikelihoodTable, points: FloatArray, thinned: FloatArray, center_xyt: FloatArray, cfg: ScanMatcherConfig
+) -> MatchResult:
+    """:func:`~hoverfly.scan_matching.matcher.match_table` (``table``, ``points`` (N, 2), ``center_xyt`` (3,),
+    ``cfg``), the same result bit for bit, with ``thinned`` the points thinned by ``cfg`` (done once for all
+    particles) and the search, refinement and covariance in one kernel that releases the GIL.  Cases that
+    kernel does not cover (another strategy, thinning with smoothing, too few points, the refinement leaving
+    the best cell) go to match_table itself."""
+    n = int(thinned.shape[0])
+    if (
+        cfg.strategy != "multires"
+        or table.n_coarse_levels < 1
+        or cfg.thinning_smoothing_points != 0
+        or n < cfg.min_points
+        or table.n_points < cfg.min_points
+    ):
+        return match_table(table, points, center_xyt, cfg)
+    eps = 1e-9
+    hxy = math.floor(cfg.window_xy_m / cfg.step_xy_m + eps)
+    ht = math.floor(cfg.window_theta_rad / cfg.step_theta_rad + eps)
+    n_candidates = (2 * ht + 1) * (2 * hxy + 1) ** 2
+    min_units = math.ceil(cfg.min_score_per_point * QMAX * n)
+    ix = table.index
+    beta_nats = min(1.0, cfg.cov_effective_points / max(n, 1)) * table.nats_per_unit
+    cx, cy, ct = (float(v) for v in center_xyt)
+    status, grid, fine, cov, score, n_in, n_in_near, n_near, n_cov, evaluated = _rbpf_kernels.match_core(
+        table.pyramid, table.level_offsets, table.level_heights, table.level_widths, table.level_shifts,
+        table.slot_widths, table.origin_xy_m[0], table.origin_xy_m[1], table.resolution_m, table.cells_per_step,
+        table.n_coarse_levels, ix.segments, ix.packed, ix.offsets, ix.ids, ix.origin_xy_m[0], ix.origin_xy_m[1],
+        ix.bucket_m, ix.shape[0], ix.shape[1], table.saturation_m, thinned, cx, cy, ct, hxy, ht, cfg.step_xy_m,
+        cfg.step_theta_rad, min_units, cfg.refine_iterations, float(cfg.keyframe_inlier_range_m), cfg.min_points,
+        cfg.cov_half_steps, beta_nats, 0.02,
+    )  # fmt: skip
+    if status == 0:
+        return match_table(table, points, center_xyt, cfg)
+    if status == 2:
+        per_point = max(score, 0) / (QMAX * n)
+        wide = np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
+            [cfg.step_xy_m**2, cfg.step_xy_m**2, cfg.step_theta_rad**2]
+        )
+        why = f"{FAIL_LOW_SCORE}: {per_point:.3f} per point < min_score_per_point {cfg.min_score_per_point}"
+        return MatchResult(
+            pose_xyt=grid,
+            grid_pose_xyt=grid.copy(),
+            covariance=wide,
+            score=table.log_likelihood_nats(max(score, 0), n),
+            score_per_point=per_point,
+            n_points=n,
+            ok=False,
+            failure=why,
+            candidates=n_candidates,
+            evaluated=int(evaluated),
+            strategy=cfg.strategy,
+        )
+    failure = _covariance_failure(cov, cfg)
+    return MatchResult(
+        pose_xyt=fine,
+        grid_pose_xyt=grid,
+        covariance=cov,
+        score=table.log_likelihood_nats(score, n),
+        score_per_point=score / (QMAX * n),
+        n_points=n,
+        ok=not failure,
+        failure=failure,
+        candidates=n_candidates,
+        evaluated=int(evaluated + n_cov),
+        strategy=cfg.strategy,
+        inlier_fraction=n_in_near / n_near if n_near else n_in / n,
+    )
+
+
+_POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+
+
+def _after_fork_in_child() -> None:
+    # A forked child has none of the parent's pool threads, and the lock may have been held at the fork.
+    global _POOLS_LOCK
+    _POOLS_LOCK = threading.Lock()
+    _POOLS.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """A thread pool of ``threads`` workers shared by the filters of this process (made anew after a fork)."""
+    key = (os.getpid(), threads)
+    with _POOLS_LOCK:
+        ex = _POOLS.get(key)
+        if ex is None:
+            ex = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="rbpf")
+            _POOLS[key] = ex
+    return ex
+
+
+def _parallel_map(threads: int, fn: Callable[[_T], _R], items: Sequence[_T]) -> list[_R]:
+    """``[fn(x) for x in items]`` on ``threads`` threads when more than one: the items dealt out in turn
+    (x0 to the calling thread, x1 to a pool thread, ...), each thread running its share in order; the
+    results in item order."""
+    items = list(items)
+    k = min(threads, len(items))
+    if k <= 1:
+        return [fn(x) for x in items]
+
+    def share(j: int) -> list[_R]:
+        return [fn(x) for x in items[j::k]]
+
+    pending = [_pool(threads).submit(share, j) for j in range(1, k)]
+    shares = [share(0)] + [f.result() for f in pending]
+    out: list[_R] = [None] * len(items)  # type: ignore[list-item]
+    for j, part in enumerate(shares):
+        out[j::k] = part
+    return out
+
+
+def _first_of_each(keys: Sequence[Hashable]) -> list[int]:
+    """For each position, the first position holding an equal key (positions of ``keys``)."""
+    first: dict[Hashable, int] = {}
+    return [first.setdefault(key, i) for i, key in enumerate(keys)]
+
+
 @dataclass
 class _ScanData:
     stamp_s: float
@@ -345,7 +601,7 @@ class Rbpf:
         self._scans: list[_ScanData] = []
         self._pending = np.zeros(3)  # motion since the last processed scan, its frame
         self._pending_cov = np.zeros((3, 3))
-        self._lo_table: LikelihoodTable | None = None
+        self._lo_table: LikelihoodTable | Future[LikelihoodTable] | None = None
         self.lo_failures = 0
         self.failure_reasons: dict[str, int] = {}
         self._motions: list[FloatArray] = []  # the last laser-odometry motions: the constant-velocity prior
@@ -356,8 +612,21 @@ class Rbpf:
         self.loop_accepted = 0
         self._motion_ok = True
         self.scans_seen = 0
+        # Per particle, its last ref_recent_scans scans' reference points in the world (M_j, 2), oldest first.
+        self._recent_world: list[list[FloatArray]] = [[] for _ in range(n)]
+        self._wcfg: dict[tuple[float, float], ScanMatcherConfig] = {}
+        self._lcfg = dataclasses.replace(
+            self.cfg.proposal, window_xy_m=self.cfg.loop_window_xy_m, window_theta_rad=self.cfg.loop_window_theta_rad
+        )
 
     # ------------------------------------------------------------------ state
+
+    def __getstate__(self) -> dict[str, object]:
+        # Picklable (e.g. to a worker process): the laser-odometry table being built on a thread is waited for.
+        state = dict(self.__dict__)
+        if isinstance(self._lo_table, Future):
+            state["_lo_table"] = self._lo_table.result()
+        return state
 
     @property
     def n_processed(self) -> int:
@@ -396,11 +665,13 @@ class Rbpf:
         return np.asarray(self._poses[:, self._k - 1].copy())
 
     def memory_bytes(self) -> int:
-        """Bytes held by the trajectories and the stored scans (the filter's state)."""
+        """Bytes held by the trajectories, the stored scans and the particles' recent scans placed in the
+        world (the filter's state; arrays shared by copies of a particle counted once)."""
         b = int(self._poses.nbytes)
         for s in self._scans:
             b += s.points.nbytes + s.starts.nbytes + s.query.nbytes + s.scan.ranges_m.nbytes
-        return b
+        placed = {id(w): w.nbytes for ring in self._recent_world for w in ring}
+        return b + sum(placed.values())
 
     def best_map(self, grid_cfg: GridConfig | None = None) -> OccupancyGrid:
         """The best particle's occupancy grid (capped log-odds, ``grid_cfg`` or the defaults),
@@ -506,11 +777,14 @@ class Rbpf:
         # Constant velocity: the median of the last few motions, so that one bad match does not become the next prior.
         d_cv = np.median(np.array(self._motions), axis=0) if self._motions else np.zeros(3)
         cov_cv = np.diag([c.motion_prior_std_xy_m**2, c.motion_prior_std_xy_m**2, c.motion_prior_std_theta_rad**2])
-        prev_table = self._lo_table
+        prev_table = self._lo_table.result() if isinstance(self._lo_table, Future) else self._lo_table
         if pts.shape[0] >= lc.min_points:
-            self._lo_table = build_likelihood_table(
-                [pts], lc, starts=[chain_starts(pts, lc.contour_gap_m, lc.contour_gap_ratio)]
-            )
+            # This scan's table is first needed by the next scan: with threads, built while the particles match.
+            st = chain_starts(pts, lc.contour_gap_m, lc.contour_gap_ratio)
+            if c.threads > 1:
+                self._lo_table = _pool(c.threads).submit(likelihood_table, pts, st, lc)
+            else:
+                self._lo_table = likelihood_table(pts, st, lc)
         if prev_table is None:
             return np.zeros(3), np.zeros((3, 3)), True
         best: MatchResult | None = None
@@ -593,6 +867,8 @@ class Rbpf:
         self._grow()
         if self._k == 0:
             self._poses[:, 0] = self._p0
+            w0 = self._world(sd, self._poses[0, 0])
+            self._recent_world = [[w0] for _ in range(self.cfg.particles)]
         else:
             self._step(sd, self._pending, self._pending_cov, self._motion_ok)
         self._scans.append(sd)
@@ -602,27 +878,29 @@ class Rbpf:
         self._motion_ok = True
         return True
 
-    def _gather(
-        self, i: int, chosen: list[int], box: tuple[float, float, float, float]
-    ) -> tuple[list[FloatArray], list[NDArray[np.bool_]]]:
-        """World-frame points and chain starts of particle i's scans ``chosen``, cropped to ``box`` (x0, y0, x1, y1)."""
-        poses = self._poses[i]
-        pts_out: list[FloatArray] = []
-        st_out: list[NDArray[np.bool_]] = []
-        for j in chosen:
-            sd = self._scans[j]
-            if sd.points.shape[0] == 0:
-                continue
-            pj = poses[j]
-            cs, sn = math.cos(pj[2]), math.sin(pj[2])
-            w = sd.points @ np.array([[cs, sn], [-sn, cs]]) + pj[:2]
-            m = (w[:, 0] >= box[0]) & (w[:, 0] <= box[2]) & (w[:, 1] >= box[1]) & (w[:, 1] <= box[3])
-            if not m.any():
-                continue
-            prev_kept = np.concatenate([[False], m[:-1]])
-            pts_out.append(np.ascontiguousarray(w[m]))
-            st_out.append((sd.starts | ~prev_kept)[m])
-        return pts_out, st_out
+    @staticmethod
+    def _world(sd: _ScanData, pose: FloatArray) -> FloatArray:
+        """The reference points (M, 2) of a stored scan placed at ``pose`` (3,), world frame."""
+        cs, sn = math.cos(pose[2]), math.sin(pose[2])
+        return np.asarray(sd.points @ np.array([[cs, sn], [-sn, cs]]) + pose[:2])
+
+    def _chained(self, chosen: Sequence[int]) -> tuple[BoolArray, IntArray]:
+        """Chain starts and row offsets of the stored scans ``chosen``, concatenated (see :func:`crop_chains`)."""
+        starts = [self._scans[j].starts for j in chosen]
+        off = np.zeros(len(chosen) + 1, dtype=np.int64)
+        off[1:] = np.cumsum([s.shape[0] for s in starts])
+        return (np.concatenate(starts) if starts else np.zeros(0, dtype=np.bool_)), off
+
+    def _table(
+        self, world: FloatArray, starts: BoolArray, off: IntArray, box: tuple[float, float, float, float]
+    ) -> LikelihoodTable | None:
+        """The likelihood table of scans' world points (concatenated, rows ``off``) cropped to ``box``, or None
+        with fewer than the proposal's ``min_points`` points in it."""
+        pc = self.cfg.proposal
+        pts, st = _rbpf_kernels.crop_chains(world, starts, off, box[0], box[1], box[2], box[3])
+        if pts.shape[0] < pc.min_points:
+            return None
+        return likelihood_table(pts, st, pc)
 
     def _old_scans(self, i: int, center: FloatArray) -> list[int]:
         """Particle i's scans older than ``loop_gap_scans`` within ``ref_radius_m`` of ``center``, nearest first
@@ -646,11 +924,23 @@ class Rbpf:
         hi = w.max(axis=0) + margin_m
         return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
+    def _window_cfg(self, win_xy: float, win_t: float) -> ScanMatcherConfig:
+        """The proposal's matcher with the window (win_xy m, win_t rad), cached (the same few windows recur)."""
+        key = (win_xy, win_t)
+        w = self._wcfg.get(key)
+        if w is None:
+            if len(self._wcfg) > 4096:
+                self._wcfg.clear()
+            w = dataclasses.replace(self.cfg.proposal, window_xy_m=win_xy, window_theta_rad=win_t)
+            self._wcfg[key] = w
+        return w
+
     def _step(self, sd: _ScanData, d: FloatArray, cov_d: FloatArray, motion_ok: bool) -> None:
         c = self.cfg
         pc = c.proposal
         n = c.particles
         k = self._k
+        threads = c.threads
         cov_d = cov_d * c.motion_cov_scale + np.diag(
             [c.motion_floor_xy_m**2, c.motion_floor_xy_m**2, c.motion_floor_theta_rad**2]
         )
@@ -664,12 +954,16 @@ class Rbpf:
         # distinct history of those scans (resampled particles share their old poses exactly).
         best = self._best()
         center_best = se2_compose(self._poses[best, k - 1], d)
-        loop_cache: dict[bytes, LikelihoodTable] = {}
         loop_box = self._box(q, center_best, c.loop_window_xy_m + c.window_xy_max_m + dsat + 0.5) if q.size else None
         recent = list(range(max(0, k - c.ref_recent_scans), k))
+        recent_starts, recent_off = self._chained(recent)
+        # The query thinned once for every match (match_table would thin it for each).
+        q_thin = thin_points(q, pc.point_min_spacing_m) if q.shape[0] >= pc.min_points else q
+        preds: list[FloatArray] = []
+        cov_preds: list[FloatArray] = []
+        wcfgs: list[ScanMatcherConfig] = []
         for i in range(n):
             x_prev = self._poses[i, k - 1]
-            pred = se2_compose(x_prev, d)
             cov_pred = _rot_cov(cov_d, float(x_prev[2]))
             s_xy = math.sqrt(max(cov_pred[0, 0], cov_pred[1, 1]))
             s_t = math.sqrt(cov_pred[2, 2])
@@ -678,38 +972,83 @@ class Rbpf:
                 win_t = min(max(3.0 * s_t, c.window_theta_min_rad), c.window_theta_max_rad)
             else:
                 win_xy, win_t = wide.window_xy_m, wide.window_theta_rad
-            wcfg = dataclasses.replace(pc, window_xy_m=win_xy, window_theta_rad=win_t)
-            res = None
-            if q.shape[0] >= pc.min_points:
-                ref, starts = self._gather(i, recent, self._box(q, pred, win_xy + dsat + 0.3))
-                if sum(r.shape[0] for r in ref) >= pc.min_points:
-                    table = build_likelihood_table(ref, wcfg, starts=starts)
-                    res = match_table(table, q, pred, wcfg)
-                    self.matches += 1
+            preds.append(se2_compose(x_prev, d))
+            cov_preds.append(cov_pred)
+            wcfgs.append(self._window_cfg(win_xy, win_t))
+
+        # 1. Local matches, each particle against its recent scans (independent: on the threads).
+        def local(i: int) -> MatchResult | None:
+            if q.shape[0] < pc.min_points:
+                return None
+            world = self._recent_world[i]
+            pts = np.concatenate(world) if len(world) > 1 else world[0]
+            wcfg = wcfgs[i]
+            table = self._table(pts, recent_starts, recent_off, self._box(q, preds[i], wcfg.window_xy_m + dsat + 0.3))
+            return None if table is None else fast_match(table, q, q_thin, preds[i], wcfg)
+
+        # Copies made by resampling share their recent poses, hence prediction, table and match: one each.
+        rep = _first_of_each([self._poses[i, recent[0] : k].tobytes() for i in range(n)])
+        uniq = sorted(set(rep))
+        done = dict(zip(uniq, _parallel_map(threads, local, uniq), strict=True))
+        results = [done[rep[i]] for i in range(n)]
+        self.matches += sum(r is not None for r in results)
+
+        # 2. Loop closing: one table per distinct history of the old scans, then each particle's match.
+        lcfg = self._lcfg
+        keys: list[bytes | None] = [None] * n
+        first: dict[bytes, tuple[int, list[int]]] = {}
+        if loop_box is not None:
+            for i in range(n):
+                r = results[i]
+                if r is not None and r.ok:
+                    old = self._old_scans(i, center_best)
+                    if len(old) >= c.loop_min_old_scans:
+                        key = np.asarray(old, dtype=np.int64).tobytes() + self._poses[i, old].tobytes()
+                        keys[i] = key
+                        first.setdefault(key, (i, old))
+
+        def loop_table(item: tuple[int, list[int]]) -> LikelihoodTable | None:
+            i, old = item
+            assert loop_box is not None
+            world = [self._world(self._scans[j], self._poses[i, j]) for j in old]
+            starts, off = self._chained(old)
+            return self._table(np.concatenate(world), starts, off, loop_box)
+
+        tables = dict(zip(first, _parallel_map(threads, loop_table, list(first.values())), strict=True))
+        ltables = [None if kk is None else tables[kk] for kk in keys]
+        need = [i for i in range(n) if ltables[i] is not None]
+
+        def loop_match(i: int) -> MatchResult:
+            r = results[i]
+            table = ltables[i]
+            assert r is not None and table is not None
+            return fast_match(table, q, q_thin, r.pose_xyt, lcfg)
+
+        # Likewise for the loop match: the same table and the same local match give the same result.
+        lrep = [need[j] for j in _first_of_each([(keys[i], rep[i]) for i in need])]
+        lneed = sorted(set(lrep))
+        ldone = dict(zip(lneed, _parallel_map(threads, loop_match, lneed), strict=True))
+        loop_results: list[MatchResult | None] = [None] * n
+        for i, j in zip(need, lrep, strict=True):
+            loop_results[i] = ldone[j]
+        self.loop_matches += len(need)
+
+        # 3. Proposal, weight and sample, in particle order (the random draws do not depend on the threads).
+        for i in range(n):
+            pred = preds[i]
+            cov_pred = cov_preds[i]
+            res = results[i]
             loop = None
-            if res is not None and res.ok and loop_box is not None:
-                old = self._old_scans(i, center_best)
-                if len(old) >= c.loop_min_old_scans:
-                    key = np.asarray(old, dtype=np.int64).tobytes() + self._poses[i, old].tobytes()
-                    lcfg = dataclasses.replace(
-                        pc, window_xy_m=c.loop_window_xy_m, window_theta_rad=c.loop_window_theta_rad
-                    )
-                    ltable = loop_cache.get(key)
-                    if ltable is None:
-                        lref, lst = self._gather(i, old, loop_box)
-                        if sum(r.shape[0] for r in lref) >= pc.min_points:
-                            ltable = build_likelihood_table(lref, lcfg, starts=lst)
-                            loop_cache[key] = ltable
-                    if ltable is not None:
-                        lres = match_table(ltable, q, res.pose_xyt, lcfg)
-                        self.loop_matches += 1
-                        if (
-                            lres.ok
-                            and lres.score_per_point >= c.loop_accept_ratio * res.score_per_point
-                            and lres.inlier_fraction >= c.loop_min_inlier_fraction
-                        ):
-                            loop = lres
-                            self.loop_accepted += 1
+            lres = loop_results[i]
+            if (
+                lres is not None
+                and res is not None
+                and lres.ok
+                and lres.score_per_point >= c.loop_accept_ratio * res.score_per_point
+                and lres.inlier_fraction >= c.loop_min_inlier_fraction
+            ):
+                loop = lres
+                self.loop_accepted += 1
             if loop is not None:
                 mean = loop.pose_xyt.copy()
                 cov_prop = loop.covariance
@@ -758,12 +1097,19 @@ class Rbpf:
             x[2] = float(wrap_angle(x[2]))
             new_poses[i] = x
         self._poses[:, k] = new_poses
+        # Each particle's recent scans in the world, placed once (the local stage reads them ref_recent_scans times).
+        keep = c.ref_recent_scans - 1
+        for i in range(n):
+            ring = self._recent_world[i][-keep:] if keep > 0 else []
+            ring.append(self._world(sd, self._poses[i, k]))
+            self._recent_world[i] = ring
         self._logw = self._logw + dlogw
         self._logw -= self._logw.max()
         self._acc = self._acc + dlogw
         if self.neff < c.resample_threshold * n:
             idx = systematic_resample(self.weights, self._rng)
             self._poses[:, : k + 1] = self._poses[idx, : k + 1]
+            self._recent_world = [self._recent_world[j] for j in idx]
             self._logw = np.zeros(n)
             self._acc = self._acc[idx]
             self.resamples += 1

@@ -51,9 +51,11 @@ def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
     """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
     millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
     from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice; the query points stop
-    2 m short of the proposal's range (corridors longer than it stall the matches otherwise)."""
+    2 m short of the proposal's range (corridors longer than it stall the matches otherwise).  One thread:
+    the SLAM worker has one core, the flight loop the other."""
     return RbpfConfig(
         particles=particles,
+        threads=1,
         linear_update_m=0.4,
         angular_update_rad=0.3,
         window_xy_min_m=0.06,

@@ -36,7 +36,7 @@ import numpy as np
 # ---------------------------------------------------------------------------------- points
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def thin_mask(p: np.ndarray, min_spacing_m: float) -> np.ndarray:
     """(N,) bool: keep a point when it is >= min_spacing_m from the last kept one, in order."""
     n = p.shape[0]
@@ -57,7 +57,7 @@ def thin_mask(p: np.ndarray, min_spacing_m: float) -> np.ndarray:
     return keep
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def thin_mask_smoothed(p: np.ndarray, min_spacing_m: float, half_width: int) -> np.ndarray:
     """:func:`thin_mask` decided on the points smoothed by a centred moving average of up to ``half_width``
     neighbours each side (shrinking at the ends), computed from running sums as the numpy path does."""
@@ -77,7 +77,7 @@ def thin_mask_smoothed(p: np.ndarray, min_spacing_m: float, half_width: int) -> 
 # -------------------------------------------------------------------------------- contours
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def seg_dist(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
     """Distance from (px, py) to the segment (x0, y0)-(x1, y1)."""
     dx = x1 - x0
@@ -95,7 +95,7 @@ def seg_dist(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -
     return math.sqrt(ex * ex + ey * ey)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def contour_segments(p: np.ndarray, chain_start: np.ndarray, gap_m: float, tol_m: float) -> np.ndarray:
     """Piece-wise linear contours (S, 4) [x0, y0, x1, y1] of ordered points p (N, 2).
 
@@ -167,7 +167,7 @@ def contour_segments(p: np.ndarray, chain_start: np.ndarray, gap_m: float, tol_m
 # ---------------------------------------------------------------------------------- tables
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float, dsat: float, qmax: int) -> None:
     """Fill the table t (h, w) uint8: round(qmax (1 - d / dsat)) for d < dsat, d the distance from the
     cell centre to the nearest segment of segs (S, 4), else 0."""
@@ -238,7 +238,7 @@ def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float,
                         t[i, j] = q
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _colmax(r: np.ndarray, shift: int, o: np.ndarray) -> None:
     w = r.shape[0]
     sh = np.uint64(shift)
@@ -249,7 +249,7 @@ def _colmax(r: np.ndarray, shift: int, o: np.ndarray) -> None:
         o[j] = r[j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def pool(src: np.ndarray, shift: int, out: np.ndarray) -> None:
     """out[u, v] = max of src at (u, v), (u + shift, v), (u, v + shift), (u + shift, v + shift); outside reads 0.
 
@@ -274,7 +274,7 @@ def pool(src: np.ndarray, shift: int, out: np.ndarray) -> None:
             _colmax(src[i + shift + 1], shift, ring[i % (shift + 1)])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def pool_strided(src: np.ndarray, c: int, out: np.ndarray) -> None:
     """out[i, j] = max of src over rows {2i, 2i + 1, 2i + c, 2i + 1 + c} x the same columns; outside reads 0.
 
@@ -309,7 +309,7 @@ def pool_strided(src: np.ndarray, c: int, out: np.ndarray) -> None:
 # ---------------------------------------------------------------------------------- search
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def point_cells(
     p: np.ndarray,
     cos_t: np.ndarray,
@@ -342,7 +342,7 @@ def point_cells(
     return uu, vv
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def cos_sin(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos and sin of theta (nt,) (one implementation for every search, so they agree exactly)."""
     c = np.empty_like(theta)
@@ -353,7 +353,7 @@ def cos_sin(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return c, s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def cand_key(it: int, ix: int, iy: int, ht: int, hx: int, hy: int, nt: int, nx: int, ny: int) -> int:
     """Tie-break key of candidate (it, ix, iy): smallest |theta offset| first, then the smallest
     squared translation offset, then the lowest (it, ix, iy)."""
@@ -364,7 +364,7 @@ def cand_key(it: int, ix: int, iy: int, ht: int, hx: int, hy: int, nt: int, nx: 
     return ((dt * r2 + dx * dx + dy * dy) * nt + it) * (int(nx) * ny) + int(ix) * ny + iy
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _min_abs(lo: int, hi: int) -> int:
     """min |v| over integers v in [lo, hi]."""
     if lo <= 0 <= hi:
@@ -372,7 +372,7 @@ def _min_abs(lo: int, hi: int) -> int:
     return min(abs(lo), abs(hi))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def block_key(it: int, bx: int, ex: int, by: int, ey: int, ht: int, hx: int, hy: int, nt: int, nx: int, ny: int) -> int:
     """A lower bound of cand_key over the block it x [bx, ex) x [by, ey) (clipped to the window)."""
     dt = abs(int(it) - ht)
@@ -382,7 +382,7 @@ def block_key(it: int, bx: int, ex: int, by: int, ey: int, ht: int, hx: int, hy:
     return ((dt * r2 + mx * mx + my * my) * nt + it) * (int(nx) * ny) + int(bx) * ny + by
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def prepare_cells(
     p: np.ndarray,
     cos_t: np.ndarray,
@@ -451,7 +451,7 @@ def prepare_cells(
     return flat, n_in, pu, pv, n_part
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def exhaustive(
     t0: np.ndarray,
     flat: np.ndarray,
@@ -542,7 +542,7 @@ def exhaustive(
     return best, bt, bx, by
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _lookup_sum(t: np.ndarray, uu: np.ndarray, vv: np.ndarray, it: int, du: int, dv: int) -> int:
     h, w = t.shape
     n = uu.shape[1]
@@ -555,7 +555,7 @@ def _lookup_sum(t: np.ndarray, uu: np.ndarray, vv: np.ndarray, it: int, du: int,
     return s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _node_sum(
     pyr: np.ndarray,
     off: int,
@@ -590,12 +590,12 @@ def _node_sum(
     return s
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _better(b1: int, k1: int, b2: int, k2: int) -> bool:
     return b1 > b2 or (b1 == b2 and k1 < k2)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heap_push(hb: np.ndarray, hk: np.ndarray, hn: np.ndarray, size: int, b: int, k: int, node: int) -> None:
     i = size
     while i > 0:
@@ -611,7 +611,7 @@ def _heap_push(hb: np.ndarray, hk: np.ndarray, hn: np.ndarray, size: int, b: int
     hn[i] = node
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heap_pop(hb: np.ndarray, hk: np.ndarray, hn: np.ndarray, size: int) -> None:
     """Remove the root of a heap of ``size`` entries (size - 1 remain)."""
     size -= 1
@@ -640,7 +640,7 @@ _BITS = 14
 _MASK = (1 << _BITS) - 1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def branch_and_bound(
     pyr: np.ndarray,
     lv_off: np.ndarray,
@@ -759,7 +759,7 @@ def branch_and_bound(
     return best, bt, bxx, byy, nodes, leaves
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def score_grid(t0: np.ndarray, uu: np.ndarray, vv: np.ndarray, dxs: np.ndarray, dys: np.ndarray, m: int) -> np.ndarray:
     """Scores (nt, X, Y) int64 of the candidates (it, dxs[a], dys[b]) (cells shifted by dxs * m, dys * m)."""
     nt = uu.shape[0]
@@ -774,7 +774,7 @@ def score_grid(t0: np.ndarray, uu: np.ndarray, vv: np.ndarray, dxs: np.ndarray, 
 # ------------------------------------------------------------------------------ refinement
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _bucket_range(
     segs: np.ndarray, s: int, ox: float, oy: float, bucket_m: float, nbx: int, nby: int, pad_m: float
 ) -> tuple[int, int, int, int]:
@@ -789,7 +789,7 @@ def _bucket_range(
     return i0, i1, j0, j1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def segment_buckets(
     segs: np.ndarray, ox: float, oy: float, bucket_m: float, nbx: int, nby: int, pad_m: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -815,7 +815,7 @@ def segment_buckets(
     return offsets, ids
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def pack_buckets(segs: np.ndarray, ids: np.ndarray) -> np.ndarray:
     """Per CSR entry k, the segment ids[k] as [x0, y0, dx, dy, dx^2 + dy^2] (M, 5): a bucket's segments
     lie next to each other in memory for :func:`nearest_on_segments`."""
@@ -833,7 +833,7 @@ def pack_buckets(segs: np.ndarray, ids: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nearest_on_segments(
     qx: float,
     qy: float,
@@ -884,7 +884,7 @@ def nearest_on_segments(
     return math.sqrt(best), bx, by, ids[bk]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def refine_pose(
     p: np.ndarray,
     x: float,
@@ -983,7 +983,7 @@ def refine_pose(
 # ------------------------------------------------------------------------------ covariance
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def likelihood_moments(
     scores: np.ndarray, scale: float, ot: np.ndarray, ox: np.ndarray, oy: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1060,7 +1060,7 @@ def likelihood_moments(
 # ------------------------------------------------------------------------------ beams to points
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def beam_points(
     r: np.ndarray,
     deflected: np.ndarray,

@@ -1,0 +1,423 @@
+"""Private numba kernels of the particle filter (:mod:`hoverfly.mapping.rbpf`): one particle's reference points
+cropped to a box, and a likelihood table built from them, without the Python glue of
+:func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` and with the GIL released, so that the
+particles' tables can be built on several threads.
+
+Call them only through :mod:`hoverfly.mapping.rbpf`, which validates input.  Each kernel has a plain-numpy
+reference there (:func:`~hoverfly.mapping.rbpf.crop_chains_reference`, and
+:func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` for the table) that a test compares it
+with; the table is the same bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from hoverfly.scan_matching import _kernels
+
+
+@numba.njit(cache=True, nogil=True)
+def crop_chains(
+    pts: np.ndarray, starts: np.ndarray, offsets: np.ndarray, x0: float, y0: float, x1: float, y1: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points of several scans (pts (P, 2), scan j in rows offsets[j]..offsets[j + 1]) inside the box
+    [x0, x1] x [y0, y1], in order, and their chain starts (M,): a kept point starts a chain if it started
+    one (``starts`` (P,)) or the point before it in its scan was not kept."""
+    n = pts.shape[0]
+    out = np.empty((n, 2))
+    st = np.empty(n, dtype=np.bool_)
+    k = 0
+    for j in range(offsets.shape[0] - 1):
+        prev_kept = False
+        for i in range(offsets[j], offsets[j + 1]):
+            px = pts[i, 0]
+            py = pts[i, 1]
+            keep = px >= x0 and px <= x1 and py >= y0 and py <= y1
+            if keep:
+                out[k, 0] = px
+                out[k, 1] = py
+                st[k] = starts[i] or not prev_kept
+                k += 1
+            prev_kept = keep
+    return out[:k].copy(), st[:k].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def table_arrays(
+    pts: np.ndarray,
+    starts: np.ndarray,
+    tol_m: float,
+    res: float,
+    m: int,
+    dsat: float,
+    coarse_levels: int,
+    full_res_levels: int,
+    qmax: int,
+    max_cells: int,
+    bucket_m: float,
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    float,
+    float,
+    np.ndarray,
+    float,
+    float,
+    int,
+    int,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]:
+    """The arrays of a likelihood table of points (P >= 1, 2) with chain starts (P,), exactly as
+    :func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` computes them.
+
+    Returns (pyramid, level offsets (L + 1,), level shapes (L + 1, 2), level shifts (L + 1,), origin x, y,
+    contour segments (S, 4), then the segment index: origin x, y, bucket counts nbx, nby, CSR offsets, ids,
+    packed).  If the table would exceed ``max_cells`` cells, the pyramid is empty and the shapes row 0 holds
+    the refused (h, w).
+    """
+    segs = _kernels.contour_segments(pts, starts, math.inf, tol_m)
+    shifts = np.zeros(coarse_levels + 1, dtype=np.int64)
+    for k in range(coarse_levels + 1):
+        shifts[k] = max(0, k - full_res_levels)
+    margin = math.ceil(dsat / res) + ((1 << coarse_levels) - 1) * m + (1 << shifts[coarse_levels]) + 2
+    lo0 = math.inf
+    lo1 = math.inf
+    hi0 = -math.inf
+    hi1 = -math.inf
+    for s in range(segs.shape[0]):
+        lo0 = min(lo0, min(segs[s, 0], segs[s, 2]))
+        lo1 = min(lo1, min(segs[s, 1], segs[s, 3]))
+        hi0 = max(hi0, max(segs[s, 0], segs[s, 2]))
+        hi1 = max(hi1, max(segs[s, 1], segs[s, 3]))
+    ox = lo0 - margin * res
+    oy = lo1 - margin * res
+    h = math.ceil((hi0 - lo0) / res) + 2 * margin + 1
+    w = math.ceil((hi1 - lo1) / res) + 2 * margin + 1
+    shapes = np.zeros((coarse_levels + 1, 2), dtype=np.int64)
+    shapes[0, 0] = h
+    shapes[0, 1] = w
+    offsets = np.zeros(coarse_levels + 2, dtype=np.int64)
+    empty_i = np.zeros(0, dtype=np.int64)
+    if h * w > max_cells:
+        return (
+            np.zeros(0, dtype=np.uint8),
+            offsets[:-1].copy(),
+            shapes,
+            shifts,
+            ox,
+            oy,
+            segs,
+            0.0,
+            0.0,
+            0,
+            0,
+            empty_i,
+            np.zeros(0, dtype=np.int32),
+            np.zeros((0, 5)),
+        )
+    for k in range(1, coarse_levels + 1):
+        if shifts[k] == 0:
+            shapes[k, 0] = shapes[k - 1, 0]
+            shapes[k, 1] = shapes[k - 1, 1]
+        else:
+            shapes[k, 0] = (shapes[k - 1, 0] + 1) // 2
+            shapes[k, 1] = (shapes[k - 1, 1] + 1) // 2
+    for k in range(coarse_levels + 1):
+        offsets[k + 1] = offsets[k] + shapes[k, 0] * shapes[k, 1]
+    pyramid = np.empty(offsets[coarse_levels + 1], dtype=np.uint8)
+    rasterize(segs, pyramid[offsets[0] : offsets[1]].reshape((h, w)), ox, oy, res, dsat, qmax)
+    for k in range(1, coarse_levels + 1):
+        src = pyramid[offsets[k - 1] : offsets[k]].reshape((shapes[k - 1, 0], shapes[k - 1, 1]))
+        dst = pyramid[offsets[k] : offsets[k + 1]].reshape((shapes[k, 0], shapes[k, 1]))
+        if shifts[k] == 0:
+            _kernels.pool(src, (1 << (k - 1)) * m, dst)
+        else:
+            _kernels.pool_strided(src, ((1 << (k - 1)) * m) >> shifts[k - 1], dst)
+    # The segment index (likelihood.SegmentIndex.build), padded by dsat.
+    pad = dsat
+    ilo0 = lo0 - pad
+    ilo1 = lo1 - pad
+    nbx = int((hi0 + pad - ilo0) // bucket_m) + 1
+    nby = int((hi1 + pad - ilo1) // bucket_m) + 1
+    b_off, ids = _kernels.segment_buckets(segs, ilo0, ilo1, bucket_m, nbx, nby, pad)
+    packed = _kernels.pack_buckets(segs, ids)
+    return pyramid, offsets[:-1].copy(), shapes, shifts, ox, oy, segs, ilo0, ilo1, nbx, nby, b_off, ids, packed
+
+
+@numba.njit(cache=True, nogil=True)
+def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float, dsat: float, qmax: int) -> None:
+    """:func:`hoverfly.scan_matching._kernels.rasterize`, the same table bit for bit, with an inner loop over a
+    row's cells that LLVM vectorizes: the same operations cell by cell (so the same distances), without
+    branches, over a superset of the cells within dsat of each segment (a cell farther away scores 0)."""
+    h, w = t.shape
+    t[:, :] = 0
+    for s in range(segs.shape[0]):
+        x0 = segs[s, 0]
+        y0 = segs[s, 1]
+        x1 = segs[s, 2]
+        y1 = segs[s, 3]
+        i0 = max(0, math.floor((min(x0, x1) - dsat - ox) / res))
+        i1 = min(h - 1, math.floor((max(x0, x1) + dsat - ox) / res))
+        j0 = max(0, math.floor((min(y0, y1) - dsat - oy) / res))
+        j1 = min(w - 1, math.floor((max(y0, y1) + dsat - oy) / res))
+        if i1 < i0 or j1 < j0:
+            continue
+        dx = x1 - x0
+        dy = y1 - y0
+        l2 = dx * dx + dy * dy
+        length = math.sqrt(l2)
+        # A narrow box: every cell of each row (cheaper than the row's chord), else the chord.
+        narrow = j1 - j0 < 16
+        for i in range(i0, i1 + 1):
+            cx = ox + (i + 0.5) * res
+            if narrow:
+                _row(t[i], j0, j1, cx, oy, res, x0, y0, dx, dy, l2, dsat, qmax)
+                continue
+            # The row's chord of the capsule within dsat of the segment (a convex set): the hull of the
+            # chords of the two end discs and of the band, as in the original kernel.
+            ylo = math.inf
+            yhi = -math.inf
+            a = dsat * dsat - (cx - x0) * (cx - x0)
+            if a > 0.0:
+                r = math.sqrt(a)
+                ylo = min(ylo, y0 - r)
+                yhi = max(yhi, y0 + r)
+            a = dsat * dsat - (cx - x1) * (cx - x1)
+            if a > 0.0:
+                r = math.sqrt(a)
+                ylo = min(ylo, y1 - r)
+                yhi = max(yhi, y1 + r)
+            if length > 0.0 and dx != 0.0:
+                ux = dx / length
+                uy = dy / length
+                lo = -math.inf
+                hi = math.inf
+                c0 = -uy * (cx - x0)
+                ya = y0 + (-dsat - c0) / ux
+                yb = y0 + (dsat - c0) / ux
+                lo = max(lo, min(ya, yb))
+                hi = min(hi, max(ya, yb))
+                if uy != 0.0:
+                    c1 = ux * (cx - x0)
+                    ya = y0 + (0.0 - c1) / uy
+                    yb = y0 + (length - c1) / uy
+                    lo = max(lo, min(ya, yb))
+                    hi = min(hi, max(ya, yb))
+                elif not (0.0 <= ux * (cx - x0) <= length):
+                    lo = math.inf
+                if lo <= hi:
+                    ylo = min(ylo, lo)
+                    yhi = max(yhi, hi)
+            elif length > 0.0:
+                if abs(cx - x0) <= dsat:
+                    ylo = min(ylo, min(y0, y1))
+                    yhi = max(yhi, max(y0, y1))
+            if ylo > yhi:
+                continue
+            ja = max(j0, math.floor((ylo - oy) / res - 0.5) - 1)
+            jb = min(j1, math.floor((yhi - oy) / res - 0.5) + 2)
+            if jb < ja:
+                continue
+            _row(t[i], ja, jb, cx, oy, res, x0, y0, dx, dy, l2, dsat, qmax)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row(
+    row: np.ndarray,
+    ja: int,
+    jb: int,
+    cx: float,
+    oy: float,
+    res: float,
+    x0: float,
+    y0: float,
+    dx: float,
+    dy: float,
+    l2: float,
+    dsat: float,
+    qmax: int,
+) -> None:
+    """Cells ja..jb of one row (centre x cx): max(cell, round(qmax (1 - d / dsat))) for d < dsat, d the
+    distance to the segment from (x0, y0) by (dx, dy) (l2 = dx^2 + dy^2), computed as ``seg_dist`` does."""
+    ex0 = cx - x0
+    # Unsigned indices: no negative-index wraparound test, so the loop vectorizes.
+    if l2 > 0.0:
+        for j in range(np.uint64(ja), np.uint64(jb + 1)):
+            cy = oy + (j + 0.5) * res
+            tt = (ex0 * dx + (cy - y0) * dy) / l2
+            tt = min(max(tt, 0.0), 1.0)
+            ex = cx - (x0 + tt * dx)
+            ey = cy - (y0 + tt * dy)
+            d = math.sqrt(ex * ex + ey * ey)
+            qf = qmax * (1.0 - d / dsat) + 0.5
+            qf = qf if d < dsat else 0.0
+            row[j] = max(row[j], np.uint8(qf))
+    else:
+        for j in range(np.uint64(ja), np.uint64(jb + 1)):
+            cy = oy + (j + 0.5) * res
+            ex = cx - (x0 + 0.0 * dx)
+            ey = cy - (y0 + 0.0 * dy)
+            d = math.sqrt(ex * ex + ey * ey)
+            qf = qmax * (1.0 - d / dsat) + 0.5
+            qf = qf if d < dsat else 0.0
+            row[j] = max(row[j], np.uint8(qf))
+
+
+@numba.njit(cache=True, nogil=True)
+def _wrap(a: float) -> float:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True, nogil=True)
+def match_core(
+    pyr: np.ndarray,
+    lv_off: np.ndarray,
+    lv_h: np.ndarray,
+    lv_w: np.ndarray,
+    lv_sh: np.ndarray,
+    slot_w: np.ndarray,
+    tox: float,
+    toy: float,
+    res: float,
+    m: int,
+    n_coarse: int,
+    segs: np.ndarray,
+    packed: np.ndarray,
+    b_off: np.ndarray,
+    ids: np.ndarray,
+    iox: float,
+    ioy: float,
+    bucket_m: float,
+    nbx: int,
+    nby: int,
+    dsat: float,
+    q: np.ndarray,
+    cx: float,
+    cy: float,
+    ct: float,
+    hxy: int,
+    ht: int,
+    step_xy: float,
+    step_t: float,
+    min_units: int,
+    refine_iters: int,
+    near_m: float,
+    min_points: int,
+    cov_k: int,
+    beta_nats: float,
+    edge_fraction: float,
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, int, int, int, int, int, int]:
+    """The steps of :func:`hoverfly.scan_matching.matcher.match_table` for a multi-resolution table and
+    thinned points q (N, 2), with the same kernels in the same order (so the same numbers bit for bit): the
+    branch-and-bound search around (cx, cy, ct) in a window of +-hxy, +-ht steps, the continuous
+    refinement and the covariance of :func:`hoverfly.scan_matching.covariance.estimate_covariance`
+    (``fit_peak`` False).
+
+    Returns (status, grid pose (3,), refined pose (3,), covariance (3, 3), score units, inliers, inliers
+    near, points near, candidates of the covariance, nodes + leaves of the search).  Status 1: done; 2: the
+    best score is below ``min_units`` (refined pose and covariance unset); 0: the refinement left the best
+    cell's neighbourhood or kept too few inliers (match_table then takes the sub-grid peak fit: call it).
+    """
+    nt = 2 * ht + 1
+    nx = 2 * hxy + 1
+    theta = np.empty(nt)
+    for a in range(nt):
+        theta[a] = ct + step_t * float(a - ht)
+    cos_t, sin_t = _kernels.cos_sin(theta)
+    span = (nx - 1) * m
+    flat, n_in, pu, pv, n_part = _kernels.prepare_cells(
+        q, cos_t, sin_t, cx, cy, tox, toy, 1.0 / res, hxy * m, lv_h[0], lv_w[0], span, span, slot_w
+    )
+    top = 0
+    while (1 << top) < nx:
+        top += 1
+    top = min(n_coarse, max(1, top))
+    score, it, ix, iy, nodes, leaves = _kernels.branch_and_bound(
+        pyr, lv_off, lv_h, lv_w, lv_sh, flat, n_in, pu, pv, n_part, nx, nx, m, ht, hxy, hxy, top, min_units
+    )
+    grid = np.empty(3)
+    fine = np.zeros(3)
+    cov = np.zeros((3, 3))
+    b_t = it - ht
+    b_x = ix - hxy
+    b_y = iy - hxy
+    if score < 0:
+        grid[0] = cx
+        grid[1] = cy
+        grid[2] = ct
+    else:
+        grid[0] = cx + float(b_x) * step_xy
+        grid[1] = cy + float(b_y) * step_xy
+        grid[2] = _wrap(ct + float(b_t) * step_t)
+    if score < min_units:
+        return 2, grid, fine, cov, score, 0, 0, 0, 0, nodes + leaves
+    x, y, th, n_inl, _, n_in_near, n_near = _kernels.refine_pose(
+        q, grid[0], grid[1], grid[2], segs, packed, b_off, ids, iox, ioy, bucket_m, nbx, nby, dsat, 1e-3,
+        refine_iters, near_m,
+    )  # fmt: skip
+    fine[0] = x
+    fine[1] = y
+    fine[2] = _wrap(th)
+    d2 = _wrap(fine[2] - grid[2])
+    if not (
+        max(abs(fine[0] - grid[0]), abs(fine[1] - grid[1])) <= 4.0 * step_xy
+        and abs(d2) <= 4.0 * step_t
+        and n_inl >= min_points
+    ):
+        return 0, grid, fine, cov, score, n_inl, n_in_near, n_near, 0, nodes + leaves
+    # estimate_covariance(fit_peak=False): a (2k + 1)^3 grid around the best, strides doubled along the
+    # axes whose likelihood has not decayed at the grid's edge.
+    k = cov_k
+    t0 = pyr[lv_off[0] : lv_off[0] + lv_h[0] * lv_w[0]].reshape((lv_h[0], lv_w[0]))
+    caps = (max(1, math.ceil(ht / k)), max(1, math.ceil(hxy / k)), max(1, math.ceil(hxy / k)))
+    st0 = 1
+    st1 = 1
+    st2 = 1
+    n_scored = 0
+    na = 2 * k + 1
+    ot = np.empty(na, dtype=np.int64)
+    oxs = np.empty(na, dtype=np.int64)
+    oys = np.empty(na, dtype=np.int64)
+    at = np.empty(na)
+    ax = np.empty(na)
+    ay = np.empty(na)
+    th_k = np.empty(na)
+    while True:
+        for a in range(na):
+            o = a - k
+            ot[a] = b_t + st0 * o
+            oxs[a] = b_x + st1 * o
+            oys[a] = b_y + st2 * o
+            th_k[a] = ct + step_t * float(ot[a])
+            at[a] = float(ot[a] - b_t) * step_t
+            ax[a] = float(oxs[a] - b_x) * step_xy
+            ay[a] = float(oys[a] - b_y) * step_xy
+        c_k, s_k = _kernels.cos_sin(th_k)
+        uu, vv = _kernels.point_cells(q, c_k, s_k, cx, cy, tox, toy, 1.0 / res, 0, 0)
+        scores = _kernels.score_grid(t0, uu, vv, oxs, oys, m)
+        n_scored += scores.size
+        _, cv, edges = _kernels.likelihood_moments(scores.astype(np.float64), beta_nats, at, ax, ay)
+        g0 = edges[0] > edge_fraction and st0 < caps[0]
+        g1 = edges[1] > edge_fraction and st1 < caps[1]
+        g2 = edges[2] > edge_fraction and st2 < caps[2]
+        if not (g0 or g1 or g2):
+            break
+        if g0:
+            st0 = min(2 * st0, caps[0])
+        if g1:
+            st1 = min(2 * st1, caps[1])
+        if g2:
+            st2 = min(2 * st2, caps[2])
+    # cov + diag(floor), floor the variance of a uniform error over one (strided) grid cell.
+    floor = ((st1 * step_xy) ** 2 / 12.0, (st2 * step_xy) ** 2 / 12.0, (st0 * step_t) ** 2 / 12.0)
+    for r in range(3):
+        for c in range(3):
+            cov[r, c] = cv[r, c] + (floor[r] if r == c else 0.0)
+    return 1, grid, fine, cov, score, n_inl, n_in_near, n_near, n_scored, nodes + leaves
