@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from hoverfly.config import ConfigError
-from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.rbpf import (
     Rbpf,
     RbpfConfig,
@@ -316,8 +315,8 @@ def test_likelihood_table_is_build_likelihood_table_bit_for_bit() -> None:
 
 
 def test_rasterize_matches_the_reference() -> None:
-    """The vectorized rasterizer equals the scan matcher's kernel and the plain-numpy reference: short and long
-    segments, axis-aligned ones and single points."""
+    """The (vectorized) rasterizer of the tables equals the plain-numpy reference: short and long segments,
+    axis-aligned ones and single points."""
     rng = np.random.default_rng(7)
     for k in range(12):
         segs = rng.uniform(0.0, 3.0, size=(int(rng.integers(1, 25)), 4))
@@ -328,11 +327,9 @@ def test_rasterize_matches_the_reference() -> None:
         res, dsat = (0.05, 0.15) if k % 2 else (0.02, 0.1)
         shape = (int(3.4 / res), int(3.2 / res))
         ours = np.empty(shape, dtype=np.uint8)
-        theirs = np.empty(shape, dtype=np.uint8)
-        _rbpf_kernels.rasterize(segs, ours, -0.2, -0.1, res, dsat, 255)
-        _kernels.rasterize(segs, theirs, -0.2, -0.1, res, dsat, 255)
-        assert np.array_equal(ours, theirs)
+        _kernels.rasterize(segs, ours, -0.2, -0.1, res, dsat, 255)
         assert np.array_equal(ours, rasterize_reference(segs, shape, (-0.2, -0.1), res, dsat))
+        assert ours.max() > 200  # a non-trivial table (cell centres near the segments)
 
 
 def test_fast_match_is_match_table_bit_for_bit() -> None:

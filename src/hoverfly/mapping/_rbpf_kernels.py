@@ -132,7 +132,7 @@ def table_arrays(
     for k in range(coarse_levels + 1):
         offsets[k + 1] = offsets[k] + shapes[k, 0] * shapes[k, 1]
     pyramid = np.empty(offsets[coarse_levels + 1], dtype=np.uint8)
-    rasterize(segs, pyramid[offsets[0] : offsets[1]].reshape((h, w)), ox, oy, res, dsat, qmax)
+    _kernels.rasterize(segs, pyramid[offsets[0] : offsets[1]].reshape((h, w)), ox, oy, res, dsat, qmax)
     for k in range(1, coarse_levels + 1):
         src = pyramid[offsets[k - 1] : offsets[k]].reshape((shapes[k - 1, 0], shapes[k - 1, 1]))
         dst = pyramid[offsets[k] : offsets[k + 1]].reshape((shapes[k, 0], shapes[k, 1]))
@@ -149,125 +149,6 @@ def table_arrays(
     b_off, ids = _kernels.segment_buckets(segs, ilo0, ilo1, bucket_m, nbx, nby, pad)
     packed = _kernels.pack_buckets(segs, ids)
     return pyramid, offsets[:-1].copy(), shapes, shifts, ox, oy, segs, ilo0, ilo1, nbx, nby, b_off, ids, packed
-
-
-@numba.njit(cache=True, nogil=True)
-def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float, dsat: float, qmax: int) -> None:
-    """:func:`hoverfly.scan_matching._kernels.rasterize`, the same table bit for bit, with an inner loop over a
-    row's cells that LLVM vectorizes: the same operations cell by cell (so the same distances), without
-    branches, over a superset of the cells within dsat of each segment (a cell farther away scores 0)."""
-    h, w = t.shape
-    t[:, :] = 0
-    for s in range(segs.shape[0]):
-        x0 = segs[s, 0]
-        y0 = segs[s, 1]
-        x1 = segs[s, 2]
-        y1 = segs[s, 3]
-        i0 = max(0, math.floor((min(x0, x1) - dsat - ox) / res))
-        i1 = min(h - 1, math.floor((max(x0, x1) + dsat - ox) / res))
-        j0 = max(0, math.floor((min(y0, y1) - dsat - oy) / res))
-        j1 = min(w - 1, math.floor((max(y0, y1) + dsat - oy) / res))
-        if i1 < i0 or j1 < j0:
-            continue
-        dx = x1 - x0
-        dy = y1 - y0
-        l2 = dx * dx + dy * dy
-        length = math.sqrt(l2)
-        # A narrow box: every cell of each row (cheaper than the row's chord), else the chord.
-        narrow = j1 - j0 < 16
-        for i in range(i0, i1 + 1):
-            cx = ox + (i + 0.5) * res
-            if narrow:
-                _row(t[i], j0, j1, cx, oy, res, x0, y0, dx, dy, l2, dsat, qmax)
-                continue
-            # The row's chord of the capsule within dsat of the segment (a convex set): the hull of the
-            # chords of the two end discs and of the band, as in the original kernel.
-            ylo = math.inf
-            yhi = -math.inf
-            a = dsat * dsat - (cx - x0) * (cx - x0)
-            if a > 0.0:
-                r = math.sqrt(a)
-                ylo = min(ylo, y0 - r)
-                yhi = max(yhi, y0 + r)
-            a = dsat * dsat - (cx - x1) * (cx - x1)
-            if a > 0.0:
-                r = math.sqrt(a)
-                ylo = min(ylo, y1 - r)
-                yhi = max(yhi, y1 + r)
-            if length > 0.0 and dx != 0.0:
-                ux = dx / length
-                uy = dy / length
-                lo = -math.inf
-                hi = math.inf
-                c0 = -uy * (cx - x0)
-                ya = y0 + (-dsat - c0) / ux
-                yb = y0 + (dsat - c0) / ux
-                lo = max(lo, min(ya, yb))
-                hi = min(hi, max(ya, yb))
-                if uy != 0.0:
-                    c1 = ux * (cx - x0)
-                    ya = y0 + (0.0 - c1) / uy
-                    yb = y0 + (length - c1) / uy
-                    lo = max(lo, min(ya, yb))
-                    hi = min(hi, max(ya, yb))
-                elif not (0.0 <= ux * (cx - x0) <= length):
-                    lo = math.inf
-                if lo <= hi:
-                    ylo = min(ylo, lo)
-                    yhi = max(yhi, hi)
-            elif length > 0.0:
-                if abs(cx - x0) <= dsat:
-                    ylo = min(ylo, min(y0, y1))
-                    yhi = max(yhi, max(y0, y1))
-            if ylo > yhi:
-                continue
-            ja = max(j0, math.floor((ylo - oy) / res - 0.5) - 1)
-            jb = min(j1, math.floor((yhi - oy) / res - 0.5) + 2)
-            if jb < ja:
-                continue
-            _row(t[i], ja, jb, cx, oy, res, x0, y0, dx, dy, l2, dsat, qmax)
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _row(
-    row: np.ndarray,
-    ja: int,
-    jb: int,
-    cx: float,
-    oy: float,
-    res: float,
-    x0: float,
-    y0: float,
-    dx: float,
-    dy: float,
-    l2: float,
-    dsat: float,
-    qmax: int,
-) -> None:
-    """Cells ja..jb of one row (centre x cx): max(cell, round(qmax (1 - d / dsat))) for d < dsat, d the
-    distance to the segment from (x0, y0) by (dx, dy) (l2 = dx^2 + dy^2), computed as ``seg_dist`` does."""
-    ex0 = cx - x0
-    # Unsigned indices: no negative-index wraparound test, so the loop vectorizes.
-    if l2 > 0.0:
-        for j in range(np.uint64(ja), np.uint64(jb + 1)):
-            cy = oy + (j + 0.5) * res
-            tt = (ex0 * dx + (cy - y0) * dy) / l2
-            tt = min(max(tt, 0.0), 1.0)
-            ex = cx - (x0 + tt * dx)
-            ey = cy - (y0 + tt * dy)
-            d = math.sqrt(ex * ex + ey * ey)
-            qf = qmax * (1.0 - d / dsat) + 0.5
-            qf = qf if d < dsat else 0.0
-            row[j] = max(row[j], np.uint8(qf))
-    else:
-        for j in range(np.uint64(ja), np.uint64(jb + 1)):
-            cy = oy + (j + 0.5) * res
-            ex = cx - (x0 + 0.0 * dx)
-            ey = cy - (y0 + 0.0 * dy)
-            d = math.sqrt(ex * ex + ey * ey)
-            qf = qmax * (1.0 - d / dsat) + 0.5
-            qf = qf if d < dsat else 0.0
-            row[j] = max(row[j], np.uint8(qf))
 
 
 @numba.njit(cache=True, nogil=True)

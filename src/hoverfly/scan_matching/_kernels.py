@@ -170,7 +170,10 @@ def contour_segments(p: np.ndarray, chain_start: np.ndarray, gap_m: float, tol_m
 @numba.njit(cache=True, nogil=True)
 def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float, dsat: float, qmax: int) -> None:
     """Fill the table t (h, w) uint8: round(qmax (1 - d / dsat)) for d < dsat, d the distance from the
-    cell centre to the nearest segment of segs (S, 4), else 0."""
+    cell centre to the nearest segment of segs (S, 4), else 0 (:func:`~hoverfly.scan_matching.likelihood.
+    rasterize_reference` is the numpy definition).  Per segment, the rows of its box, and in each row the
+    chord of the capsule within dsat (or the whole row of a narrow box): an inner loop over a row's cells
+    that LLVM vectorizes, the same operations cell by cell as ``seg_dist``, without branches."""
     h, w = t.shape
     t[:, :] = 0
     for s in range(segs.shape[0]):
@@ -182,28 +185,38 @@ def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float,
         i1 = min(h - 1, math.floor((max(x0, x1) + dsat - ox) / res))
         j0 = max(0, math.floor((min(y0, y1) - dsat - oy) / res))
         j1 = min(w - 1, math.floor((max(y0, y1) + dsat - oy) / res))
+        if i1 < i0 or j1 < j0:
+            continue
         dx = x1 - x0
         dy = y1 - y0
-        length = math.sqrt(dx * dx + dy * dy)
+        l2 = dx * dx + dy * dy
+        length = math.sqrt(l2)
+        # A narrow box: every cell of each row (cheaper than the row's chord), else the chord.
+        narrow = j1 - j0 < 16
         for i in range(i0, i1 + 1):
             cx = ox + (i + 0.5) * res
-            # The cells within dsat of the segment in this row: the row's chord of the capsule
-            # (a convex set), the hull of the chords of the two end discs and of the band.
+            if narrow:
+                _row(t[i], j0, j1, cx, oy, res, x0, y0, dx, dy, l2, dsat, qmax)
+                continue
+            # The row's chord of the capsule within dsat of the segment (a convex set): the hull of the
+            # chords of the two end discs and of the band, as in the original kernel.
             ylo = math.inf
             yhi = -math.inf
-            for ex, ey in ((x0, y0), (x1, y1)):
-                a = dsat * dsat - (cx - ex) * (cx - ex)
-                if a > 0.0:
-                    r = math.sqrt(a)
-                    ylo = min(ylo, ey - r)
-                    yhi = max(yhi, ey + r)
+            a = dsat * dsat - (cx - x0) * (cx - x0)
+            if a > 0.0:
+                r = math.sqrt(a)
+                ylo = min(ylo, y0 - r)
+                yhi = max(yhi, y0 + r)
+            a = dsat * dsat - (cx - x1) * (cx - x1)
+            if a > 0.0:
+                r = math.sqrt(a)
+                ylo = min(ylo, y1 - r)
+                yhi = max(yhi, y1 + r)
             if length > 0.0 and dx != 0.0:
-                # Band: |n . (p - p0)| <= dsat and 0 <= d . (p - p0) <= length, for p = (cx, y).
                 ux = dx / length
                 uy = dy / length
                 lo = -math.inf
                 hi = math.inf
-                # n = (-uy, ux): -uy (cx - x0) + ux (y - y0) in [-dsat, dsat]
                 c0 = -uy * (cx - x0)
                 ya = y0 + (-dsat - c0) / ux
                 yb = y0 + (dsat - c0) / ux
@@ -221,7 +234,6 @@ def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float,
                     ylo = min(ylo, lo)
                     yhi = max(yhi, hi)
             elif length > 0.0:
-                # Segment along y: the band is the strip |cx - x0| <= dsat between the end ordinates.
                 if abs(cx - x0) <= dsat:
                     ylo = min(ylo, min(y0, y1))
                     yhi = max(yhi, max(y0, y1))
@@ -229,13 +241,51 @@ def rasterize(segs: np.ndarray, t: np.ndarray, ox: float, oy: float, res: float,
                 continue
             ja = max(j0, math.floor((ylo - oy) / res - 0.5) - 1)
             jb = min(j1, math.floor((yhi - oy) / res - 0.5) + 2)
-            for j in range(ja, jb + 1):
-                cy = oy + (j + 0.5) * res
-                d = seg_dist(cx, cy, x0, y0, x1, y1)
-                if d < dsat:
-                    q = math.floor(qmax * (1.0 - d / dsat) + 0.5)
-                    if q > t[i, j]:
-                        t[i, j] = q
+            if jb < ja:
+                continue
+            _row(t[i], ja, jb, cx, oy, res, x0, y0, dx, dy, l2, dsat, qmax)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _row(
+    row: np.ndarray,
+    ja: int,
+    jb: int,
+    cx: float,
+    oy: float,
+    res: float,
+    x0: float,
+    y0: float,
+    dx: float,
+    dy: float,
+    l2: float,
+    dsat: float,
+    qmax: int,
+) -> None:
+    """Cells ja..jb of one row (centre x cx): max(cell, round(qmax (1 - d / dsat))) for d < dsat, d the
+    distance to the segment from (x0, y0) by (dx, dy) (l2 = dx^2 + dy^2), computed as ``seg_dist`` does."""
+    ex0 = cx - x0
+    # Unsigned indices: no negative-index wraparound test, so the loop vectorizes.
+    if l2 > 0.0:
+        for j in range(np.uint64(ja), np.uint64(jb + 1)):
+            cy = oy + (j + 0.5) * res
+            tt = (ex0 * dx + (cy - y0) * dy) / l2
+            tt = min(max(tt, 0.0), 1.0)
+            ex = cx - (x0 + tt * dx)
+            ey = cy - (y0 + tt * dy)
+            d = math.sqrt(ex * ex + ey * ey)
+            qf = qmax * (1.0 - d / dsat) + 0.5
+            qf = qf if d < dsat else 0.0
+            row[j] = max(row[j], np.uint8(qf))
+    else:
+        for j in range(np.uint64(ja), np.uint64(jb + 1)):
+            cy = oy + (j + 0.5) * res
+            ex = cx - (x0 + 0.0 * dx)
+            ey = cy - (y0 + 0.0 * dy)
+            d = math.sqrt(ex * ex + ey * ey)
+            qf = qmax * (1.0 - d / dsat) + 0.5
+            qf = qf if d < dsat else 0.0
+            row[j] = max(row[j], np.uint8(qf))
 
 
 @numba.njit(cache=True, nogil=True)
