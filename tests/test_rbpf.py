@@ -24,7 +24,7 @@ from hoverfly.mapping.rbpf import (
 )
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import _kernels
-from hoverfly.scan_matching.likelihood import build_likelihood_table, chain_starts, rasterize_reference
+from hoverfly.scan_matching.likelihood import build_likelihood_table_reference, chain_starts, rasterize_reference
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
@@ -287,7 +287,7 @@ def test_crop_chains_matches_its_reference() -> None:
 
 def test_likelihood_table_is_build_likelihood_table_bit_for_bit() -> None:
     """The one-kernel table (proposal: 3 full-resolution max-tables; laser odometry: 6 levels, strided ones
-    included) equals the scan matcher's, array for array."""
+    included) equals the step-by-step reference, array for array."""
     poses = np.array([[-4.0, -4.0, 0.1], [-3.4, -4.1, 0.2], [-2.9, -3.9, 0.35]])
     exhaustive = dataclasses.replace(default_proposal_matcher(), strategy="exhaustive")
     for cfg, box in (
@@ -299,7 +299,7 @@ def test_likelihood_table_is_build_likelihood_table_bit_for_bit() -> None:
         if box is not None:
             pts, starts = crop_chains(pts, starts, off, box)
         ours = likelihood_table(pts, starts, cfg)
-        ref = build_likelihood_table([pts], cfg, starts=[starts])
+        ref = build_likelihood_table_reference([pts], cfg, starts=[starts])
         for name in ("origin_xy_m", "resolution_m", "cells_per_step", "n_points", "sigma_m", "score_floor"):
             assert getattr(ours, name) == getattr(ref, name), name
         for name in ("pyramid", "level_offsets", "level_shapes", "level_shifts"):

@@ -14,6 +14,7 @@ from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.likelihood import (
     QMAX,
     build_likelihood_table,
+    build_likelihood_table_reference,
     chain_starts,
     contour_segments,
     contour_segments_reference,
@@ -173,3 +174,18 @@ def test_bad_references_say_what_is_wrong(monkeypatch: pytest.MonkeyPatch) -> No
     monkeypatch.setattr(lk, "MAX_TABLE_CELLS", 1000)
     with pytest.raises(ValueError, match=r"lower ScanMatcherConfig\.range_max_m or raise table_resolution_m"):
         build_likelihood_table(np.array([[0.0, 0.0], [5.0, 5.0]]), CFG)
+
+
+@pytest.mark.parametrize("levels", [0, 3, 6])
+def test_the_one_kernel_table_equals_the_step_by_step_reference(levels: int) -> None:
+    cfg = dataclasses.replace(CFG, table_resolution_m=0.01, step_xy_m=0.02)
+    scans = wiggly_scans(np.random.default_rng(6), 3)
+    for starts in (None, [chain_starts(sc, cfg.contour_gap_m) for sc in scans]):
+        ours = build_likelihood_table(scans, cfg, coarse_levels=levels, starts=starts)
+        ref = build_likelihood_table_reference(scans, cfg, coarse_levels=levels, starts=starts)
+        assert ours.origin_xy_m == ref.origin_xy_m and ours.n_points == ref.n_points
+        for name in ("pyramid", "level_offsets", "level_shapes", "level_shifts"):
+            assert np.array_equal(getattr(ours, name), getattr(ref, name)), name
+        for name in ("segments", "offsets", "ids", "packed"):
+            assert np.array_equal(getattr(ours.index, name), getattr(ref.index, name)), name
+        assert ours.index.shape == ref.index.shape and ours.index.origin_xy_m == ref.index.origin_xy_m

@@ -4,9 +4,8 @@ cropped to a box, and a likelihood table built from them, without the Python glu
 particles' tables can be built on several threads.
 
 Call them only through :mod:`hoverfly.mapping.rbpf`, which validates input.  Each kernel has a plain-numpy
-reference there (:func:`~hoverfly.mapping.rbpf.crop_chains_reference`, and
-:func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` for the table) that a test compares it
-with; the table is the same bit for bit.
+reference there (:func:`~hoverfly.mapping.rbpf.crop_chains_reference`) that a test compares it with.  The
+table itself is built by :func:`hoverfly.scan_matching.likelihood.table_from_points`.
 """
 
 from __future__ import annotations
@@ -43,112 +42,6 @@ def crop_chains(
                 k += 1
             prev_kept = keep
     return out[:k].copy(), st[:k].copy()
-
-
-@numba.njit(cache=True, nogil=True)
-def table_arrays(
-    pts: np.ndarray,
-    starts: np.ndarray,
-    tol_m: float,
-    res: float,
-    m: int,
-    dsat: float,
-    coarse_levels: int,
-    full_res_levels: int,
-    qmax: int,
-    max_cells: int,
-    bucket_m: float,
-) -> tuple[
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    float,
-    float,
-    np.ndarray,
-    float,
-    float,
-    int,
-    int,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-]:
-    """The arrays of a likelihood table of points (P >= 1, 2) with chain starts (P,), exactly as
-    :func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` computes them.
-
-    Returns (pyramid, level offsets (L + 1,), level shapes (L + 1, 2), level shifts (L + 1,), origin x, y,
-    contour segments (S, 4), then the segment index: origin x, y, bucket counts nbx, nby, CSR offsets, ids,
-    packed).  If the table would exceed ``max_cells`` cells, the pyramid is empty and the shapes row 0 holds
-    the refused (h, w).
-    """
-    segs = _kernels.contour_segments(pts, starts, math.inf, tol_m)
-    shifts = np.zeros(coarse_levels + 1, dtype=np.int64)
-    for k in range(coarse_levels + 1):
-        shifts[k] = max(0, k - full_res_levels)
-    margin = math.ceil(dsat / res) + ((1 << coarse_levels) - 1) * m + (1 << shifts[coarse_levels]) + 2
-    lo0 = math.inf
-    lo1 = math.inf
-    hi0 = -math.inf
-    hi1 = -math.inf
-    for s in range(segs.shape[0]):
-        lo0 = min(lo0, min(segs[s, 0], segs[s, 2]))
-        lo1 = min(lo1, min(segs[s, 1], segs[s, 3]))
-        hi0 = max(hi0, max(segs[s, 0], segs[s, 2]))
-        hi1 = max(hi1, max(segs[s, 1], segs[s, 3]))
-    ox = lo0 - margin * res
-    oy = lo1 - margin * res
-    h = math.ceil((hi0 - lo0) / res) + 2 * margin + 1
-    w = math.ceil((hi1 - lo1) / res) + 2 * margin + 1
-    shapes = np.zeros((coarse_levels + 1, 2), dtype=np.int64)
-    shapes[0, 0] = h
-    shapes[0, 1] = w
-    offsets = np.zeros(coarse_levels + 2, dtype=np.int64)
-    empty_i = np.zeros(0, dtype=np.int64)
-    if h * w > max_cells:
-        return (
-            np.zeros(0, dtype=np.uint8),
-            offsets[:-1].copy(),
-            shapes,
-            shifts,
-            ox,
-            oy,
-            segs,
-            0.0,
-            0.0,
-            0,
-            0,
-            empty_i,
-            np.zeros(0, dtype=np.int32),
-            np.zeros((0, 5)),
-        )
-    for k in range(1, coarse_levels + 1):
-        if shifts[k] == 0:
-            shapes[k, 0] = shapes[k - 1, 0]
-            shapes[k, 1] = shapes[k - 1, 1]
-        else:
-            shapes[k, 0] = (shapes[k - 1, 0] + 1) // 2
-            shapes[k, 1] = (shapes[k - 1, 1] + 1) // 2
-    for k in range(coarse_levels + 1):
-        offsets[k + 1] = offsets[k] + shapes[k, 0] * shapes[k, 1]
-    pyramid = np.empty(offsets[coarse_levels + 1], dtype=np.uint8)
-    _kernels.rasterize(segs, pyramid[offsets[0] : offsets[1]].reshape((h, w)), ox, oy, res, dsat, qmax)
-    for k in range(1, coarse_levels + 1):
-        src = pyramid[offsets[k - 1] : offsets[k]].reshape((shapes[k - 1, 0], shapes[k - 1, 1]))
-        dst = pyramid[offsets[k] : offsets[k + 1]].reshape((shapes[k, 0], shapes[k, 1]))
-        if shifts[k] == 0:
-            _kernels.pool(src, (1 << (k - 1)) * m, dst)
-        else:
-            _kernels.pool_strided(src, ((1 << (k - 1)) * m) >> shifts[k - 1], dst)
-    # The segment index (likelihood.SegmentIndex.build), padded by dsat.
-    pad = dsat
-    ilo0 = lo0 - pad
-    ilo1 = lo1 - pad
-    nbx = int((hi0 + pad - ilo0) // bucket_m) + 1
-    nby = int((hi1 + pad - ilo1) // bucket_m) + 1
-    b_off, ids = _kernels.segment_buckets(segs, ilo0, ilo1, bucket_m, nbx, nby, pad)
-    packed = _kernels.pack_buckets(segs, ids)
-    return pyramid, offsets[:-1].copy(), shapes, shifts, ox, oy, segs, ilo0, ilo1, nbx, nby, b_off, ids, packed
 
 
 @numba.njit(cache=True, nogil=True)

@@ -133,12 +133,10 @@ from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching.likelihood import (
-    FULL_RES_LEVELS,
-    MAX_TABLE_CELLS,
     QMAX,
     LikelihoodTable,
-    SegmentIndex,
     chain_starts,
+    table_from_points,
 )
 from hoverfly.scan_matching.matcher import (
     FAIL_DEGENERATE,
@@ -384,40 +382,10 @@ def crop_chains_reference(
 
 
 def likelihood_table(pts: ArrayLike, starts: ArrayLike, cfg: ScanMatcherConfig) -> LikelihoodTable:
-    """:func:`~hoverfly.scan_matching.likelihood.build_likelihood_table` of points (P >= 1, 2) in one frame
-    with their chain starts (P,) (e.g. from :func:`crop_chains`), the same table bit for bit, built by one
-    kernel that releases the GIL (the particles' tables are built on several threads)."""
-    p, st, _ = _chains_args(pts, starts, [0, np.shape(pts)[0]], "likelihood_table")
-    if p.shape[0] == 0:
-        raise ValueError("likelihood_table: the reference has no points")
-    res = cfg.table_resolution_m
-    m = round(cfg.step_xy_m / res)
-    dsat = -cfg.sigma_m * math.log(cfg.score_floor)
-    bucket = max(dsat, 0.1)
-    coarse = cfg.multires_levels if cfg.strategy == "multires" else 0
-    pyr, loff, shapes, shifts, ox, oy, segs, iox, ioy, nbx, nby, boff, ids, packed = _rbpf_kernels.table_arrays(
-        p, st, cfg.contour_tolerance_m, res, m, dsat, coarse, FULL_RES_LEVELS, QMAX, MAX_TABLE_CELLS, bucket
-    )
-    if pyr.size == 0:
-        h, w = (int(v) for v in shapes[0])
-        raise ValueError(
-            f"likelihood_table: the reference spans {h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower "
-            "ScanMatcherConfig.range_max_m or raise table_resolution_m"
-        )
-    index = SegmentIndex(segs, (float(iox), float(ioy)), bucket, (int(nbx), int(nby)), dsat, boff, ids, packed)
-    return LikelihoodTable(
-        origin_xy_m=(float(ox), float(oy)),
-        resolution_m=res,
-        sigma_m=cfg.sigma_m,
-        score_floor=cfg.score_floor,
-        cells_per_step=m,
-        pyramid=pyr,
-        level_offsets=loff,
-        level_shapes=shapes,
-        level_shifts=shifts,
-        index=index,
-        n_points=int(p.shape[0]),
-    )
+    """The likelihood table of points (P >= 1, 2) in one frame with their chain starts (P,) (e.g. from
+    :func:`crop_chains`): :func:`~hoverfly.scan_matching.likelihood.table_from_points`, one kernel that releases
+    the GIL (the particles' tables are built on several threads)."""
+    return table_from_points(pts, starts, cfg, where="likelihood_table")
 
 
 def fast_match(

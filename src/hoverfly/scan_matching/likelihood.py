@@ -390,14 +390,79 @@ def build_likelihood_table(
     sensor frames.  ``coarse_levels`` max-tables are built for the multi-resolution
     search (default ``cfg.multires_levels`` for the "multires" strategy, else 0).
     """
+    if not cfg.contour_tolerance_m >= 0.0:
+        raise ValueError(f"contour_segments: contour_tolerance_m ({cfg.contour_tolerance_m}) must be >= 0")
     scans = as_scans(reference, "build_likelihood_table")
-    n_points = sum(s.shape[0] for s in scans)
-    if n_points == 0:
-        raise ValueError("build_likelihood_table: the reference has no points")
+    pts, _ = _stack(scans)
+    start = _starts(scans, cfg.contour_gap_m, cfg.contour_gap_ratio, starts)
+    return table_from_points(pts, start, cfg, coarse_levels, "build_likelihood_table")
+
+
+def table_from_points(
+    pts: ArrayLike,
+    starts: ArrayLike,
+    cfg: ScanMatcherConfig,
+    coarse_levels: int | None = None,
+    where: str = "table_from_points",
+) -> LikelihoodTable:
+    """:func:`build_likelihood_table` of points (P >= 1, 2) in one frame with their contour chain starts (P,)
+    bool, built by one kernel that releases the GIL (the particle filter builds its particles' tables on
+    several threads); :func:`build_likelihood_table_reference` is the same table step by step."""
+    p = np.ascontiguousarray(pts, dtype=np.float64)
+    st = np.ascontiguousarray(starts, dtype=np.bool_)
+    if p.ndim != 2 or p.shape[1] != 2 or st.shape != (p.shape[0],):
+        raise ValueError(f"{where}: points must have shape (P, 2) and starts (P,), got {p.shape} and {st.shape}")
+    if p.shape[0] == 0:
+        raise ValueError(f"{where}: the reference has no points")
     if coarse_levels is None:
         coarse_levels = cfg.multires_levels if cfg.strategy == "multires" else 0
     if not 0 <= coarse_levels <= 12:
-        raise ValueError(f"build_likelihood_table: coarse_levels = {coarse_levels}: must be in [0, 12]")
+        raise ValueError(f"{where}: coarse_levels = {coarse_levels}: must be in [0, 12]")
+    res = cfg.table_resolution_m
+    m = round(cfg.step_xy_m / res)
+    dsat = -cfg.sigma_m * math.log(cfg.score_floor)
+    bucket = max(dsat, 0.1)
+    pyr, loff, shapes, shifts, ox, oy, segs, iox, ioy, nbx, nby, boff, ids, packed = _kernels.table_arrays(
+        p, st, cfg.contour_tolerance_m, res, m, dsat, coarse_levels, FULL_RES_LEVELS, QMAX, MAX_TABLE_CELLS, bucket
+    )
+    if pyr.size == 0:
+        h, w = (int(v) for v in shapes[0])
+        raise ValueError(
+            f"{where}: the reference spans {h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower "
+            "ScanMatcherConfig.range_max_m or raise table_resolution_m"
+        )
+    index = SegmentIndex(segs, (float(iox), float(ioy)), bucket, (int(nbx), int(nby)), dsat, boff, ids, packed)
+    return LikelihoodTable(
+        origin_xy_m=(float(ox), float(oy)),
+        resolution_m=res,
+        sigma_m=cfg.sigma_m,
+        score_floor=cfg.score_floor,
+        cells_per_step=m,
+        pyramid=pyr,
+        level_offsets=loff,
+        level_shapes=shapes,
+        level_shifts=shifts,
+        index=index,
+        n_points=int(p.shape[0]),
+    )
+
+
+def build_likelihood_table_reference(
+    reference: ArrayLike | Sequence[ArrayLike],
+    cfg: ScanMatcherConfig,
+    coarse_levels: int | None = None,
+    starts: Sequence[ArrayLike] | None = None,
+) -> LikelihoodTable:
+    """:func:`build_likelihood_table` step by step in Python around the kernels (contours, rasterizing,
+    max-tables, segment index, one call each): the reference the tests compare it with, array for array."""
+    scans = as_scans(reference, "build_likelihood_table_reference")
+    n_points = sum(s.shape[0] for s in scans)
+    if n_points == 0:
+        raise ValueError("build_likelihood_table_reference: the reference has no points")
+    if coarse_levels is None:
+        coarse_levels = cfg.multires_levels if cfg.strategy == "multires" else 0
+    if not 0 <= coarse_levels <= 12:
+        raise ValueError(f"build_likelihood_table_reference: coarse_levels = {coarse_levels}: must be in [0, 12]")
     segs = contour_segments(scans, cfg.contour_gap_m, cfg.contour_tolerance_m, cfg.contour_gap_ratio, starts)
     res = cfg.table_resolution_m
     m = round(cfg.step_xy_m / res)
@@ -414,7 +479,7 @@ def build_likelihood_table(
     w = math.ceil((float(hi[1]) - float(lo[1])) / res) + 2 * margin + 1
     if h * w > MAX_TABLE_CELLS:
         raise ValueError(
-            f"build_likelihood_table: the reference spans {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} m, "
+            f"build_likelihood_table_reference: the reference spans {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} m, "
             f"{h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower ScanMatcherConfig.range_max_m "
             "or raise table_resolution_m"
         )
