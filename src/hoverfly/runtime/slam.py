@@ -194,22 +194,18 @@ class SlamCore:
         return SlamResult(k, scan.stamp_s, best, cov_p, compute)
 
 
-class SlamModule:
-    """SLAM in the flight loop's process ("inline"): results released after the configured latency.
+class _SlamResults:
+    """What both SLAM modules keep of the processed scans: the scans with their roll and pitch, compute
+    times, and the results queued for release after the configured latency."""
 
-    :class:`SlamWorker` has the same interface and runs the RBPF in another process."""
-
-    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+    def __init__(self, cfg: SlamConfig) -> None:
         self.cfg = cfg
-        self.core = SlamCore(cfg, initial_laser_pose_xyt)
         self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
         self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
         self.compute_s: list[float] = []
-        self.wait_s = 0.0  # the flight loop never waits for inline SLAM (it pays its compute time instead)
+        self.wait_s = 0.0  # wall time the flight loop spent waiting for SLAM (never, inline)
 
-    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
-        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
-        r = self.core.offer(scan, odom_pose_xyt, roll_rad, pitch_rad)
+    def _record(self, scan: LaserScan, roll_rad: float, pitch_rad: float, r: SlamResult | None) -> None:
         if r is not None:
             self.scans.append((scan, roll_rad, pitch_rad))
             self.compute_s.append(r.compute_s)
@@ -219,6 +215,20 @@ class SlamModule:
     def latency_s(self) -> list[float]:
         """The delay (s) of each processed scan's result."""
         return self._queue.latencies_s
+
+
+class SlamModule(_SlamResults):
+    """SLAM in the flight loop's process ("inline"): results released after the configured latency.
+
+    :class:`SlamWorker` has the same interface and runs the RBPF in another process."""
+
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+        super().__init__(cfg)
+        self.core = SlamCore(cfg, initial_laser_pose_xyt)
+
+    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
+        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
+        self._record(scan, roll_rad, pitch_rad, self.core.offer(scan, odom_pose_xyt, roll_rad, pitch_rad))
 
     def ready(self, now_s: float) -> list[SlamResult]:
         """The results released by ``now_s`` (simulated time), oldest first."""
@@ -279,7 +289,7 @@ class SlamWorkerError(RuntimeError):
     """The SLAM worker process failed (its traceback is in the message)."""
 
 
-class SlamWorker:
+class SlamWorker(_SlamResults):
     """SLAM in a separate process ("worker"), with :class:`SlamModule`'s interface and results.
 
     Offered scans are sent to the worker in batches of ``BATCH_SCANS``; :meth:`ready` collects the
@@ -288,7 +298,7 @@ class SlamWorker:
     def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
         if cfg.latency.mode != "fixed":
             raise ConfigError("SlamWorker: needs a fixed latency (SlamConfig.run_in='inline' for 'measured')")
-        self.cfg = cfg
+        super().__init__(cfg)
         # fork: the child starts at once with the parent's compiled kernels (spawn re-imports everything).
         ctx: Any = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         self._conn, child = ctx.Pipe()
@@ -304,12 +314,8 @@ class SlamWorker:
         # Scans go in batches: one message per scan cost ~0.14 ms of the flight loop's time (waking the worker
         # each time), one per 16 scans ~0.014 ms per scan.  A batch is sent early when a result is due.
         self._batch: list[tuple[Any, ...]] = []
-        self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
         self._pending: collections.deque[tuple[LaserScan, float, float]] = collections.deque()
-        self.scans: list[tuple[LaserScan, float, float]] = []
-        self.compute_s: list[float] = []
         self._trajectory: FloatArray | None = None
-        self.wait_s = 0.0  # wall time the flight loop spent waiting for the worker
         self._closed = False
 
     # --- messages
@@ -332,11 +338,7 @@ class SlamWorker:
     def _take(self, msg: tuple[Any, ...]) -> None:
         results: list[SlamResult | None] = msg[1]
         for r in results:
-            scan, roll, pitch = self._pending.popleft()
-            if r is not None:
-                self.scans.append((scan, roll, pitch))
-                self.compute_s.append(r.compute_s)
-                self._queue.push(scan.stamp_s, r, r.compute_s)
+            self._record(*self._pending.popleft(), r)
 
     def _drain(self) -> None:
         while self._pending and self._conn.poll():
@@ -350,11 +352,6 @@ class SlamWorker:
         if len(self._batch) >= BATCH_SCANS:
             self._drain()
             self._flush()
-
-    @property
-    def latency_s(self) -> list[float]:
-        """The delay (s) of each processed scan's result."""
-        return self._queue.latencies_s
 
     def ready(self, now_s: float) -> list[SlamResult]:
         """The results released by ``now_s`` (simulated time), oldest first; waits for the worker only
