@@ -1,7 +1,7 @@
 """SLAM (hoverfly replay) on GMapping's corrected real logs: relation errors, real-time factor, peak memory.
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
-       [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam]
+       [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam] [--pictures docs/img]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
@@ -131,6 +131,12 @@ def main() -> None:
     ap.add_argument("--modes", default="laser,odometry")
     ap.add_argument("--threads", type=int, default=None, help="RbpfConfig.threads (default: the config's)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-slam"))
+    ap.add_argument(
+        "--pictures",
+        type=Path,
+        default=None,
+        help="also write DIR/slam_<log>_laser.png from each log's first laser-only run (e.g. docs/img)",
+    )
     a = ap.parse_args()
     names = a.logs.split(",") if a.logs else (LOGS if a.all else LOGS[:2])
     seeds = [int(v) for v in a.seeds.split(",")]
@@ -178,6 +184,37 @@ def main() -> None:
                 f"{stat(ms, 'peak_memory_mb', '{:.0f}')} | {PUBLISHED.get(name, '–')} |",
                 flush=True,
             )
+            if a.pictures is not None and mode == "laser":
+                first = a.out / f"{name}-laser-s{seeds[0]}" / "map.png"
+                write_picture(first, a.pictures / f"slam_{name}_laser.png")
+
+
+def write_picture(map_png: Path, dest: Path, max_px: int = 1400, colours: int = 32) -> None:
+    """``map_png`` (a run's map.png) cropped to its mapped area (cells not unknown grey, plus a 10 px margin),
+    shrunk to at most ``max_px`` on its longer side and quantised to ``colours`` colours, as ``dest``."""
+    from PIL import Image
+
+    im = Image.open(map_png).convert("RGB")
+    a = np.asarray(im)
+    unknown = np.all(a == a[0, 0], axis=2)
+    rows = np.flatnonzero(~unknown.all(axis=1))
+    cols = np.flatnonzero(~unknown.all(axis=0))
+    if rows.size and cols.size:
+        m = 10
+        im = im.crop(
+            (
+                max(0, int(cols[0]) - m),
+                max(0, int(rows[0]) - m),
+                min(a.shape[1], int(cols[-1]) + m + 1),
+                min(a.shape[0], int(rows[-1]) + m + 1),
+            )
+        )
+    scale = min(1.0, max_px / max(im.size))
+    if scale < 1.0:
+        im = im.resize((max(1, round(im.size[0] * scale)), max(1, round(im.size[1] * scale))), Image.Resampling.LANCZOS)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    im.quantize(colors=colours).save(dest, optimize=True)
+    print(f"picture: {dest} ({dest.stat().st_size // 1024} kB)", file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

@@ -224,10 +224,12 @@ def test_laser_odometry_keeps_going_in_a_corridor() -> None:
     the motion prior) instead of failing, and the vehicle keeps its place across and along the corridor
     for the first 12 m (beyond that, with the start wall out of range too, the estimate stalls: the
     range-limit bias of the module docstring, which ``query_range_margin_m`` addresses but which is off by
-    default because it cost accuracy on Intel)."""
+    default because it cost accuracy on Intel).  The proposal reaches 12 m here, the flight's (the replay's
+    default is 30 m), so that the end walls leave it within the corridor."""
     segs = _corridor()
     truth = np.array([[-14.0 + 1.0 * i, 0.1, 0.0] for i in range(12)])
-    cfg = RbpfConfig(particles=3, linear_update_m=0.0, angular_update_rad=0.0, seed=0)
+    proposal = dataclasses.replace(default_proposal_matcher(), range_max_m=12.0)
+    cfg = RbpfConfig(particles=3, linear_update_m=0.0, angular_update_rad=0.0, seed=0, proposal=proposal)
     f = Rbpf(cfg, initial_pose_xyt=truth[0])
     for i, pose in enumerate(truth):
         assert f.process(_scan(pose, segs, float(i)))

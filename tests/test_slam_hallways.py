@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from hoverfly.config import LaserConfig, VehicleConfig
-from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig, default_proposal_matcher
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import wrap_angle
@@ -43,9 +43,13 @@ def test_a_loop_around_hallways_closes_within_ten_centimetres() -> None:
     laser = Laser(lcfg, RaycastIndex.build(world), np.random.default_rng(3))
     truth = ring_poses()
     assert np.linalg.norm(truth[-1, :2] - truth[0, :2]) < 1e-9 and len(truth) > 180
-    # The corridors are 32 m long, beyond the proposal's 12 m: without a query margin the matches favour
-    # standing still where the end walls are out of range (RbpfConfig.query_range_margin_m).
-    cfg = RbpfConfig(particles=8, linear_update_m=0.45, angular_update_rad=0.25, query_range_margin_m=2.0, seed=5)
+    # The corridors are 32 m long, beyond the flight's proposal of 12 m (flight_rbpf_config): without a query
+    # margin the matches favour standing still where the end walls are out of range
+    # (RbpfConfig.query_range_margin_m).
+    proposal = dataclasses.replace(default_proposal_matcher(), range_max_m=12.0)
+    cfg = RbpfConfig(
+        particles=8, linear_update_m=0.45, angular_update_rad=0.25, query_range_margin_m=2.0, seed=5, proposal=proposal
+    )
     slam = Rbpf(cfg, truth[0])
     used = []
     for k, pose in enumerate(truth):

@@ -61,8 +61,9 @@ real logs, and what is done about each:
 The fused motion's covariance then sets the proposal window as above.
 
 Far beams.  A scan with fewer than ``far_below_points`` query points within the proposal's
-``range_max_m`` (outdoors: 19 % of the Freiburg campus scans within 12 m) is matched and
-stored with its beams up to ``far_range_m``.
+``range_max_m`` is matched and stored with its beams up to ``far_range_m``: with a proposal reaching
+12 m (the flight's, :func:`hoverfly.runtime.slam.flight_rbpf_config`), outdoors, 19 % of the Freiburg
+campus scans have fewer.  With the default 30 m it equals ``far_range_m`` and does nothing.
 
 Range-limit bias.  Where walls run beyond the range limit (a corridor), the scan and its
 reference both end at that limit; shifting the scan forward moves its far ends past the
@@ -176,8 +177,9 @@ def default_threads() -> int:
 
 def default_proposal_matcher() -> ScanMatcherConfig:
     """The matcher of the proposal: 5 cm table and steps (the grid's cells), sigma 5 cm, 0.5° steps, 20 effective
-    points, beams to 12 m.  On Intel (10 particles, laser only) this runs 1.6 times faster than a 4 cm table with
-    beams to 15 m at the same relation error (0.088 against 0.075-0.093 m over seeds)."""
+    points, beams to 30 m (a UTM-30LX's range, and the laser odometry's).  In a long corridor the along-track
+    position and the heading are in the far beams: on ACES (laser only, 30 particles, 15 seeds) the near-pair
+    error is 0.48 m with beams to 30 m against 0.95 m with beams to 12 m, on Intel the same (0.066 m, 3 seeds)."""
     return dataclasses.replace(
         wide_window_config(),
         table_resolution_m=0.05,
@@ -190,7 +192,7 @@ def default_proposal_matcher() -> ScanMatcherConfig:
         multires_levels=3,
         point_min_spacing_m=0.1,
         min_score_per_point=0.15,
-        range_max_m=12.0,
+        range_max_m=30.0,
         max_std_xy_m=0.3,
         max_std_theta_rad=math.radians(5.0),
     )

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import math
 import multiprocessing
 import os
@@ -37,7 +38,7 @@ from numpy.typing import NDArray
 
 from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import GridConfig
-from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig, default_proposal_matcher
 from hoverfly.messages import LaserScan
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.transform import se2_relative
@@ -51,10 +52,12 @@ def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
     """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
     millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
     from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice; the query points stop
-    2 m short of the proposal's range (corridors longer than it stall the matches otherwise).  One thread:
-    the SLAM worker has one core, the flight loop the other."""
+    2 m short of the proposal's range (corridors longer than it stall the matches otherwise), which reaches
+    12 m rather than the replay's 30 m: every flight figure was measured so, and the smaller tables keep the
+    worker ahead of the vehicle.  One thread: the SLAM worker has one core, the flight loop the other."""
     return RbpfConfig(
         particles=particles,
+        proposal=dataclasses.replace(default_proposal_matcher(), range_max_m=12.0),
         threads=1,
         linear_update_m=0.4,
         angular_update_rad=0.3,
