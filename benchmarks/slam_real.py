@@ -163,6 +163,7 @@ def main() -> None:
     print(
         "| --- | --- | ---: | ---: | --- | --- | --- | ---: | --- | --- | ---: | ---: | ---: | ---: | --- |", flush=True
     )
+    pictures: list[tuple[Path, Path]] = []
     for name in names:
         if not (DATA / "carmen_corrected" / f"{name}-corrected.log.gz").exists():
             print(f"skip {name}: log missing", file=sys.stderr)
@@ -186,7 +187,10 @@ def main() -> None:
             )
             if a.pictures is not None and mode == "laser":
                 first = a.out / f"{name}-laser-s{seeds[0]}" / "map.png"
-                write_picture(first, a.pictures / f"slam_{name}_laser.png")
+                pictures.append((first, a.pictures / f"slam_{name}_laser.png"))
+    # Only after every run: a run's peak memory (ru_maxrss) includes its parent's, which a picture would raise.
+    for src, dest in pictures:
+        write_picture(src, dest)
 
 
 def write_picture(map_png: Path, dest: Path, max_px: int = 1400, colours: int = 32) -> None:

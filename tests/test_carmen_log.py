@@ -80,6 +80,15 @@ def test_reads_flaser_odom_and_geometry(tmp_path: Path) -> None:
     assert log.line_numbers[0] == 4
 
 
+def test_flaser_beams_are_a_sick_lms_apart(tmp_path: Path) -> None:
+    """180 and 181 beams are 1° apart, 360 and 361 beams 0.5° apart, centred on the laser's x axis."""
+    for n, spacing_deg in ((180, 1.0), (181, 1.0), (360, 0.5), (361, 0.5)):
+        s = read_carmen_log(write(tmp_path, small_log(beams=n), name=f"b{n}.log")).scans[0]
+        assert s.angle_increment_rad == pytest.approx(math.radians(spacing_deg))
+        assert s.angle_min_rad == pytest.approx(-math.radians(spacing_deg) * (n - 1) / 2)
+        assert s.angles_rad()[-1] == pytest.approx(-s.angle_min_rad)
+
+
 def test_gzip_detected_by_content(tmp_path: Path) -> None:
     p = write(tmp_path, small_log(), name="plain-name.log", gz=True)
     assert len(read_carmen_log(p)) == 6

@@ -152,7 +152,10 @@ def scanmatch(
     out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/scanmatch-<time>).")] = None,
     config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
     fov_deg: Annotated[
-        float | None, typer.Option("--fov-deg", help="Field of view of FLASER scans (default 180).")
+        float | None,
+        typer.Option(
+            "--fov-deg", help="Field of view of FLASER scans (default: 179 or 180 for 180 or 181 beams, 1° apart)."
+        ),
     ] = None,
     strategy: Annotated[
         str | None, typer.Option("--strategy", help="Search: multires or exhaustive (default: the config's).")

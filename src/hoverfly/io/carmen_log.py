@@ -14,9 +14,14 @@ A malformed line of a type this reader parses raises :class:`CarmenFormatError` 
 the file and the line number.
 
 Geometry of old-style FLASER lines, which carry none: the n beams span the field of
-view evenly from right to left, the first at -fov/2, the last at +fov/2 (what CARMEN's
-and CSM's readers assume); the field of view is 180 deg for 180, 181, 360 or 361 beams
-(SICK LMS at 1 deg or 0.5 deg) unless ``fov_deg`` says otherwise.
+view evenly from right to left, the first at -fov/2, the last at +fov/2.  A SICK LMS
+measures at 1 deg or 0.5 deg: 180 or 181 beams are 1 deg apart, 360 or 361 beams 0.5 deg
+apart (as GMapping's CARMEN reader has it), so the field of view is (n - 1) times that
+spacing: 179, 180, 179.5 or 180 deg, unless ``fov_deg`` says otherwise.  Spreading 180
+beams over 180 deg instead (1.0056 deg apart) makes scan matching over-rotate: matched
+against the corrected poses, consecutive scans of the three 180-beam indoor logs (ACES,
+Intel, Edmonton) turned 0.41-0.71 % too far, against -0.17 to 0.15 % at 1 deg, and the
+360-beam Freiburg-101 0.25 % against -0.02 % at 0.5 deg.
 
 No return: SICK logs mark a beam without return by a fixed reading at the top of the
 scale (81.83 or 81.91 m at 80 m range, 51.05-51.16 or 50.0 m for other settings, 32.767 m
@@ -83,7 +88,9 @@ KNOWN_SKIPPED_TYPES = frozenset(
         "ARM",
     }
 )
-_DEFAULT_FOV_BEAMS = (180, 181, 360, 361)
+# Beam spacing (deg) of the SICK LMS beam counts FLASER lines come with: the default field of view is
+# (n - 1) times it.
+_DEFAULT_SPACING_DEG = {180: 1.0, 181: 1.0, 360: 0.5, 361: 0.5}
 # A no-return marker sits at the top of the readings; its cluster spans this much (m).
 _MARKER_BAND_M = 0.2
 
@@ -168,11 +175,11 @@ def infer_no_return_m(ranges_m: FloatArray, min_count: int = 5, spike_ratio: flo
 def _fov_for(n_beams: int, fov_deg: float | None, where: str) -> float:
     if fov_deg is not None:
         return math.radians(fov_deg)
-    if n_beams in _DEFAULT_FOV_BEAMS:
-        return math.pi
+    if n_beams in _DEFAULT_SPACING_DEG:
+        return math.radians((n_beams - 1) * _DEFAULT_SPACING_DEG[n_beams])
     raise CarmenFormatError(
         f"{where}: FLASER line with {n_beams} beams: no default field of view "
-        f"(180 deg is assumed only for {list(_DEFAULT_FOV_BEAMS)} beams); pass fov_deg"
+        f"(known only for {list(_DEFAULT_SPACING_DEG)} beams); pass fov_deg"
     )
 
 
