@@ -2,6 +2,7 @@
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
        [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam] [--pictures docs/img]
+       [--rbpf FIELD=VALUE ...]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
@@ -36,6 +37,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from hoverfly.eval.relations import near_pairs
 from hoverfly.eval.trajectory import relative_errors
@@ -67,6 +69,8 @@ a = json.loads(sys.argv[1])
 cfg = dataclasses.replace(default_replay_config(a["particles"]), seed=a["seed"])
 if a["threads"] is not None:
     cfg = dataclasses.replace(cfg, threads=a["threads"])
+if a.get("rbpf"):
+    cfg = dataclasses.replace(cfg, **a["rbpf"])
 m = run_replay(a["log"], Path(a["out"]), cfg, odometry=a["odometry"],
                relations_path=a["relations"], time_offset_s=a["offset"], gfs_json=a["gfs_json"], quiet=True)
 """
@@ -88,7 +92,13 @@ def near_errors(run_dir: Path) -> dict[str, float]:
 
 
 def run(
-    name: str, odometry: bool, particles: int, out_root: Path, seed: int, threads: int | None = None
+    name: str,
+    odometry: bool,
+    particles: int,
+    out_root: Path,
+    seed: int,
+    threads: int | None = None,
+    rbpf: dict[str, object] | None = None,
 ) -> dict[str, object]:
     log = DATA / "carmen_corrected" / f"{name}-corrected.log.gz"
     args: dict[str, object] = {
@@ -101,6 +111,7 @@ def run(
         "offset": 0.0,
         "gfs_json": None,
         "threads": threads,
+        "rbpf": rbpf or {},
     }
     if name == "intel" and (DATA / "relations" / "intel.relations").exists():
         args["relations"] = str(DATA / "relations" / "intel.relations")
@@ -132,6 +143,13 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="RbpfConfig.threads (default: the config's)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-slam"))
     ap.add_argument(
+        "--rbpf",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a top-level RbpfConfig field (YAML value), e.g. --rbpf local_map_old_scans=true; repeatable",
+    )
+    ap.add_argument(
         "--pictures",
         type=Path,
         default=None,
@@ -141,6 +159,7 @@ def main() -> None:
     names = a.logs.split(",") if a.logs else (LOGS if a.all else LOGS[:2])
     seeds = [int(v) for v in a.seeds.split(",")]
     multi = set(a.seeds_for.split(","))
+    overrides = parse_overrides(a.rbpf)
 
     def stat(ms: list[dict[str, object]], k: str, fmt: str) -> str:
         v = [float(m[k]) for m in ms if isinstance(m.get(k), (int, float)) and np.isfinite(float(m[k]))]  # type: ignore[arg-type]
@@ -170,7 +189,7 @@ def main() -> None:
             continue
         for mode in a.modes.split(","):
             ms = [
-                run(name, mode == "odometry", a.particles, a.out, s, a.threads)
+                run(name, mode == "odometry", a.particles, a.out, s, a.threads, overrides)
                 for s in (seeds if name in multi else seeds[:1])
             ]
             m = ms[0]
@@ -191,6 +210,24 @@ def main() -> None:
     # Only after every run: a run's peak memory (ru_maxrss) includes its parent's, which a picture would raise.
     for src, dest in pictures:
         write_picture(src, dest)
+
+
+def parse_overrides(items: list[str]) -> dict[str, object]:
+    """``FIELD=VALUE`` strings as RbpfConfig overrides (values parsed as YAML); exits naming a bad one."""
+    import dataclasses
+
+    from hoverfly.mapping.rbpf import RbpfConfig
+
+    fields = {f.name for f in dataclasses.fields(RbpfConfig)}
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in fields:
+            raise SystemExit(f"--rbpf {item!r}: expected FIELD=VALUE with FIELD one of RbpfConfig's fields")
+        out[key] = yaml.safe_load(value)
+    if out:
+        dataclasses.replace(RbpfConfig(), **out)  # type: ignore[arg-type]  # a bad value fails here, named
+    return out
 
 
 def write_picture(map_png: Path, dest: Path, max_px: int = 1400, colours: int = 32) -> None:

@@ -210,6 +210,27 @@ def test_laser_only_loop_closes() -> None:
     assert f.loop_matches > 0
 
 
+def test_local_map_with_old_scans_closes_the_loop() -> None:
+    """``local_map_old_scans``: the local match's reference also holds the particle's old scans near its
+    prediction, so the estimate differs from the recent-scans-only one once the loop comes back, and the
+    loop still closes."""
+    segs = _segments()
+    truth = _loop_poses()
+    ends = []
+    for flag in (False, True):
+        cfg = RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0, seed=1, local_map_old_scans=flag)
+        f = Rbpf(cfg, initial_pose_xyt=truth[0])
+        for i, pose in enumerate(truth):
+            assert f.process(_scan(pose, segs, float(i)))
+        _, est = f.best_trajectory()
+        assert float(np.hypot(*(est[-1, :2] - truth[-1, :2]))) < 0.2
+        assert f.failed_matches == 0
+        ends.append(np.asarray(est))
+    n_old = RbpfConfig().loop_gap_scans
+    assert np.allclose(ends[0][:n_old], ends[1][:n_old])  # no old scans yet: the same filter
+    assert not np.allclose(ends[0], ends[1])  # the old scans entered the matches
+
+
 def _corridor() -> np.ndarray:
     """A corridor 2 m wide and 60 m long with a few door recesses, closed at both ends."""
     segs = [[-15.0, -1.0, 45.0, -1.0], [-15.0, 1.0, 45.0, 1.0], [-15.0, -1.0, -15.0, 1.0], [45.0, -1.0, 45.0, 1.0]]

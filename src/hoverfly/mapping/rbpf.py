@@ -81,7 +81,9 @@ points cropped to the bounding box of the new scan at the search centre:
 
 * local: the particle's last ``ref_recent_scans`` scans, window from the motion covariance;
   if the motion itself failed (laser odometry without a match) the window is the wide one of
-  ``cfg.laser_odometry``;
+  ``cfg.laser_odometry``.  With ``local_map_old_scans`` (off by default) the reference also holds
+  the particle's old scans near its own prediction (the same choice as the loop stage's, at least
+  ``loop_min_old_scans``), closer to GMapping, which matches each particle against its whole map;
 * loop closing: the particle's scans older than ``loop_gap_scans`` whose pose lies within
   ``ref_radius_m`` of the best particle's prediction (the ``ref_max_old_scans`` nearest, at
   least ``loop_min_old_scans``), matched in a window of ``loop_window_xy_m`` /
@@ -250,6 +252,7 @@ class RbpfConfig:
     loop_accept_ratio: float = 0.9
     loop_min_inlier_fraction: float = 0.5
     loop_motion_penalty: bool = True
+    local_map_old_scans: bool = False
     accept_degenerate_matches: bool = True
     motion_prior: bool = True
     lo_alt_score_ratio: float = 1.15
@@ -953,11 +956,31 @@ class Rbpf:
             world = self._recent_world[i]
             pts = np.concatenate(world) if len(world) > 1 else world[0]
             wcfg = wcfgs[i]
-            table = self._table(pts, recent_starts, recent_off, self._box(q, preds[i], wcfg.window_xy_m + dsat + 0.3))
+            starts, off = recent_starts, recent_off
+            if olds[i]:
+                # The particle's old scans near its prediction join the reference (local_map_old_scans).
+                old_world = [self._world(self._scans[j], self._poses[i, j]) for j in olds[i]]
+                old_starts, old_off = self._chained(olds[i])
+                pts = np.concatenate([pts, *old_world])
+                starts = np.concatenate([recent_starts, old_starts])
+                off = np.concatenate([recent_off, recent_off[-1] + old_off[1:]])
+            table = self._table(pts, starts, off, self._box(q, preds[i], wcfg.window_xy_m + dsat + 0.3))
             return None if table is None else fast_match(table, q, q_thin, preds[i], wcfg)
 
         # Copies made by resampling share their recent poses, hence prediction, table and match: one each.
-        rep = _first_of_each([self._poses[i, recent[0] : k].tobytes() for i in range(n)])
+        olds: list[list[int]] = [[] for _ in range(n)]
+        if c.local_map_old_scans:
+            for i in range(n):
+                old = self._old_scans(i, preds[i])
+                olds[i] = old if len(old) >= c.loop_min_old_scans else []
+        rep = _first_of_each(
+            [
+                self._poses[i, recent[0] : k].tobytes()
+                + np.asarray(olds[i], dtype=np.int64).tobytes()
+                + self._poses[i, olds[i]].tobytes()
+                for i in range(n)
+            ]
+        )
         uniq = sorted(set(rep))
         done = dict(zip(uniq, _parallel_map(threads, local, uniq), strict=True))
         results = [done[rep[i]] for i in range(n)]
