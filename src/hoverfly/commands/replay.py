@@ -161,7 +161,7 @@ def run_replay(
 ) -> dict[str, Any]:
     """Run SLAM over ``log_path`` into run folder ``out``; returns the metrics written to ``out/metrics.json``.
 
-    ``cfg`` defaults to :class:`RbpfConfig` processing every scan (``linear_update_m`` =
+    ``cfg`` defaults to :func:`default_replay_config` (every scan processed: ``linear_update_m`` =
     ``angular_update_rad`` = 0, right for GMapping's corrected logs).  See the module
     docstring for ``odometry``, ``relations_path``, ``time_offset_s`` and ``gfs_json``.
     ``ended`` is "complete", "interrupted" or "crashed".
@@ -169,7 +169,7 @@ def run_replay(
     from hoverfly.io.gfs import read_gfs_json
     from hoverfly.io.mapfiles import write_map_png, write_map_server
 
-    cfg = cfg or RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0)
+    cfg = cfg or default_replay_config()
     grid_cfg = grid_cfg or GridConfig()
     if max_scans is not None and max_scans < 1:
         raise ValueError(f"max_scans = {max_scans}: must be >= 1")
@@ -333,6 +333,9 @@ def dense_log(stamps_s: FloatArray | None) -> bool:
 
 
 def default_replay_config(particles: int | None = None) -> RbpfConfig:
-    """The RBPF configuration of ``hoverfly replay``: every scan processed, ``particles`` if given."""
-    cfg = RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0)
+    """The RBPF configuration of ``hoverfly replay``: every scan processed, the local matches against the
+    particle's old scans nearby as well (``local_map_old_scans``: on Intel 0.059 -> 0.041 m on Kümmerle's
+    relations, ACES 0.453 -> 0.318 m on near pairs over 15 seeds, at about 0.6 of the speed), ``particles``
+    if given."""
+    cfg = RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0, local_map_old_scans=True)
     return cfg if particles is None else dataclasses.replace(cfg, particles=particles)
