@@ -29,6 +29,7 @@ after it ends (the run itself adds about 1, or up to 2 with two threads, to the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -42,6 +43,7 @@ import yaml
 from hoverfly.eval.relations import near_pairs
 from hoverfly.eval.trajectory import relative_errors
 from hoverfly.io.tum import read_tum
+from hoverfly.mapping.rbpf import RbpfConfig
 
 DATA = Path("/work/shared/data/real")
 LOGS = [
@@ -214,10 +216,6 @@ def main() -> None:
 
 def parse_overrides(items: list[str]) -> dict[str, object]:
     """``FIELD=VALUE`` strings as RbpfConfig overrides (values parsed as YAML); exits naming a bad one."""
-    import dataclasses
-
-    from hoverfly.mapping.rbpf import RbpfConfig
-
     fields = {f.name for f in dataclasses.fields(RbpfConfig)}
     out: dict[str, object] = {}
     for item in items:

@@ -23,6 +23,7 @@ from hoverfly.mapping.rbpf import (
     systematic_resample,
 )
 from hoverfly.messages import LaserScan
+from hoverfly.runtime.slam import flight_rbpf_config
 from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.likelihood import build_likelihood_table_reference, chain_starts, rasterize_reference
 from hoverfly.scan_matching.matcher import match_table
@@ -194,15 +195,23 @@ def test_skips_scans_until_it_has_moved_enough() -> None:
     assert np.all(np.abs(f.particle_poses()[:, 0] - 0.45) < 0.1)
 
 
-def test_laser_only_loop_closes() -> None:
-    """Without odometry the motion comes from matching consecutive scans (the paper's change)."""
+def _laser_only_loop(local_map_old_scans: bool = False) -> tuple[Rbpf, np.ndarray, np.ndarray]:
+    """The filter, its best trajectory and the truth after the synthetic loop without odometry."""
     segs = _segments()
     truth = _loop_poses()
-    cfg = RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0, seed=1)
+    cfg = RbpfConfig(
+        particles=4, linear_update_m=0.0, angular_update_rad=0.0, seed=1, local_map_old_scans=local_map_old_scans
+    )
     f = Rbpf(cfg, initial_pose_xyt=truth[0])
     for i, pose in enumerate(truth):
         assert f.process(_scan(pose, segs, float(i)))
     _, est = f.best_trajectory()
+    return f, np.asarray(est), truth
+
+
+def test_laser_only_loop_closes() -> None:
+    """Without odometry the motion comes from matching consecutive scans (the paper's change)."""
+    f, est, truth = _laser_only_loop()
     # Without odometry every pose is sampled from a proposal a few cm wide: over 36 m the end
     # error stays within 0.2 m (0.02-0.15 m over seeds 0-3), and no match fails.
     assert float(np.hypot(*(est[-1, :2] - truth[-1, :2]))) < 0.2
@@ -214,18 +223,12 @@ def test_local_map_with_old_scans_closes_the_loop() -> None:
     """``local_map_old_scans``: the local match's reference also holds the particle's old scans near its
     prediction, so the estimate differs from the recent-scans-only one once the loop comes back, and the
     loop still closes."""
-    segs = _segments()
-    truth = _loop_poses()
     ends = []
     for flag in (False, True):
-        cfg = RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0, seed=1, local_map_old_scans=flag)
-        f = Rbpf(cfg, initial_pose_xyt=truth[0])
-        for i, pose in enumerate(truth):
-            assert f.process(_scan(pose, segs, float(i)))
-        _, est = f.best_trajectory()
+        f, est, truth = _laser_only_loop(local_map_old_scans=flag)
         assert float(np.hypot(*(est[-1, :2] - truth[-1, :2]))) < 0.2
         assert f.failed_matches == 0
-        ends.append(np.asarray(est))
+        ends.append(est)
     n_old = RbpfConfig().loop_gap_scans
     assert np.allclose(ends[0][:n_old], ends[1][:n_old])  # no old scans yet: the same filter
     assert not np.allclose(ends[0], ends[1])  # the old scans entered the matches
@@ -249,7 +252,7 @@ def test_laser_odometry_keeps_going_in_a_corridor() -> None:
     default is 30 m), so that the end walls leave it within the corridor."""
     segs = _corridor()
     truth = np.array([[-14.0 + 1.0 * i, 0.1, 0.0] for i in range(12)])
-    proposal = dataclasses.replace(default_proposal_matcher(), range_max_m=12.0)
+    proposal = flight_rbpf_config().proposal
     cfg = RbpfConfig(particles=3, linear_update_m=0.0, angular_update_rad=0.0, seed=0, proposal=proposal)
     f = Rbpf(cfg, initial_pose_xyt=truth[0])
     for i, pose in enumerate(truth):

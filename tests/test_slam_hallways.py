@@ -9,7 +9,8 @@ import math
 import numpy as np
 
 from hoverfly.config import LaserConfig, VehicleConfig
-from hoverfly.mapping.rbpf import Rbpf, RbpfConfig, default_proposal_matcher
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.runtime.slam import flight_rbpf_config
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import wrap_angle
@@ -46,7 +47,7 @@ def test_a_loop_around_hallways_closes_within_ten_centimetres() -> None:
     # The corridors are 32 m long, beyond the flight's proposal of 12 m (flight_rbpf_config): without a query
     # margin the matches favour standing still where the end walls are out of range
     # (RbpfConfig.query_range_margin_m).
-    proposal = dataclasses.replace(default_proposal_matcher(), range_max_m=12.0)
+    proposal = flight_rbpf_config().proposal
     cfg = RbpfConfig(
         particles=8, linear_update_m=0.45, angular_update_rad=0.25, query_range_margin_m=2.0, seed=5, proposal=proposal
     )

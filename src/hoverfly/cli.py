@@ -154,7 +154,7 @@ def scanmatch(
     fov_deg: Annotated[
         float | None,
         typer.Option(
-            "--fov-deg", help="Field of view of FLASER scans (default: 179 or 180 for 180 or 181 beams, 1° apart)."
+            "--fov-deg", help="Field of view of FLASER scans (default: beams - 1 times a SICK LMS's 1° or 0.5° step)."
         ),
     ] = None,
     strategy: Annotated[

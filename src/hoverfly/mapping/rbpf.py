@@ -889,6 +889,11 @@ class Rbpf:
             near = near[np.argsort(d[near], kind="stable")[: c.ref_max_old_scans]]
         return sorted(int(v) for v in near)
 
+    def _history_key(self, i: int, scans: list[int]) -> bytes:
+        """Particle i's poses of the stored ``scans``, with their indices, as a key: particles with equal keys
+        (copies made by resampling) place those scans alike and share their tables."""
+        return np.asarray(scans, dtype=np.int64).tobytes() + self._poses[i, scans].tobytes()
+
     def _box(self, q: FloatArray, center: FloatArray, margin_m: float) -> tuple[float, float, float, float]:
         """Bounding box (x0, y0, x1, y1) of the query points (Q, 2) placed at ``center``, grown by ``margin_m``."""
         cs, sn = math.cos(center[2]), math.sin(center[2])
@@ -974,12 +979,7 @@ class Rbpf:
                 old = self._old_scans(i, preds[i])
                 olds[i] = old if len(old) >= c.loop_min_old_scans else []
         rep = _first_of_each(
-            [
-                self._poses[i, recent[0] : k].tobytes()
-                + np.asarray(olds[i], dtype=np.int64).tobytes()
-                + self._poses[i, olds[i]].tobytes()
-                for i in range(n)
-            ]
+            [self._poses[i, recent[0] : k].tobytes() + self._history_key(i, olds[i]) for i in range(n)]
         )
         uniq = sorted(set(rep))
         done = dict(zip(uniq, _parallel_map(threads, local, uniq), strict=True))
@@ -996,7 +996,7 @@ class Rbpf:
                 if r is not None and r.ok:
                     old = self._old_scans(i, center_best)
                     if len(old) >= c.loop_min_old_scans:
-                        key = np.asarray(old, dtype=np.int64).tobytes() + self._poses[i, old].tobytes()
+                        key = self._history_key(i, old)
                         keys[i] = key
                         first.setdefault(key, (i, old))
 
