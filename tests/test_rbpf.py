@@ -10,6 +10,7 @@ import pickle
 import numpy as np
 import pytest
 
+from hoverfly.commands.replay import default_replay_config
 from hoverfly.config import ConfigError
 from hoverfly.mapping.rbpf import (
     Rbpf,
@@ -232,6 +233,28 @@ def test_local_map_with_old_scans_closes_the_loop() -> None:
     n_old = RbpfConfig().loop_gap_scans
     assert np.allclose(ends[0][:n_old], ends[1][:n_old])  # no old scans yet: the same filter
     assert not np.allclose(ends[0], ends[1])  # the old scans entered the matches
+
+
+def test_selective_resampling_waits_for_the_threshold() -> None:
+    """Resampling happens exactly when N_eff falls below ``resample_threshold`` x N (the weights are then reset),
+    so the replay's quarter resamples less often than the flight's half on the same loop."""
+    segs = _segments()
+    truth = _loop_poses()[:40]
+    counts = {}
+    for thr in (0.25, 0.5):
+        cfg = RbpfConfig(particles=8, linear_update_m=0.0, angular_update_rad=0.0, seed=2, resample_threshold=thr)
+        f = Rbpf(cfg, initial_pose_xyt=truth[0])
+        for i, pose in enumerate(truth):
+            before = f.resamples
+            f.process(_scan(pose, segs, float(i)))
+            if f.resamples > before:
+                assert f.neff == pytest.approx(8.0)
+            else:
+                assert f.neff >= thr * 8 - 1e-9
+        counts[thr] = f.resamples
+    assert 0 < counts[0.25] < counts[0.5]
+    assert default_replay_config().resample_threshold == 0.25
+    assert flight_rbpf_config().resample_threshold == 0.5
 
 
 def _corridor() -> np.ndarray:
