@@ -10,7 +10,6 @@ import pickle
 import numpy as np
 import pytest
 
-from hoverfly.commands.replay import default_replay_config
 from hoverfly.config import ConfigError
 from hoverfly.mapping.rbpf import (
     Rbpf,
@@ -237,7 +236,7 @@ def test_local_map_with_old_scans_closes_the_loop() -> None:
 
 def test_selective_resampling_waits_for_the_threshold() -> None:
     """Resampling happens exactly when N_eff falls below ``resample_threshold`` x N (the weights are then reset),
-    so the replay's quarter resamples less often than the flight's half on the same loop."""
+    so a quarter resamples less often than a half on the same loop."""
     segs = _segments()
     truth = _loop_poses()[:40]
     counts = {}
@@ -253,8 +252,6 @@ def test_selective_resampling_waits_for_the_threshold() -> None:
                 assert f.neff >= thr * 8 - 1e-9
         counts[thr] = f.resamples
     assert 0 < counts[0.25] < counts[0.5]
-    assert default_replay_config().resample_threshold == 0.25
-    assert flight_rbpf_config().resample_threshold == 0.5
 
 
 def _corridor() -> np.ndarray:

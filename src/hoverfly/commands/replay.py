@@ -335,9 +335,7 @@ def dense_log(stamps_s: FloatArray | None) -> bool:
 def default_replay_config(particles: int | None = None) -> RbpfConfig:
     """The RBPF configuration of ``hoverfly replay``: every scan processed, the local matches against the
     particle's old scans nearby as well (``local_map_old_scans``: on Intel 0.059 -> 0.041 m on Kümmerle's
-    relations, ACES 0.453 -> 0.318 m on near pairs over 15 seeds, at about 0.6 of the speed), resampling
-    only when N_eff falls below a quarter of the particles (``resample_threshold`` 0.25, not 0.5: ACES,
-    laser-only, 60 seeds, near pairs 0.412 -> 0.299 m mean, 0.367 -> 0.195 m median, Intel unchanged at
-    0.041 m), ``particles`` if given."""
-    cfg = RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0, local_map_old_scans=True, resample_threshold=0.25)
+    relations, ACES 0.453 -> 0.318 m on near pairs over 15 seeds, at about 0.6 of the speed), ``particles``
+    if given."""
+    cfg = RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0, local_map_old_scans=True)
     return cfg if particles is None else dataclasses.replace(cfg, particles=particles)
