@@ -864,6 +864,12 @@ class Rbpf:
         off[1:] = np.cumsum([s.shape[0] for s in starts])
         return (np.concatenate(starts) if starts else np.zeros(0, dtype=np.bool_)), off
 
+    def _placed(self, i: int, chosen: Sequence[int]) -> tuple[FloatArray, BoolArray, IntArray]:
+        """Particle i's stored scans ``chosen`` placed at its poses: the world points concatenated, their chain
+        starts and row offsets (what :meth:`_table` takes)."""
+        starts, off = self._chained(chosen)
+        return np.concatenate([self._world(self._scans[j], self._poses[i, j]) for j in chosen]), starts, off
+
     def _table(
         self, world: FloatArray, starts: BoolArray, off: IntArray, box: tuple[float, float, float, float]
     ) -> LikelihoodTable | None:
@@ -964,9 +970,8 @@ class Rbpf:
             starts, off = recent_starts, recent_off
             if olds[i]:
                 # The particle's old scans near its prediction join the reference (local_map_old_scans).
-                old_world = [self._world(self._scans[j], self._poses[i, j]) for j in olds[i]]
-                old_starts, old_off = self._chained(olds[i])
-                pts = np.concatenate([pts, *old_world])
+                old_pts, old_starts, old_off = self._placed(i, olds[i])
+                pts = np.concatenate([pts, old_pts])
                 starts = np.concatenate([recent_starts, old_starts])
                 off = np.concatenate([recent_off, recent_off[-1] + old_off[1:]])
             table = self._table(pts, starts, off, self._box(q, preds[i], wcfg.window_xy_m + dsat + 0.3))
@@ -1003,9 +1008,7 @@ class Rbpf:
         def loop_table(item: tuple[int, list[int]]) -> LikelihoodTable | None:
             i, old = item
             assert loop_box is not None
-            world = [self._world(self._scans[j], self._poses[i, j]) for j in old]
-            starts, off = self._chained(old)
-            return self._table(np.concatenate(world), starts, off, loop_box)
+            return self._table(*self._placed(i, old), loop_box)
 
         tables = dict(zip(first, _parallel_map(threads, loop_table, list(first.values())), strict=True))
         ltables = [None if kk is None else tables[kk] for kk in keys]
