@@ -333,9 +333,23 @@ def dense_log(stamps_s: FloatArray | None) -> bool:
 
 
 def default_replay_config(particles: int | None = None) -> RbpfConfig:
-    """The RBPF configuration of ``hoverfly replay``: every scan processed, the local matches against the
-    particle's old scans nearby as well (``local_map_old_scans``: on Intel 0.059 -> 0.041 m on Kümmerle's
-    relations, ACES 0.453 -> 0.318 m on near pairs over 15 seeds, at about 0.6 of the speed), ``particles``
-    if given."""
-    cfg = RbpfConfig(linear_update_m=0.0, angular_update_rad=0.0, local_map_old_scans=True)
+    """The RBPF configuration of ``hoverfly replay``, ``particles`` if given:
+
+    * every scan processed;
+    * the local matches against the particle's old scans nearby as well (``local_map_old_scans``: on Intel
+      0.059 -> 0.041 m on Kümmerle's relations, ACES 0.453 -> 0.318 m on near pairs over 15 seeds, at about
+      0.6 of the speed);
+    * the particles' window up to 1.2 m (``window_xy_max_m``, 0.6 in ``RbpfConfig``) and a weak
+      constant-velocity prior in the laser odometry (``motion_prior_std_xy_m`` 2 m, 0.5 in ``RbpfConfig``),
+      so that a step the laser odometry could not measure along a corridor can still be found by the
+      particles.  ACES laser-only over 100 seeds: near pairs 0.430 -> 0.313 m mean, 0.367 -> 0.158 median
+      (Wilcoxon p = 0.005); with odometry over 15 seeds 0.375 -> 0.230 m.
+    """
+    cfg = RbpfConfig(
+        linear_update_m=0.0,
+        angular_update_rad=0.0,
+        local_map_old_scans=True,
+        window_xy_max_m=1.2,
+        motion_prior_std_xy_m=2.0,
+    )
     return cfg if particles is None else dataclasses.replace(cfg, particles=particles)
