@@ -217,7 +217,14 @@ def replay(
         Path | None,
         typer.Option("--gfs-json", help="GMapping JSON export with raw odometry and exact stamps per scan."),
     ] = None,
-    particles: Annotated[int | None, typer.Option("--particles", help="Number of particles (default 30).")] = None,
+    particles: Annotated[
+        int | None,
+        typer.Option(
+            "--particles",
+            help="Number of particles (default 30; 60 halve the error on ACES at 0.6-0.7 of the speed, "
+            "see docs/results.md).",
+        ),
+    ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
 ) -> None:
     """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
