@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
        [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam] [--pictures docs/img]
-       [--rbpf FIELD=VALUE ...]
+       [--rbpf FIELD=VALUE ...] [--pose-graph]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
@@ -73,8 +73,12 @@ if a["threads"] is not None:
     cfg = dataclasses.replace(cfg, threads=a["threads"])
 if a.get("rbpf"):
     cfg = dataclasses.replace(cfg, **a["rbpf"])
-m = run_replay(a["log"], Path(a["out"]), cfg, odometry=a["odometry"],
-               relations_path=a["relations"], time_offset_s=a["offset"], gfs_json=a["gfs_json"], quiet=True)
+pg = None
+if a.get("pose_graph"):
+    from hoverfly.mapping.posegraph import PoseGraphConfig
+    pg = PoseGraphConfig()
+m = run_replay(a["log"], Path(a["out"]), cfg, odometry=a["odometry"], relations_path=a["relations"],
+               time_offset_s=a["offset"], gfs_json=a["gfs_json"], quiet=True, pose_graph=pg)
 """
 
 
@@ -101,6 +105,7 @@ def run(
     seed: int,
     threads: int | None = None,
     rbpf: dict[str, object] | None = None,
+    pose_graph: bool = False,
 ) -> dict[str, object]:
     log = DATA / "carmen_corrected" / f"{name}-corrected.log.gz"
     args: dict[str, object] = {
@@ -114,6 +119,7 @@ def run(
         "gfs_json": None,
         "threads": threads,
         "rbpf": rbpf or {},
+        "pose_graph": pose_graph,
     }
     if name == "intel" and (DATA / "relations" / "intel.relations").exists():
         args["relations"] = str(DATA / "relations" / "intel.relations")
@@ -157,6 +163,11 @@ def main() -> None:
         default=None,
         help="also write DIR/slam_<log>_laser.png from each log's first laser-only run (e.g. docs/img)",
     )
+    ap.add_argument(
+        "--pose-graph",
+        action="store_true",
+        help="refine each run's best trajectory with hoverfly.mapping.posegraph (replay --pose-graph)",
+    )
     a = ap.parse_args()
     names = a.logs.split(",") if a.logs else (LOGS if a.all else LOGS[:2])
     seeds = [int(v) for v in a.seeds.split(",")]
@@ -172,7 +183,8 @@ def main() -> None:
         return f"{fmt.format(np.mean(v))} [{fmt.format(min(v))}-{fmt.format(max(v))}]"
 
     print(
-        f"RBPF, {a.particles} particles; relations: Intel = Kümmerle's file (both ends among the scans), "
+        f"RBPF, {a.particles} particles{', pose graph' if a.pose_graph else ''}; "
+        "relations: Intel = Kümmerle's file (both ends among the scans), "
         "others = sampled from the corrected trajectory (pairs i, i+k, k in 1,2,5,10,20,50,100); "
         f"near pairs = corrected positions <= {NEAR_M} m apart.\n"
     )
@@ -191,7 +203,7 @@ def main() -> None:
             continue
         for mode in a.modes.split(","):
             ms = [
-                run(name, mode == "odometry", a.particles, a.out, s, a.threads, overrides)
+                run(name, mode == "odometry", a.particles, a.out, s, a.threads, overrides, a.pose_graph)
                 for s in (seeds if name in multi else seeds[:1])
             ]
             m = ms[0]

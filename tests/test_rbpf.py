@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from hoverfly.config import ConfigError
+from hoverfly.mapping.posegraph import PoseGraphConfig, optimize_poses, refine_trajectory
 from hoverfly.mapping.rbpf import (
     Rbpf,
     RbpfConfig,
@@ -232,6 +233,59 @@ def test_local_map_with_old_scans_closes_the_loop() -> None:
     n_old = RbpfConfig().loop_gap_scans
     assert np.allclose(ends[0][:n_old], ends[1][:n_old])  # no old scans yet: the same filter
     assert not np.allclose(ends[0], ends[1])  # the old scans entered the matches
+
+
+def _bent(truth: np.ndarray, drift_rad: float) -> np.ndarray:
+    """The trajectory whose steps are the true ones, each turned by drift_rad more (a chained matcher's bias)."""
+    steps = se2_relative(truth[:-1], truth[1:])
+    out = [truth[0]]
+    for d in steps:
+        out.append(se2_compose(out[-1], d + np.array([0.0, 0.0, drift_rad])))
+    return np.array(out)
+
+
+def test_optimize_poses_spreads_a_loop_edge_along_the_chain() -> None:
+    """A ring of 40 poses whose chain edges each lose 0.5° of heading: the true loop edge (last to first) pulls the
+    end back, and the error left is spread evenly instead of piling up at the end; without loop edges the
+    optimum is the chain itself."""
+    a = np.linspace(0.0, 2 * math.pi, 41)[:-1]
+    truth = np.column_stack([5 * np.cos(a), 5 * np.sin(a), a + math.pi / 2])
+    bent = _bent(truth, math.radians(-0.5))
+    chain = se2_relative(bent[:-1], bent[1:])
+    cfg = PoseGraphConfig()
+    same, cost0 = optimize_poses(bent, chain, np.zeros((0, 2)), np.zeros((0, 3)), cfg)
+    assert np.allclose(same, bent, atol=1e-9) and cost0 < 1e-12
+    loop = se2_relative(truth[-1], truth[0])
+    fixed, _ = optimize_poses(bent, chain, np.array([[39, 0]]), loop[None], cfg)
+    err_bent = np.hypot(*(bent[:, :2] - truth[:, :2]).T)
+    err_fixed = np.hypot(*(fixed[:, :2] - truth[:, :2]).T)
+    assert err_bent[-1] > 1.0
+    assert err_fixed.max() < 0.5 * err_bent.max()
+    assert abs(float(wrap_angle(se2_relative(fixed[-1], fixed[0])[2] - loop[2]))) < math.radians(1.0)
+
+
+def test_pose_graph_takes_back_a_bent_loop() -> None:
+    """The synthetic loop's true poses bent by 0.2° a step (about 13° by the return): the loop search finds
+    the return to the start within its +-25° window, and the refined trajectory's end is back near the truth."""
+    f, _, truth = _laser_only_loop()
+    bent = _bent(truth, math.radians(-0.2))
+    end_bent = float(np.hypot(*(bent[-1, :2] - truth[-1, :2])))
+    r = refine_trajectory(bent, f.reference_scans(), PoseGraphConfig(loop_gap_scans=20))
+    end = float(np.hypot(*(r.poses_xyt[-1, :2] - truth[-1, :2])))
+    assert r.loops_per_round[0] > 0 and r.loop_pairs.shape == (r.loop_relative_xyt.shape[0], 2)
+    assert np.all(r.loop_pairs[:, 1] - r.loop_pairs[:, 0] >= 20)
+    assert end_bent > 0.5 and end < 0.1, (end_bent, end)
+    with pytest.raises(ValueError, match="scans"):
+        refine_trajectory(bent[:-1], f.reference_scans())
+
+
+def test_pose_graph_config_errors() -> None:
+    with pytest.raises(ConfigError, match="rounds"):
+        PoseGraphConfig(rounds=0)
+    with pytest.raises(ConfigError, match="loop_std_theta_rad"):
+        PoseGraphConfig(loop_std_theta_rad=0.0)
+    with pytest.raises(ConfigError, match="min_inlier_fraction"):
+        PoseGraphConfig(min_inlier_fraction=1.5)
 
 
 def test_selective_resampling_waits_for_the_threshold() -> None:

@@ -109,6 +109,23 @@ def test_replay_writes_a_consistent_run_folder(tmp_path: Path, odometry: bool) -
     assert written["trans_error_short_mean_m"] <= written["trans_error_mean_m"] + 0.05
 
 
+def test_cli_replay_with_the_pose_graph(tmp_path: Path) -> None:
+    """``--pose-graph``: the refined trajectory is the run's (trajectory.tum, the map and the metrics), the filter's
+    is kept beside it, the pose graph's settings are in config.yaml and its time is counted in wall_s."""
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+    out = tmp_path / "r"
+    res = CliRunner().invoke(app, ["replay", str(p), "--out", str(out), "--particles", "2", "--pose-graph"])
+    assert res.exit_code == 0, res.output
+    written = json.loads((out / "metrics.json").read_text())
+    assert written["ended"] == "complete" and written["scans"] == 14
+    assert written["pose_graph_loop_edges"] >= 0 and written["pose_graph_wall_s"] > 0.0
+    assert written["wall_s"] >= written["filter_wall_s"] + written["pose_graph_wall_s"] - 1e-9
+    assert written["trans_error_mean_m"] < 0.1
+    assert (out / "trajectory_filter.tum").exists() and (out / "map.pgm").exists()
+    assert "pose_graph:" in (out / "config.yaml").read_text()
+
+
 def test_replay_with_a_relations_file_and_offset(tmp_path: Path) -> None:
     p = tmp_path / "syn-corrected.log"
     truth, _ = _write_log(p)

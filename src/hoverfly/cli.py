@@ -226,12 +226,21 @@ def replay(
         ),
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
+    pose_graph: Annotated[
+        bool,
+        typer.Option(
+            "--pose-graph/--no-pose-graph",
+            help="Refine the best trajectory by loop closures and least squares once the filter is done "
+            "(hoverfly.mapping.posegraph; see docs/results.md).",
+        ),
+    ] = False,
 ) -> None:
     """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
     from hoverfly.commands.replay import default_replay_config, run_replay
     from hoverfly.eval.relations import RelationsFormatError
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.gfs import GfsFormatError
+    from hoverfly.mapping.posegraph import PoseGraphConfig
     from hoverfly.rundir import make_run_dir
 
     try:
@@ -249,6 +258,7 @@ def replay(
             time_offset_s=time_offset,
             gfs_json=gfs_json,
             max_scans=max_scans,
+            pose_graph=PoseGraphConfig() if pose_graph else None,
         )
     except (CarmenFormatError, RelationsFormatError, GfsFormatError, FileNotFoundError, ValueError) as e:
         _fail(str(e))

@@ -57,6 +57,7 @@ from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.mapping.grid import GridConfig
+from hoverfly.mapping.posegraph import PoseGraphConfig, refine_trajectory
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.rundir import write_metrics
 from hoverfly.transform import se2_relative
@@ -158,13 +159,17 @@ def run_replay(
     max_scans: int | None = None,
     grid_cfg: GridConfig | None = None,
     quiet: bool = False,
+    pose_graph: PoseGraphConfig | None = None,
 ) -> dict[str, Any]:
     """Run SLAM over ``log_path`` into run folder ``out``; returns the metrics written to ``out/metrics.json``.
 
     ``cfg`` defaults to :func:`default_replay_config` (every scan processed: ``linear_update_m`` =
     ``angular_update_rad`` = 0, right for GMapping's corrected logs).  See the module
     docstring for ``odometry``, ``relations_path``, ``time_offset_s`` and ``gfs_json``.
-    ``ended`` is "complete", "interrupted" or "crashed".
+    ``ended`` is "complete", "interrupted" or "crashed".  With ``pose_graph`` the best particle's trajectory is
+    refined by :func:`~hoverfly.mapping.posegraph.refine_trajectory` once the filter is done: the metrics, the
+    map and ``trajectory.tum`` are then the refined trajectory's, ``trajectory_filter.tum`` the filter's, and
+    ``wall_s`` (and the real-time factor) counts both stages.
     """
     from hoverfly.io.gfs import read_gfs_json
     from hoverfly.io.mapfiles import write_map_png, write_map_server
@@ -183,10 +188,9 @@ def run_replay(
         "time_offset_s": time_offset_s,
         "gfs_json": None if gfs_json is None else str(gfs_json),
         "max_scans": max_scans,
+        "pose_graph": pose_graph is not None,
     }
-    (out / "config.yaml").write_text(
-        yaml.safe_dump({"replay": options, "rbpf": to_dict(cfg), "grid": to_dict(grid_cfg)}, sort_keys=False)
-    )
+    (out / "config.yaml").write_text(yaml.safe_dump(_effective(options, cfg, grid_cfg, pose_graph), sort_keys=False))
     metrics: dict[str, Any] = {
         "log": str(log_path),
         "ended": "crashed",
@@ -217,9 +221,8 @@ def run_replay(
         # A flight log (tens of scans a second, centimetres apart): SLAM on the scans every 0.4 m,
         # laser odometry in the default +-0.3 m, +-10° window, as the RBPF runs in flight.
         cfg = dataclasses.replace(cfg, linear_update_m=0.4, angular_update_rad=0.3, laser_odometry=ScanMatcherConfig())
-        (out / "config.yaml").write_text(
-            yaml.safe_dump({"replay": options, "rbpf": to_dict(cfg), "grid": to_dict(grid_cfg)}, sort_keys=False)
-        )
+        effective = _effective(options, cfg, grid_cfg, pose_graph)
+        (out / "config.yaml").write_text(yaml.safe_dump(effective, sort_keys=False))
     metrics.update({"scans_in_log": len(log), "beams": log.scans[0].n_beams, "particles": cfg.particles})
     if not quiet:
         mode = "with odometry" if odometry else "laser-only"
@@ -244,7 +247,7 @@ def run_replay(
         metrics["scans"] = f.n_processed
         write_metrics(out, metrics)
         raise
-    wall_s = time.perf_counter() - t_wall
+    filter_s = time.perf_counter() - t_wall
     report(len(processed), f, final=True)
 
     idx = np.array(processed, dtype=np.int64)
@@ -252,6 +255,20 @@ def run_replay(
     est = est[: idx.size]
     stamps = stamps_all[idx]
     k = int(idx.size)
+    est_filter = est
+    if pose_graph is not None and k > 1:
+        if not quiet:
+            print(f"hoverfly: pose graph over {k} poses", file=sys.stderr)
+        pg = refine_trajectory(est, f.reference_scans()[:k], pose_graph)
+        est = pg.poses_xyt
+        metrics.update(
+            {
+                "pose_graph_wall_s": pg.wall_s,
+                "pose_graph_loop_edges": int(pg.loop_pairs.shape[0]),
+                "pose_graph_cost": pg.cost,
+            }
+        )
+    wall_s = time.perf_counter() - t_wall
     metrics.update(
         {
             "ended": ended,
@@ -262,6 +279,7 @@ def run_replay(
             "matches": f.matches,
             "final_neff": f.neff,
             "wall_s": wall_s,
+            "filter_wall_s": filter_s,
             "ms_per_scan": 1e3 * wall_s / max(k, 1),
             "stamps": "exact (JSON)" if exact else ("log" if log.stamps_from_log else "index"),
             "filter_state_mb": f.memory_bytes() / 2**20,
@@ -273,6 +291,8 @@ def run_replay(
         metrics["realtime_factor"] = dur / wall_s if wall_s > 0 else math.nan
     if k > 0:
         _write_tum(out / "trajectory.tum", stamps, est)
+        if pose_graph is not None:
+            _write_tum(out / "trajectory_filter.tum", stamps, est_filter)
     ref = log.laser_pose_xyt[idx] if log.corrected else None
     if ref is not None and k > 0:
         _write_tum(out / "reference.tum", stamps, ref)
@@ -313,7 +333,7 @@ def run_replay(
             metrics["ate_m"] = ate_se2(est, ref)[0]
             metrics["path_length_m"] = path_length_m(ref)
     if k > 0:
-        grid = f.best_map(grid_cfg)
+        grid = f.map_along(est, grid_cfg)
         if grid.shape != (0, 0):
             write_map_server(out / "map.yaml", grid)
             write_map_png(out / "map.png", grid, est[:, :2], scale=2 if max(grid.shape) < 2000 else 1)
@@ -322,6 +342,16 @@ def run_replay(
     metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     write_metrics(out, metrics)
     return metrics
+
+
+def _effective(
+    options: dict[str, Any], cfg: RbpfConfig, grid_cfg: GridConfig, pose_graph: PoseGraphConfig | None
+) -> dict[str, Any]:
+    """The run's effective configuration, as config.yaml holds it."""
+    out: dict[str, Any] = {"replay": options, "rbpf": to_dict(cfg), "grid": to_dict(grid_cfg)}
+    if pose_graph is not None:
+        out["pose_graph"] = to_dict(pose_graph)
+    return out
 
 
 def dense_log(stamps_s: FloatArray | None) -> bool:

@@ -134,6 +134,7 @@ from numpy.typing import ArrayLike, NDArray
 from hoverfly.config import ConfigError, ScanMatcherConfig
 from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
+from hoverfly.mapping.posegraph import ScanReference
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching.likelihood import (
     QMAX,
@@ -631,6 +632,11 @@ class Rbpf:
         stamps = np.array([s.stamp_s for s in self._scans], dtype=np.float64)
         return stamps, np.asarray(self._poses[self._best(), : self._k].copy())
 
+    def reference_scans(self) -> list[ScanReference]:
+        """The processed scans in their sensor frame (reference points, chain starts, query points), in order:
+        what :func:`hoverfly.mapping.posegraph.refine_trajectory` matches along :meth:`best_trajectory`."""
+        return [ScanReference(s.points, s.starts, s.query) for s in self._scans]
+
     def particle_poses(self) -> FloatArray:
         """Poses (N, 3) of every particle at the last processed scan."""
         if self._k == 0:
@@ -649,10 +655,17 @@ class Rbpf:
     def best_map(self, grid_cfg: GridConfig | None = None) -> OccupancyGrid:
         """The best particle's occupancy grid (capped log-odds, ``grid_cfg`` or the defaults),
         built from the scans along its trajectory."""
+        return self.map_along(self.best_trajectory()[1], grid_cfg)
+
+    def map_along(self, poses_xyt: ArrayLike, grid_cfg: GridConfig | None = None) -> OccupancyGrid:
+        """The occupancy grid of the processed scans placed at ``poses_xyt`` (K, 3), one per scan from the first
+        (K at most the scans processed; e.g. a trajectory refined by :mod:`hoverfly.mapping.posegraph`)."""
+        poses = np.asarray(poses_xyt, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3 or poses.shape[0] > len(self._scans):
+            raise ValueError(f"Rbpf.map_along: poses must be (K, 3), K <= {len(self._scans)}, got {poses.shape}")
         gcfg = grid_cfg or GridConfig()
         grid = OccupancyGrid(gcfg, (float(self._p0[0]), float(self._p0[1])))
-        _, poses = self.best_trajectory()
-        for sd, pose in zip(self._scans, poses, strict=True):
+        for sd, pose in zip(self._scans, poses, strict=False):
             sc = sd.scan
             if sd.roll_rad or sd.pitch_rad:
                 grid.insert_laser_scan(pose, sc, sd.roll_rad, sd.pitch_rad)

@@ -1,0 +1,269 @@
+"""Pose-graph refinement of a SLAM trajectory: loop closures found by scan matching, then sparse least squares.
+
+The particle filter closes a loop only if some particle comes back within its loop window
+(:class:`~hoverfly.mapping.rbpf.RbpfConfig`, ``loop_window_theta_rad``); the chained matches of a laser-only run
+lose heading steadily (about 0.05° a scan on ACES, docs/results.md), so on a long loop every particle may come
+back outside it, and the map is then bent for good.  This stage takes the filter's best trajectory and fixes
+it the way a graph SLAM back end does:
+
+1. *Chain edges*: between consecutive poses, the trajectory's own relative pose, with standard deviations
+   ``chain_std_xy_m`` / ``chain_std_theta_rad``.
+2. *Loop edges*: for each scan j, up to ``candidates_per_scan`` earlier scans i, at least ``loop_gap_scans``
+   before it, within ``candidate_radius_m`` of it in the current estimate and ``candidate_spacing_scans`` apart
+   from each other.  Scan j's query points are matched (``matcher``, an exhaustive multi-resolution search)
+   against the submap of scans i - ``submap_half_scans`` .. i + ``submap_half_scans`` placed at their current
+   poses, in a window of ``window_xy_m`` / ``window_theta_rad`` around j's current pose, which is wider than any
+   particle's.  A match is kept if it scores at least ``min_score_per_point`` per point with at least
+   ``min_inlier_fraction`` of the points near the submap; the edge is the relative pose from i to the match,
+   with standard deviations ``loop_std_xy_m`` / ``loop_std_theta_rad``.
+3. *Least squares* over every pose but the first (``scipy.optimize.least_squares``, trust-region reflective,
+   a sparse Jacobian): the whitened residuals of all edges under a soft-L1 loss of scale ``robust_scale``
+   standard deviations, so that a wrong loop edge is pulled on less than a right one.
+
+Steps 2 and 3 run up to ``rounds`` times: after the first, loops are searched again around the refined poses,
+where a loop too far off to be found before can now be; the rounds stop early when a search finds the same
+pairs as the one before.  :func:`refine_trajectory` is the stage; its
+input is a trajectory and the scans' points in the sensor frame (:meth:`hoverfly.mapping.rbpf.Rbpf.reference_scans`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
+from scipy.sparse import coo_matrix
+
+from hoverfly.config import ConfigError, ScanMatcherConfig
+from hoverfly.scan_matching.likelihood import table_from_points
+from hoverfly.scan_matching.matcher import match_table, wide_window_config
+from hoverfly.transform import se2_relative, wrap_angle
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def default_loop_matcher() -> ScanMatcherConfig:
+    """The loop search's matcher: the particle filter's proposal matcher (5 cm table and steps, 0.5°, beams to
+    30 m) in a +-2 m, +-25° window, its covariance checks relaxed (a loop match far from its centre is the
+    point; the edge's weight is the config's, not the match's covariance)."""
+    return dataclasses.replace(
+        wide_window_config(),
+        table_resolution_m=0.05,
+        step_xy_m=0.05,
+        cov_half_steps=3,
+        step_theta_rad=math.radians(0.5),
+        sigma_m=0.05,
+        window_xy_m=2.0,
+        window_theta_rad=math.radians(25.0),
+        multires_levels=3,
+        point_min_spacing_m=0.1,
+        min_score_per_point=0.15,
+        range_max_m=30.0,
+        max_std_xy_m=1.0,
+        max_std_theta_rad=math.radians(10.0),
+    )
+
+
+@dataclass(frozen=True)
+class PoseGraphConfig:
+    """The pose-graph stage (see the module docstring for each field's part)."""
+
+    rounds: int = 4
+    loop_gap_scans: int = 50
+    candidate_radius_m: float = 4.0
+    candidates_per_scan: int = 3
+    candidate_spacing_scans: int = 20
+    submap_half_scans: int = 5
+    min_score_per_point: float = 0.5
+    min_inlier_fraction: float = 0.7
+    chain_std_xy_m: float = 0.05
+    chain_std_theta_rad: float = math.radians(0.5)
+    loop_std_xy_m: float = 0.05
+    loop_std_theta_rad: float = math.radians(0.5)
+    robust_scale: float = 3.0
+    max_evaluations: int = 200
+    matcher: ScanMatcherConfig = field(default_factory=default_loop_matcher)
+
+    def __post_init__(self) -> None:
+        for name, lo in (
+            ("rounds", 1),
+            ("loop_gap_scans", 1),
+            ("candidates_per_scan", 1),
+            ("candidate_spacing_scans", 1),
+            ("submap_half_scans", 0),
+            ("max_evaluations", 1),
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= 100_000:
+                raise ConfigError(f"PoseGraphConfig.{name} = {v!r}: must be an integer in [{lo}, 100000]")
+        for name in (
+            "candidate_radius_m",
+            "chain_std_xy_m",
+            "chain_std_theta_rad",
+            "loop_std_xy_m",
+            "loop_std_theta_rad",
+            "robust_scale",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0.0):
+                raise ConfigError(f"PoseGraphConfig.{name} = {v!r}: must be a finite number > 0")
+        for name in ("min_score_per_point", "min_inlier_fraction"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
+                raise ConfigError(f"PoseGraphConfig.{name} = {v!r}: must be a number in [0, 1]")
+
+
+class ScanReference(NamedTuple):
+    """One stored scan in its sensor frame: reference points (M, 2), their contour chain starts (M,) bool, and
+    the query points (Q, 2) it is matched with."""
+
+    points: FloatArray
+    starts: NDArray[np.bool_]
+    query: FloatArray
+
+
+@dataclass(frozen=True)
+class PoseGraphResult:
+    """The refined poses (N, 3), the loop edges of the last round (K, 2) scan pairs (i, j) with their
+    relative poses (K, 3) (i to j, i's frame), the loop edges found in each round, the final cost (half the
+    sum of the robust losses) and the stage's wall time."""
+
+    poses_xyt: FloatArray
+    loop_pairs: IntArray
+    loop_relative_xyt: FloatArray
+    loops_per_round: tuple[int, ...]
+    cost: float
+    wall_s: float
+
+
+def _world(ref: ScanReference, pose: FloatArray) -> FloatArray:
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return np.asarray(ref.points @ np.array([[c, s], [-s, c]]) + pose[:2])
+
+
+def find_loops(
+    poses_xyt: ArrayLike, scans: Sequence[ScanReference], cfg: PoseGraphConfig
+) -> tuple[IntArray, FloatArray]:
+    """Loop edges around the poses (N, 3) (step 2 of the module docstring): scan pairs (K, 2) (i, j), i < j,
+    and the relative poses (K, 3) from i to j's match."""
+    x = np.asarray(poses_xyt, dtype=np.float64)
+    n = x.shape[0]
+    gap = cfg.loop_gap_scans
+    pairs: list[tuple[int, int]] = []
+    rel: list[FloatArray] = []
+    for j in range(gap, n):
+        q = scans[j].query
+        if q.shape[0] < cfg.matcher.min_points:
+            continue
+        d = np.hypot(x[: j - gap + 1, 0] - x[j, 0], x[: j - gap + 1, 1] - x[j, 1])
+        used: list[int] = []
+        for i in np.argsort(d, kind="stable"):
+            if d[i] > cfg.candidate_radius_m or len(used) >= cfg.candidates_per_scan:
+                break
+            if any(abs(int(i) - u) < cfg.candidate_spacing_scans for u in used):
+                continue
+            used.append(int(i))
+            sub = range(max(0, i - cfg.submap_half_scans), min(j - gap + 1, i + cfg.submap_half_scans + 1))
+            pts = np.concatenate([_world(scans[k], x[k]) for k in sub])
+            if pts.shape[0] < cfg.matcher.min_points:
+                continue
+            st = np.concatenate([scans[k].starts for k in sub])
+            r = match_table(table_from_points(pts, st, cfg.matcher, where="find_loops"), q, x[j], cfg.matcher)
+            if r.ok and r.score_per_point >= cfg.min_score_per_point and r.inlier_fraction >= cfg.min_inlier_fraction:
+                pairs.append((int(i), j))
+                rel.append(np.asarray(se2_relative(x[i], r.pose_xyt)))
+    if not pairs:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3))
+    return np.array(pairs, dtype=np.int64), np.array(rel)
+
+
+def optimize_poses(
+    initial_xyt: ArrayLike,
+    chain_xyt: ArrayLike,
+    loop_pairs: ArrayLike,
+    loop_relative_xyt: ArrayLike,
+    cfg: PoseGraphConfig,
+) -> tuple[FloatArray, float]:
+    """Step 3 of the module docstring: the poses (N, 3) minimising the chain edges (N - 1, 3) and loop edges
+    (pairs (K, 2), relative poses (K, 3)) from ``initial_xyt`` (N, 3), the first pose held fixed; and the cost."""
+    x0 = np.asarray(initial_xyt, dtype=np.float64)
+    n = x0.shape[0]
+    lp = np.asarray(loop_pairs, dtype=np.int64).reshape(-1, 2)
+    a = np.concatenate([np.arange(n - 1), lp[:, 0]])
+    b = np.concatenate([np.arange(1, n), lp[:, 1]])
+    chain = np.asarray(chain_xyt, dtype=np.float64).reshape(-1, 3)
+    z = np.vstack([chain, np.asarray(loop_relative_xyt, dtype=np.float64).reshape(-1, 3)])
+    w_chain = [1.0 / cfg.chain_std_xy_m, 1.0 / cfg.chain_std_xy_m, 1.0 / cfg.chain_std_theta_rad]
+    w_loop = [1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_theta_rad]
+    w = np.vstack([np.tile(w_chain, (n - 1, 1)), np.tile(w_loop, (lp.shape[0], 1))])
+    first = x0[0]
+
+    def residuals(v: FloatArray) -> FloatArray:
+        xs = np.vstack([first, v.reshape(-1, 3)])
+        r = np.asarray(se2_relative(xs[a], xs[b])) - z
+        r[:, 2] = wrap_angle(r[:, 2])
+        return np.asarray((r * w).ravel())
+
+    # Each edge's 3 residuals depend on the 3 coordinates of each of its poses but the fixed first.
+    rows: list[IntArray] = []
+    cols: list[IntArray] = []
+    for ends in (a, b):
+        e = np.flatnonzero(ends > 0)
+        rr = (3 * e[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
+        cc = (3 * (ends[e] - 1)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
+        rows.append(rr.ravel())
+        cols.append(cc.ravel())
+    r_idx = np.concatenate(rows)
+    c_idx = np.concatenate(cols)
+    sparsity = coo_matrix((np.ones(r_idx.size, dtype=np.int8), (r_idx, c_idx)), shape=(3 * a.size, 3 * (n - 1)))
+    sol = least_squares(
+        residuals,
+        x0[1:].ravel(),
+        jac_sparsity=sparsity.tocsr(),
+        loss="soft_l1",
+        f_scale=cfg.robust_scale,
+        method="trf",
+        x_scale="jac",
+        max_nfev=cfg.max_evaluations,
+    )
+    out = np.vstack([first, sol.x.reshape(-1, 3)])
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out, float(sol.cost)
+
+
+def refine_trajectory(
+    poses_xyt: ArrayLike, scans: Sequence[ScanReference], cfg: PoseGraphConfig | None = None
+) -> PoseGraphResult:
+    """The trajectory ``poses_xyt`` (N, 3) of the scans ``scans`` (N) refined by loop closures and least
+    squares (the module docstring); the input unchanged where no loop edge is found."""
+    t0 = time.perf_counter()
+    cfg = cfg or PoseGraphConfig()
+    x = np.asarray(poses_xyt, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3 or not np.all(np.isfinite(x)):
+        raise ValueError(f"refine_trajectory: poses must be finite (N, 3), got shape {x.shape}")
+    if len(scans) != x.shape[0]:
+        raise ValueError(f"refine_trajectory: {len(scans)} scans for {x.shape[0]} poses")
+    n = x.shape[0]
+    pairs = np.zeros((0, 2), dtype=np.int64)
+    rel = np.zeros((0, 3))
+    counts: list[int] = []
+    cost = 0.0
+    if n < 2:
+        return PoseGraphResult(x.copy(), pairs, rel, (), cost, time.perf_counter() - t0)
+    chain = np.asarray(se2_relative(x[:-1], x[1:]))
+    cur = x.copy()
+    for _ in range(cfg.rounds):
+        prev = pairs
+        pairs, rel = find_loops(cur, scans, cfg)
+        counts.append(int(pairs.shape[0]))
+        if pairs.shape[0] == 0 or (len(counts) > 1 and np.array_equal(pairs, prev)):
+            break
+        cur, cost = optimize_poses(cur, chain, pairs, rel, cfg)
+    return PoseGraphResult(cur, pairs, rel, tuple(counts), cost, time.perf_counter() - t0)
