@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from hoverfly.config import ConfigError
-from hoverfly.mapping.posegraph import PoseGraphConfig, optimize_poses, refine_trajectory
+from hoverfly.mapping.posegraph import PoseGraphConfig, consistent_loops, optimize_poses, refine_trajectory
 from hoverfly.mapping.rbpf import (
     Rbpf,
     RbpfConfig,
@@ -277,6 +277,20 @@ def test_pose_graph_takes_back_a_bent_loop() -> None:
     assert end_bent > 0.5 and end < 0.1, (end_bent, end)
     with pytest.raises(ValueError, match="scans"):
         refine_trajectory(bent[:-1], f.reference_scans())
+
+
+def test_consistent_loops_drop_a_lone_edge() -> None:
+    """Four edges of one return asking for the same correction (0.5 m along x) are kept; a fifth among them asking
+    for another (1.5 m) and a lone one elsewhere are dropped; with ``consistency_min`` 0 all are kept."""
+    x = np.column_stack([np.arange(200.0) * 0.3, np.zeros(200), np.zeros(200)])
+    pairs = np.array([[10, 100], [11, 101], [12, 102], [13, 103], [12, 104], [60, 180]])
+    rel = np.asarray(se2_relative(x[pairs[:, 0]], x[pairs[:, 1]]))
+    rel[:4, 0] += 0.5
+    rel[4, 0] += 1.5
+    rel[5, 1] += 0.8
+    keep = consistent_loops(x, pairs, rel, PoseGraphConfig(consistency_min=1))
+    assert keep.tolist() == [True, True, True, True, False, False]
+    assert consistent_loops(x, pairs, rel, PoseGraphConfig(consistency_min=0)).all()
 
 
 def test_pose_graph_config_errors() -> None:

@@ -15,7 +15,10 @@ it the way a graph SLAM back end does:
    poses, in a window of ``window_xy_m`` / ``window_theta_rad`` around j's current pose, which is wider than any
    particle's.  A match is kept if it scores at least ``min_score_per_point`` per point with at least
    ``min_inlier_fraction`` of the points near the submap; the edge is the relative pose from i to the match,
-   with standard deviations ``loop_std_xy_m`` / ``loop_std_theta_rad``.
+   with standard deviations ``loop_std_xy_m`` / ``loop_std_theta_rad``.  An edge is then kept only if at least
+   ``consistency_min`` other edges of the same return (nearby i and j) ask for the same correction of the
+   current poses (:func:`consistent_loops`): on Intel, whose rooms repeat, lone false matches otherwise bend
+   the map (ATE 0.10 -> 0.54 m).
 3. *Least squares* over every pose but the first (``scipy.optimize.least_squares``, trust-region reflective,
    a sparse Jacobian): the whitened residuals of all edges under a soft-L1 loss of scale ``robust_scale``
    standard deviations, so that a wrong loop edge is pulled on less than a right one.
@@ -51,8 +54,9 @@ IntArray = NDArray[np.int64]
 
 def default_loop_matcher() -> ScanMatcherConfig:
     """The loop search's matcher: the particle filter's proposal matcher (5 cm table and steps, 0.5°, beams to
-    30 m) in a +-2 m, +-25° window, its covariance checks relaxed (a loop match far from its centre is the
-    point; the edge's weight is the config's, not the match's covariance)."""
+    30 m) in a +-2 m, +-25° window.  A match whose position is uncertain by more than 30 cm (standard deviation
+    along its worst axis: a corridor, where the match slides along the walls) is refused: on Seattle such
+    matches put edges 0.5-2 m off along the corridor."""
     return dataclasses.replace(
         wide_window_config(),
         table_resolution_m=0.05,
@@ -66,7 +70,7 @@ def default_loop_matcher() -> ScanMatcherConfig:
         point_min_spacing_m=0.1,
         min_score_per_point=0.15,
         range_max_m=30.0,
-        max_std_xy_m=1.0,
+        max_std_xy_m=0.3,
         max_std_theta_rad=math.radians(10.0),
     )
 
@@ -88,6 +92,10 @@ class PoseGraphConfig:
     loop_std_xy_m: float = 0.05
     loop_std_theta_rad: float = math.radians(0.5)
     robust_scale: float = 3.0
+    consistency_min: int = 1
+    consistency_scans: int = 5
+    consistency_xy_m: float = 0.3
+    consistency_theta_rad: float = math.radians(2.0)
     max_evaluations: int = 200
     matcher: ScanMatcherConfig = field(default_factory=default_loop_matcher)
 
@@ -98,6 +106,8 @@ class PoseGraphConfig:
             ("candidates_per_scan", 1),
             ("candidate_spacing_scans", 1),
             ("submap_half_scans", 0),
+            ("consistency_min", 0),
+            ("consistency_scans", 1),
             ("max_evaluations", 1),
         ):
             v = getattr(self, name)
@@ -110,6 +120,8 @@ class PoseGraphConfig:
             "loop_std_xy_m",
             "loop_std_theta_rad",
             "robust_scale",
+            "consistency_xy_m",
+            "consistency_theta_rad",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0.0):
@@ -182,6 +194,31 @@ def find_loops(
     if not pairs:
         return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3))
     return np.array(pairs, dtype=np.int64), np.array(rel)
+
+
+def consistent_loops(
+    poses_xyt: ArrayLike, loop_pairs: ArrayLike, loop_relative_xyt: ArrayLike, cfg: PoseGraphConfig
+) -> NDArray[np.bool_]:
+    """Which loop edges (K,) agree with at least ``consistency_min`` others of the same return: edges whose
+    scan j lies within ``consistency_scans`` of its own and scan i within twice that, and whose correction of
+    the current poses (the edge's relative pose against the poses' own, composed) is within
+    ``consistency_xy_m`` / ``consistency_theta_rad`` of its correction.  A true return is seen by several
+    consecutive scans alike; a false match in a repeated structure mostly stands alone."""
+    x = np.asarray(poses_xyt, dtype=np.float64)
+    lp = np.asarray(loop_pairs, dtype=np.int64).reshape(-1, 2)
+    z = np.asarray(loop_relative_xyt, dtype=np.float64).reshape(-1, 3)
+    if cfg.consistency_min == 0 or lp.shape[0] == 0:
+        return np.ones(lp.shape[0], dtype=bool)
+    # The correction: where the edge puts j in the frame of j as the poses place it.
+    corr = np.asarray(se2_relative(se2_relative(x[lp[:, 0]], x[lp[:, 1]]), z))
+    corr[:, 2] = wrap_angle(corr[:, 2])
+    w = cfg.consistency_scans
+    near = (np.abs(lp[:, None, 0] - lp[None, :, 0]) <= 2 * w) & (np.abs(lp[:, None, 1] - lp[None, :, 1]) <= w)
+    same = (
+        np.hypot(corr[:, None, 0] - corr[None, :, 0], corr[:, None, 1] - corr[None, :, 1]) <= cfg.consistency_xy_m
+    ) & (np.abs(wrap_angle(corr[:, None, 2] - corr[None, :, 2])) <= cfg.consistency_theta_rad)
+    agree = (near & same).sum(axis=1) - 1
+    return np.asarray(agree >= cfg.consistency_min)
 
 
 def optimize_poses(
@@ -262,6 +299,8 @@ def refine_trajectory(
     for _ in range(cfg.rounds):
         prev = pairs
         pairs, rel = find_loops(cur, scans, cfg)
+        ok = consistent_loops(cur, pairs, rel, cfg)
+        pairs, rel = pairs[ok], rel[ok]
         counts.append(int(pairs.shape[0]))
         if pairs.shape[0] == 0 or (len(counts) > 1 and np.array_equal(pairs, prev)):
             break
