@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from hoverfly.cli import app
 from hoverfly.commands.replay import odometry_increments, run_replay
 from hoverfly.io.carmen_log import read_carmen_log
+from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.transform import se2_compose, se2_relative
 
@@ -162,6 +163,21 @@ def test_ctrl_c_leaves_a_consistent_folder(tmp_path: Path, monkeypatch: pytest.M
     assert m["ended"] == "interrupted" and m["scans"] == 5
     assert json.loads((out / "metrics.json").read_text())["scans"] == 5
     assert (out / "map.pgm").exists() and (out / "trajectory.tum").exists()
+
+
+def test_ctrl_c_in_the_pose_graph_keeps_the_filter_trajectory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+
+    def interrupting(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("hoverfly.commands.replay.refine_trajectory", interrupting)
+    out = tmp_path / "run"
+    m = run_replay(p, out, _cfg(), quiet=True, pose_graph=PoseGraphConfig())
+    assert m["ended"] == "interrupted" and m["scans"] == 14 and "pose_graph_wall_s" not in m
+    assert (out / "map.pgm").exists() and (out / "trajectory.tum").exists()
+    assert (out / "trajectory.tum").read_text() == (out / "trajectory_filter.tum").read_text()
 
 
 def test_cli_replay_smoke_and_errors(tmp_path: Path) -> None:

@@ -256,18 +256,23 @@ def run_replay(
     stamps = stamps_all[idx]
     k = int(idx.size)
     est_filter = est
-    if pose_graph is not None and k > 1:
+    if pose_graph is not None and k > 1 and ended == "complete":
+        # After Ctrl-C the run stops with the filter's trajectory (here too: the folder stays consistent).
         if not quiet:
             print(f"hoverfly: pose graph over {k} poses", file=sys.stderr)
-        pg = refine_trajectory(est, f.reference_scans()[:k], pose_graph)
-        est = pg.poses_xyt
-        metrics.update(
-            {
-                "pose_graph_wall_s": pg.wall_s,
-                "pose_graph_loop_edges": int(pg.loop_pairs.shape[0]),
-                "pose_graph_cost": pg.cost,
-            }
-        )
+        try:
+            pg = refine_trajectory(est, f.reference_scans()[:k], pose_graph)
+        except KeyboardInterrupt:
+            ended = "interrupted"
+        else:
+            est = pg.poses_xyt
+            metrics.update(
+                {
+                    "pose_graph_wall_s": pg.wall_s,
+                    "pose_graph_loop_edges": int(pg.loop_pairs.shape[0]),
+                    "pose_graph_cost": pg.cost,
+                }
+            )
     wall_s = time.perf_counter() - t_wall
     metrics.update(
         {
