@@ -266,6 +266,9 @@ def run_replay(
             ended = "interrupted"
         else:
             est = pg.poses_xyt
+            if not quiet:
+                rounds = ", ".join(str(v) for v in pg.loops_per_round)
+                print(f"hoverfly: pose graph: loop edges per round {rounds}, {pg.wall_s:.1f} s", file=sys.stderr)
             metrics.update(
                 {
                     "pose_graph_wall_s": pg.wall_s,
