@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
        [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam] [--pictures docs/img]
-       [--rbpf FIELD=VALUE ...] [--pose-graph]
+       [--rbpf FIELD=VALUE ...] [--pose-graph | --no-pose-graph]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
@@ -165,8 +165,10 @@ def main() -> None:
     )
     ap.add_argument(
         "--pose-graph",
-        action="store_true",
-        help="refine each run's best trajectory with hoverfly.mapping.posegraph (replay --pose-graph)",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="refine each run's best trajectory with hoverfly.mapping.posegraph, as hoverfly replay does by default "
+        "(--no-pose-graph: the filter alone)",
     )
     a = ap.parse_args()
     names = a.logs.split(",") if a.logs else (LOGS if a.all else LOGS[:2])

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
@@ -111,12 +112,20 @@ def test_replay_writes_a_consistent_run_folder(tmp_path: Path, odometry: bool) -
 
 
 def test_cli_replay_with_the_pose_graph(tmp_path: Path) -> None:
-    """``--pose-graph``: the refined trajectory is the run's (trajectory.tum, the map and the metrics), the filter's
-    is kept beside it, the pose graph's settings are in config.yaml and its time is counted in wall_s."""
+    """The pose graph, on by default: the refined trajectory is the run's (trajectory.tum, the map and the metrics),
+    the filter's is kept beside it, the pose graph's settings are in config.yaml and its time is counted in wall_s;
+    ``--no-pose-graph`` gives the filter alone."""
     p = tmp_path / "syn-corrected.log"
     _write_log(p)
+    off = tmp_path / "off"
+    res = CliRunner().invoke(app, ["replay", str(p), "--out", str(off), "--particles", "2", "--no-pose-graph"])
+    assert res.exit_code == 0, res.output
+    cfg_off = yaml.safe_load((off / "config.yaml").read_text())
+    assert not (off / "trajectory_filter.tum").exists() and "pose_graph" not in cfg_off
+    assert cfg_off["replay"]["pose_graph"] is False
+    assert "pose_graph_wall_s" not in json.loads((off / "metrics.json").read_text())
     out = tmp_path / "r"
-    res = CliRunner().invoke(app, ["replay", str(p), "--out", str(out), "--particles", "2", "--pose-graph"])
+    res = CliRunner().invoke(app, ["replay", str(p), "--out", str(out), "--particles", "2"])
     assert res.exit_code == 0, res.output
     written = json.loads((out / "metrics.json").read_text())
     assert written["ended"] == "complete" and written["scans"] == 14
@@ -124,7 +133,8 @@ def test_cli_replay_with_the_pose_graph(tmp_path: Path) -> None:
     assert written["wall_s"] >= written["filter_wall_s"] + written["pose_graph_wall_s"] - 1e-9
     assert written["trans_error_mean_m"] < 0.1
     assert (out / "trajectory_filter.tum").exists() and (out / "map.pgm").exists()
-    assert "pose_graph:" in (out / "config.yaml").read_text()
+    cfg_on = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg_on["replay"]["pose_graph"] is True and cfg_on["pose_graph"]["rounds"] == 4
 
 
 def test_replay_with_a_relations_file_and_offset(tmp_path: Path) -> None:

@@ -231,9 +231,9 @@ def replay(
         typer.Option(
             "--pose-graph/--no-pose-graph",
             help="Refine the best trajectory by loop closures and least squares once the filter is done "
-            "(hoverfly.mapping.posegraph; see docs/results.md).",
+            "(hoverfly.mapping.posegraph): ACES laser-only 0.31 -> 0.12 m over 100 seeds, see docs/results.md.",
         ),
-    ] = False,
+    ] = True,
 ) -> None:
     """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
     from hoverfly.commands.replay import default_replay_config, run_replay
