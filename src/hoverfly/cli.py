@@ -221,8 +221,8 @@ def replay(
         int | None,
         typer.Option(
             "--particles",
-            help="Number of particles (default 30; 60 halve the error on ACES at 0.6-0.7 of the speed, "
-            "see docs/results.md).",
+            help="Number of particles (default 30; 60 halve the filter's own error on ACES at 0.6-0.7 of the "
+            "speed, measured without the pose graph, see docs/results.md).",
         ),
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
