@@ -51,6 +51,16 @@ class LaserScan:
 
 
 @dataclass(frozen=True)
+class ScanReference:
+    """One stored scan in its sensor frame, as SLAM keeps it: reference points (M, 2) m, their contour chain
+    starts (M,) bool, and the query points (Q, 2) m it is matched with."""
+
+    points: FloatArray
+    starts: BoolArray
+    query: FloatArray
+
+
+@dataclass(frozen=True)
 class ImuSample:
     """Accelerometer specific force (m/s^2) and gyro rate (rad/s), body frame, biased and noisy."""
 

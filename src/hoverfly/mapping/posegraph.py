@@ -36,16 +36,17 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from hoverfly.config import ConfigError, ScanMatcherConfig
+from hoverfly.config import ScanMatcherConfig, _check, _check_int
+from hoverfly.mapping.rbpf import default_proposal_matcher
+from hoverfly.messages import ScanReference
 from hoverfly.scan_matching.likelihood import table_from_points
-from hoverfly.scan_matching.matcher import match_table, wide_window_config
+from hoverfly.scan_matching.matcher import match_table
 from hoverfly.transform import se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
@@ -53,24 +54,15 @@ IntArray = NDArray[np.int64]
 
 
 def default_loop_matcher() -> ScanMatcherConfig:
-    """The loop search's matcher: the particle filter's proposal matcher (5 cm table and steps, 0.5°, beams to
-    30 m) in a +-2 m, +-25° window.  A match whose position is uncertain by more than 30 cm (standard deviation
-    along its worst axis: a corridor, where the match slides along the walls) is refused: on Seattle such
-    matches put edges 0.5-2 m off along the corridor."""
+    """The loop search's matcher: the particle filter's proposal matcher
+    (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`: 5 cm table and steps, 0.5°, beams to 30 m) in a
+    +-2 m, +-25° window, accepting a heading uncertain by up to 10°.  A match whose position is uncertain by more
+    than the proposal's 30 cm (standard deviation along its worst axis: a corridor, where the match slides along
+    the walls) is refused: on Seattle such matches put edges 0.5-2 m off along the corridor."""
     return dataclasses.replace(
-        wide_window_config(),
-        table_resolution_m=0.05,
-        step_xy_m=0.05,
-        cov_half_steps=3,
-        step_theta_rad=math.radians(0.5),
-        sigma_m=0.05,
+        default_proposal_matcher(),
         window_xy_m=2.0,
         window_theta_rad=math.radians(25.0),
-        multires_levels=3,
-        point_min_spacing_m=0.1,
-        min_score_per_point=0.15,
-        range_max_m=30.0,
-        max_std_xy_m=0.3,
         max_std_theta_rad=math.radians(10.0),
     )
 
@@ -100,6 +92,7 @@ class PoseGraphConfig:
     matcher: ScanMatcherConfig = field(default_factory=default_loop_matcher)
 
     def __post_init__(self) -> None:
+        n = "PoseGraphConfig"
         for name, lo in (
             ("rounds", 1),
             ("loop_gap_scans", 1),
@@ -110,9 +103,7 @@ class PoseGraphConfig:
             ("consistency_scans", 1),
             ("max_evaluations", 1),
         ):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= 100_000:
-                raise ConfigError(f"PoseGraphConfig.{name} = {v!r}: must be an integer in [{lo}, 100000]")
+            _check_int(n, name, getattr(self, name), lo, 100_000)
         for name in (
             "candidate_radius_m",
             "chain_std_xy_m",
@@ -123,22 +114,9 @@ class PoseGraphConfig:
             "consistency_xy_m",
             "consistency_theta_rad",
         ):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0.0):
-                raise ConfigError(f"PoseGraphConfig.{name} = {v!r}: must be a finite number > 0")
-        for name in ("min_score_per_point", "min_inlier_fraction"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and 0.0 <= v <= 1.0):
-                raise ConfigError(f"PoseGraphConfig.{name} = {v!r}: must be a number in [0, 1]")
-
-
-class ScanReference(NamedTuple):
-    """One stored scan in its sensor frame: reference points (M, 2), their contour chain starts (M,) bool, and
-    the query points (Q, 2) it is matched with."""
-
-    points: FloatArray
-    starts: NDArray[np.bool_]
-    query: FloatArray
+            _check(n, name, getattr(self, name), 0.0, lo_open=True)
+        _check(n, "min_score_per_point", self.min_score_per_point, 0.0, 1.0)
+        _check(n, "min_inlier_fraction", self.min_inlier_fraction, 0.0, 1.0)
 
 
 @dataclass(frozen=True)

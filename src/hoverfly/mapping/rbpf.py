@@ -134,8 +134,7 @@ from numpy.typing import ArrayLike, NDArray
 from hoverfly.config import ConfigError, ScanMatcherConfig
 from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
-from hoverfly.mapping.posegraph import ScanReference
-from hoverfly.messages import LaserScan
+from hoverfly.messages import LaserScan, ScanReference
 from hoverfly.scan_matching.likelihood import (
     QMAX,
     LikelihoodTable,
