@@ -11,7 +11,13 @@ import numpy as np
 import pytest
 
 from hoverfly.config import ConfigError
-from hoverfly.mapping.posegraph import PoseGraphConfig, consistent_loops, optimize_poses, refine_trajectory
+from hoverfly.mapping.posegraph import (
+    PoseGraphConfig,
+    consistent_loops,
+    local_edges,
+    optimize_poses,
+    refine_trajectory,
+)
 from hoverfly.mapping.rbpf import (
     Rbpf,
     RbpfConfig,
@@ -266,17 +272,49 @@ def test_optimize_poses_spreads_a_loop_edge_along_the_chain() -> None:
 
 def test_pose_graph_takes_back_a_bent_loop() -> None:
     """The synthetic loop's true poses bent by 0.2° a step (about 13° by the return): the loop search finds
-    the return to the start within its +-25° window, and the refined trajectory's end is back near the truth."""
+    the return to the start within its +-25° window, and the refined trajectory's end is back near the truth.
+    The chain keeps the bent steps (no ``local_edges``), so only the loop edges can take the bend back."""
     f, _, truth = _laser_only_loop()
     bent = _bent(truth, math.radians(-0.2))
     end_bent = float(np.hypot(*(bent[-1, :2] - truth[-1, :2])))
-    r = refine_trajectory(bent, f.reference_scans(), PoseGraphConfig(loop_gap_scans=20))
+    r = refine_trajectory(bent, f.reference_scans(), PoseGraphConfig(loop_gap_scans=20, local_edges=False))
+    assert r.local_edges == 0
     end = float(np.hypot(*(r.poses_xyt[-1, :2] - truth[-1, :2])))
     assert r.loops_per_round[0] > 0 and r.loop_pairs.shape == (r.loop_relative_xyt.shape[0], 2)
     assert np.all(r.loop_pairs[:, 1] - r.loop_pairs[:, 0] >= 20)
     assert end_bent > 0.5 and end < 0.1, (end_bent, end)
     with pytest.raises(ValueError, match="scans"):
         refine_trajectory(bent[:-1], f.reference_scans())
+
+
+def test_local_edges_take_out_the_steps_noise_and_a_jump() -> None:
+    """The synthetic loop's true poses with every step disturbed (3 cm, 0.3°, as the proposal's sampling does) and
+    one step 0.6 m off (a particle's match that slid): matching each scan against the one before recovers the
+    true steps, and the refined trajectory's consecutive poses are right where the disturbed ones are not."""
+    f, _, truth = _laser_only_loop()
+    rng = np.random.default_rng(5)
+    steps = np.asarray(se2_relative(truth[:-1], truth[1:]))
+    noisy_steps = steps + rng.normal(0.0, [0.03, 0.03, math.radians(0.3)], steps.shape)
+    noisy_steps[30, 0] += 0.6
+    noisy = [truth[0]]
+    for d in noisy_steps:
+        noisy.append(se2_compose(noisy[-1], d))
+    disturbed = np.array(noisy)
+    scans = f.reference_scans()
+    rel, ok = local_edges(disturbed, scans, PoseGraphConfig())
+    assert rel.shape == steps.shape and ok.all()
+    err = np.hypot(*(rel[:, :2] - steps[:, :2]).T)
+    assert err.max() < 0.03 and np.abs(wrap_angle(rel[:, 2] - steps[:, 2])).max() < math.radians(0.3), err.max()
+    r = refine_trajectory(disturbed, scans, PoseGraphConfig(loop_gap_scans=20))
+    assert r.local_edges == steps.shape[0]
+
+    def step_errors(x: np.ndarray) -> np.ndarray:
+        return np.asarray(np.hypot(*(se2_relative(x[:-1], x[1:])[:, :2] - steps[:, :2]).T))
+
+    assert step_errors(disturbed).mean() > 0.03 and step_errors(disturbed).max() > 0.5
+    assert step_errors(r.poses_xyt).mean() < 0.015 and step_errors(r.poses_xyt).max() < 0.05
+    with pytest.raises(ValueError, match="chain_std_xyt"):
+        optimize_poses(disturbed, rel, np.zeros((0, 2)), np.zeros((0, 3)), PoseGraphConfig(), np.zeros((3, 3)))
 
 
 def test_consistent_loops_drop_a_lone_edge() -> None:
@@ -300,6 +338,10 @@ def test_pose_graph_config_errors() -> None:
         PoseGraphConfig(loop_std_theta_rad=0.0)
     with pytest.raises(ConfigError, match="min_inlier_fraction"):
         PoseGraphConfig(min_inlier_fraction=1.5)
+    with pytest.raises(ConfigError, match="local_std_xy_m"):
+        PoseGraphConfig(local_std_xy_m=-0.01)
+    with pytest.raises(ConfigError, match="local_edges"):
+        PoseGraphConfig(local_edges="yes")  # type: ignore[arg-type]
 
 
 def test_selective_resampling_waits_for_the_threshold() -> None:

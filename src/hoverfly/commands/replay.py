@@ -268,11 +268,16 @@ def run_replay(
             est = pg.poses_xyt
             if not quiet:
                 rounds = ", ".join(str(v) for v in pg.loops_per_round)
-                print(f"hoverfly: pose graph: loop edges per round {rounds}, {pg.wall_s:.1f} s", file=sys.stderr)
+                print(
+                    f"hoverfly: pose graph: {pg.local_edges} of {k - 1} steps matched, loop edges per round {rounds},"
+                    f" {pg.wall_s:.1f} s",
+                    file=sys.stderr,
+                )
             metrics.update(
                 {
                     "pose_graph_wall_s": pg.wall_s,
                     "pose_graph_loop_edges": int(pg.loop_pairs.shape[0]),
+                    "pose_graph_local_edges": pg.local_edges,
                     "pose_graph_cost": pg.cost,
                 }
             )

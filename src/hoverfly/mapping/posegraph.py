@@ -6,8 +6,15 @@ lose heading steadily (about 0.05° a scan on ACES, docs/results.md), so on a lo
 back outside it, and the map is then bent for good.  This stage takes the filter's best trajectory and fixes
 it the way a graph SLAM back end does:
 
-1. *Chain edges*: between consecutive poses, the trajectory's own relative pose, with standard deviations
-   ``chain_std_xy_m`` / ``chain_std_theta_rad``.
+1. *Chain edges*: between consecutive poses.  With ``local_edges`` (the default) each scan is matched again
+   against the one before it (``local_matcher``: the proposal's 5 cm matcher in a +-1 m, +-5° window around the
+   trajectory's pose) and the edge is the match, with standard deviations ``local_std_xy_m`` /
+   ``local_std_theta_rad`` (:func:`local_edges`).  Where that match fails, and everywhere without
+   ``local_edges``, the edge is the trajectory's own step, with ``chain_std_xy_m`` / ``chain_std_theta_rad``.
+   The filter's steps carry the proposal's sampling noise (each particle's pose is drawn from a Gaussian a few
+   cm wide around its match) and, where a corridor made a particle's match slide, jumps of up to a metre; the
+   deterministic match has neither (ACES, laser only: consecutive poses 0.064 m off the reference with the
+   filter's steps, 0.040 m with the matches).
 2. *Loop edges*: for each scan j, up to ``candidates_per_scan`` earlier scans i, at least ``loop_gap_scans``
    before it, within ``candidate_radius_m`` of it in the current estimate and ``candidate_spacing_scans`` apart
    from each other.  Scan j's query points are matched (``matcher``, an exhaustive multi-resolution search)
@@ -42,7 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from hoverfly.config import ScanMatcherConfig, _check, _check_int
+from hoverfly.config import ConfigError, ScanMatcherConfig, _check, _check_int
 from hoverfly.mapping.rbpf import default_proposal_matcher
 from hoverfly.messages import ScanReference
 from hoverfly.scan_matching.likelihood import table_from_points
@@ -67,6 +74,13 @@ def default_loop_matcher() -> ScanMatcherConfig:
     )
 
 
+def default_local_matcher() -> ScanMatcherConfig:
+    """The chain's matcher (:func:`local_edges`): the proposal's matcher
+    (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`) in a +-1 m, +-5° window, wide enough for the
+    metre-long jumps a sliding particle match leaves in the filter's trajectory."""
+    return dataclasses.replace(default_proposal_matcher(), window_xy_m=1.0, window_theta_rad=math.radians(5.0))
+
+
 @dataclass(frozen=True)
 class PoseGraphConfig:
     """The pose-graph stage (see the module docstring for each field's part)."""
@@ -81,6 +95,9 @@ class PoseGraphConfig:
     min_inlier_fraction: float = 0.7
     chain_std_xy_m: float = 0.05
     chain_std_theta_rad: float = math.radians(0.5)
+    local_edges: bool = True
+    local_std_xy_m: float = 0.02
+    local_std_theta_rad: float = math.radians(0.3)
     loop_std_xy_m: float = 0.05
     loop_std_theta_rad: float = math.radians(0.5)
     robust_scale: float = 3.0
@@ -90,6 +107,7 @@ class PoseGraphConfig:
     consistency_theta_rad: float = math.radians(2.0)
     max_evaluations: int = 200
     matcher: ScanMatcherConfig = field(default_factory=default_loop_matcher)
+    local_matcher: ScanMatcherConfig = field(default_factory=default_local_matcher)
 
     def __post_init__(self) -> None:
         n = "PoseGraphConfig"
@@ -108,6 +126,8 @@ class PoseGraphConfig:
             "candidate_radius_m",
             "chain_std_xy_m",
             "chain_std_theta_rad",
+            "local_std_xy_m",
+            "local_std_theta_rad",
             "loop_std_xy_m",
             "loop_std_theta_rad",
             "robust_scale",
@@ -117,13 +137,16 @@ class PoseGraphConfig:
             _check(n, name, getattr(self, name), 0.0, lo_open=True)
         _check(n, "min_score_per_point", self.min_score_per_point, 0.0, 1.0)
         _check(n, "min_inlier_fraction", self.min_inlier_fraction, 0.0, 1.0)
+        if not isinstance(self.local_edges, bool):
+            raise ConfigError(f"{n}.local_edges = {self.local_edges!r}: must be true or false")
 
 
 @dataclass(frozen=True)
 class PoseGraphResult:
     """The refined poses (N, 3), the loop edges of the last round (K, 2) scan pairs (i, j) with their
     relative poses (K, 3) (i to j, i's frame), the loop edges found in each round, the final cost (half the
-    sum of the robust losses) and the stage's wall time."""
+    sum of the robust losses), the stage's wall time and how many chain edges are scan matches
+    (:func:`local_edges`; 0 without ``local_edges``)."""
 
     poses_xyt: FloatArray
     loop_pairs: IntArray
@@ -131,11 +154,36 @@ class PoseGraphResult:
     loops_per_round: tuple[int, ...]
     cost: float
     wall_s: float
+    local_edges: int = 0
 
 
 def _world(ref: ScanReference, pose: FloatArray) -> FloatArray:
     c, s = math.cos(pose[2]), math.sin(pose[2])
     return np.asarray(ref.points @ np.array([[c, s], [-s, c]]) + pose[:2])
+
+
+def local_edges(
+    poses_xyt: ArrayLike, scans: Sequence[ScanReference], cfg: PoseGraphConfig
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The chain edges from scan matching (step 1 of the module docstring): for each scan j >= 1, its query
+    points matched (``local_matcher``) against scan j - 1's points placed at pose j - 1, around pose j.
+    Returns the relative poses (N - 1, 3) from j - 1 to the match and which matches succeeded (N - 1,); where
+    one failed its row is the poses' own step."""
+    x = np.asarray(poses_xyt, dtype=np.float64)
+    n = x.shape[0]
+    rel = np.asarray(se2_relative(x[:-1], x[1:])).reshape(-1, 3)
+    ok = np.zeros(max(n - 1, 0), dtype=bool)
+    m = cfg.local_matcher
+    for j in range(1, n):
+        prev, q = scans[j - 1], scans[j].query
+        if q.shape[0] < m.min_points or prev.points.shape[0] < m.min_points:
+            continue
+        table = table_from_points(_world(prev, x[j - 1]), prev.starts, m, where="local_edges")
+        r = match_table(table, q, x[j], m)
+        if r.ok:
+            rel[j - 1] = se2_relative(x[j - 1], r.pose_xyt)
+            ok[j - 1] = True
+    return rel, ok
 
 
 def find_loops(
@@ -205,9 +253,12 @@ def optimize_poses(
     loop_pairs: ArrayLike,
     loop_relative_xyt: ArrayLike,
     cfg: PoseGraphConfig,
+    chain_std_xyt: ArrayLike | None = None,
 ) -> tuple[FloatArray, float]:
     """Step 3 of the module docstring: the poses (N, 3) minimising the chain edges (N - 1, 3) and loop edges
-    (pairs (K, 2), relative poses (K, 3)) from ``initial_xyt`` (N, 3), the first pose held fixed; and the cost."""
+    (pairs (K, 2), relative poses (K, 3)) from ``initial_xyt`` (N, 3), the first pose held fixed; and the cost.
+    ``chain_std_xyt`` (N - 1, 3) gives each chain edge's standard deviations (x, y, theta); default
+    ``chain_std_xy_m`` / ``chain_std_theta_rad`` for all."""
     x0 = np.asarray(initial_xyt, dtype=np.float64)
     n = x0.shape[0]
     lp = np.asarray(loop_pairs, dtype=np.int64).reshape(-1, 2)
@@ -215,9 +266,14 @@ def optimize_poses(
     b = np.concatenate([np.arange(1, n), lp[:, 1]])
     chain = np.asarray(chain_xyt, dtype=np.float64).reshape(-1, 3)
     z = np.vstack([chain, np.asarray(loop_relative_xyt, dtype=np.float64).reshape(-1, 3)])
-    w_chain = [1.0 / cfg.chain_std_xy_m, 1.0 / cfg.chain_std_xy_m, 1.0 / cfg.chain_std_theta_rad]
+    if chain_std_xyt is None:
+        sd = np.tile([cfg.chain_std_xy_m, cfg.chain_std_xy_m, cfg.chain_std_theta_rad], (n - 1, 1))
+    else:
+        sd = np.asarray(chain_std_xyt, dtype=np.float64)
+        if sd.shape != (n - 1, 3) or not np.all(np.isfinite(sd) & (sd > 0)):
+            raise ValueError(f"optimize_poses: chain_std_xyt must be positive ({n - 1}, 3), got shape {sd.shape}")
     w_loop = [1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_theta_rad]
-    w = np.vstack([np.tile(w_chain, (n - 1, 1)), np.tile(w_loop, (lp.shape[0], 1))])
+    w = np.vstack([1.0 / sd, np.tile(w_loop, (lp.shape[0], 1))])
     first = x0[0]
 
     def residuals(v: FloatArray) -> FloatArray:
@@ -272,7 +328,14 @@ def refine_trajectory(
     cost = 0.0
     if n < 2:
         return PoseGraphResult(x.copy(), pairs, rel, (), cost, time.perf_counter() - t0)
-    chain = np.asarray(se2_relative(x[:-1], x[1:]))
+    sd = np.tile([cfg.chain_std_xy_m, cfg.chain_std_xy_m, cfg.chain_std_theta_rad], (n - 1, 1))
+    if cfg.local_edges:
+        chain, matched = local_edges(x, scans, cfg)
+        sd[matched] = [cfg.local_std_xy_m, cfg.local_std_xy_m, cfg.local_std_theta_rad]
+    else:
+        chain, matched = np.asarray(se2_relative(x[:-1], x[1:])), np.zeros(n - 1, dtype=bool)
+    # The first search runs around the filter's poses: the matched chain alone would throw away the filter's
+    # own loop closures, and where no loop edge is found the input comes back unchanged.
     cur = x.copy()
     for _ in range(cfg.rounds):
         prev = pairs
@@ -282,5 +345,5 @@ def refine_trajectory(
         counts.append(int(pairs.shape[0]))
         if pairs.shape[0] == 0 or (len(counts) > 1 and np.array_equal(pairs, prev)):
             break
-        cur, cost = optimize_poses(cur, chain, pairs, rel, cfg)
-    return PoseGraphResult(cur, pairs, rel, tuple(counts), cost, time.perf_counter() - t0)
+        cur, cost = optimize_poses(cur, chain, pairs, rel, cfg, sd)
+    return PoseGraphResult(cur, pairs, rel, tuple(counts), cost, time.perf_counter() - t0, int(matched.sum()))
