@@ -7,14 +7,14 @@ back outside it, and the map is then bent for good.  This stage takes the filter
 it the way a graph SLAM back end does:
 
 1. *Chain edges*: between consecutive poses.  With ``local_edges`` (the default) each scan is matched again
-   against the one before it (``local_matcher``: the proposal's 5 cm matcher in a +-1 m, +-5° window around the
+   against the one before it (``local_matcher``: the proposal's 5 cm matcher in a +-1 m, +-15° window around the
    trajectory's pose) and the edge is the match, with standard deviations ``local_std_xy_m`` /
    ``local_std_theta_rad`` (:func:`local_edges`).  Where that match fails, and everywhere without
    ``local_edges``, the edge is the trajectory's own step, with ``chain_std_xy_m`` / ``chain_std_theta_rad``.
    The filter's steps carry the proposal's sampling noise (each particle's pose is drawn from a Gaussian a few
    cm wide around its match) and, where a corridor made a particle's match slide, jumps of up to a metre; the
-   deterministic match has neither (ACES, laser only: consecutive poses 0.064 m off the reference with the
-   filter's steps, 0.040 m with the matches).
+   deterministic match has neither (ACES, laser only, four seeds: consecutive poses 0.055-0.064 m off the
+   reference with the filter's steps, 0.039-0.041 m with the matches).
 2. *Loop edges*: for each scan j, up to ``candidates_per_scan`` earlier scans i, at least ``loop_gap_scans``
    before it, within ``candidate_radius_m`` of it in the current estimate and ``candidate_spacing_scans`` apart
    from each other.  Scan j's query points are matched (``matcher``, an exhaustive multi-resolution search)
@@ -76,9 +76,10 @@ def default_loop_matcher() -> ScanMatcherConfig:
 
 def default_local_matcher() -> ScanMatcherConfig:
     """The chain's matcher (:func:`local_edges`): the proposal's matcher
-    (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`) in a +-1 m, +-5° window, wide enough for the
-    metre-long jumps a sliding particle match leaves in the filter's trajectory."""
-    return dataclasses.replace(default_proposal_matcher(), window_xy_m=1.0, window_theta_rad=math.radians(5.0))
+    (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`) in a +-1 m, +-15° window, wide enough for the
+    metre-long jumps a sliding particle match leaves in the filter's trajectory and for the one-scan heading
+    glitches of 15° on Belgioioso with odometry (at +-5° those steps matched 9-11° off, 0.7 m away)."""
+    return dataclasses.replace(default_proposal_matcher(), window_xy_m=1.0, window_theta_rad=math.radians(15.0))
 
 
 @dataclass(frozen=True)
