@@ -130,11 +130,15 @@ def test_cli_replay_with_the_pose_graph(tmp_path: Path) -> None:
     written = json.loads((out / "metrics.json").read_text())
     assert written["ended"] == "complete" and written["scans"] == 14
     assert written["pose_graph_loop_edges"] >= 0 and written["pose_graph_wall_s"] > 0.0
+    # Every step of the synthetic log is matched again against the scan before it (the chain's edges).
+    assert written["pose_graph_local_edges"] == 13
     assert written["wall_s"] >= written["filter_wall_s"] + written["pose_graph_wall_s"] - 1e-9
     assert written["trans_error_mean_m"] < 0.1
     assert (out / "trajectory_filter.tum").exists() and (out / "map.pgm").exists()
     cfg_on = yaml.safe_load((out / "config.yaml").read_text())
     assert cfg_on["replay"]["pose_graph"] is True and cfg_on["pose_graph"]["rounds"] == 4
+    assert cfg_on["pose_graph"]["local_edges"] is True
+    assert cfg_on["pose_graph"]["local_matcher"]["window_theta_rad"] == pytest.approx(math.radians(15.0))
 
 
 def test_replay_with_a_relations_file_and_offset(tmp_path: Path) -> None:
