@@ -231,7 +231,7 @@ def replay(
         typer.Option(
             "--pose-graph/--no-pose-graph",
             help="Refine the best trajectory by loop closures and least squares once the filter is done "
-            "(hoverfly.mapping.posegraph): ACES laser-only 0.31 -> 0.12 m over 100 seeds, see docs/results.md.",
+            "(hoverfly.mapping.posegraph): ACES laser-only 0.31 -> 0.055 m over 100 seeds, see docs/results.md.",
         ),
     ] = True,
 ) -> None:
