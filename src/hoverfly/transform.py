@@ -61,6 +61,13 @@ def se2_relative(a: ArrayLike, b: ArrayLike) -> FloatArray:
     return se2_compose(se2_inverse(a), b)
 
 
+def se2_transform_points(pose: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Points (M, 2) given in the frame of ``pose`` (3,), in the frame the pose is expressed in."""
+    p = np.asarray(pose, dtype=np.float64)
+    c, s = math.cos(p[2]), math.sin(p[2])
+    return np.asarray(np.asarray(points, dtype=np.float64) @ np.array([[c, s], [-s, c]]) + p[:2])
+
+
 def rot_x(a: float) -> FloatArray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])

@@ -54,7 +54,7 @@ from hoverfly.mapping.rbpf import default_proposal_matcher
 from hoverfly.messages import ScanReference
 from hoverfly.scan_matching.likelihood import table_from_points
 from hoverfly.scan_matching.matcher import match_table
-from hoverfly.transform import se2_relative, wrap_angle
+from hoverfly.transform import se2_relative, se2_transform_points, wrap_angle
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -158,9 +158,9 @@ class PoseGraphResult:
     local_edges: int = 0
 
 
-def _world(ref: ScanReference, pose: FloatArray) -> FloatArray:
-    c, s = math.cos(pose[2]), math.sin(pose[2])
-    return np.asarray(ref.points @ np.array([[c, s], [-s, c]]) + pose[:2])
+def _chain_std(cfg: PoseGraphConfig, n: int) -> FloatArray:
+    """The (n - 1, 3) standard deviations of n poses' chain edges where they are the trajectory's own steps."""
+    return np.tile([cfg.chain_std_xy_m, cfg.chain_std_xy_m, cfg.chain_std_theta_rad], (n - 1, 1))
 
 
 def local_edges(
@@ -179,7 +179,7 @@ def local_edges(
         prev, q = scans[j - 1], scans[j].query
         if q.shape[0] < m.min_points or prev.points.shape[0] < m.min_points:
             continue
-        table = table_from_points(_world(prev, x[j - 1]), prev.starts, m, where="local_edges")
+        table = table_from_points(se2_transform_points(x[j - 1], prev.points), prev.starts, m, where="local_edges")
         r = match_table(table, q, x[j], m)
         if r.ok:
             rel[j - 1] = se2_relative(x[j - 1], r.pose_xyt)
@@ -210,7 +210,7 @@ def find_loops(
                 continue
             used.append(int(i))
             sub = range(max(0, i - cfg.submap_half_scans), min(j - gap + 1, i + cfg.submap_half_scans + 1))
-            pts = np.concatenate([_world(scans[k], x[k]) for k in sub])
+            pts = np.concatenate([se2_transform_points(x[k], scans[k].points) for k in sub])
             if pts.shape[0] < cfg.matcher.min_points:
                 continue
             st = np.concatenate([scans[k].starts for k in sub])
@@ -268,7 +268,7 @@ def optimize_poses(
     chain = np.asarray(chain_xyt, dtype=np.float64).reshape(-1, 3)
     z = np.vstack([chain, np.asarray(loop_relative_xyt, dtype=np.float64).reshape(-1, 3)])
     if chain_std_xyt is None:
-        sd = np.tile([cfg.chain_std_xy_m, cfg.chain_std_xy_m, cfg.chain_std_theta_rad], (n - 1, 1))
+        sd = _chain_std(cfg, n)
     else:
         sd = np.asarray(chain_std_xyt, dtype=np.float64)
         if sd.shape != (n - 1, 3) or not np.all(np.isfinite(sd) & (sd > 0)):
@@ -329,7 +329,7 @@ def refine_trajectory(
     cost = 0.0
     if n < 2:
         return PoseGraphResult(x.copy(), pairs, rel, (), cost, time.perf_counter() - t0)
-    sd = np.tile([cfg.chain_std_xy_m, cfg.chain_std_xy_m, cfg.chain_std_theta_rad], (n - 1, 1))
+    sd = _chain_std(cfg, n)
     if cfg.local_edges:
         chain, matched = local_edges(x, scans, cfg)
         sd[matched] = [cfg.local_std_xy_m, cfg.local_std_xy_m, cfg.local_std_theta_rad]

@@ -150,7 +150,7 @@ from hoverfly.scan_matching.matcher import (
     wide_window_config,
 )
 from hoverfly.scan_matching.points import scan_points, thin_points
-from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -866,8 +866,7 @@ class Rbpf:
     @staticmethod
     def _world(sd: _ScanData, pose: FloatArray) -> FloatArray:
         """The reference points (M, 2) of a stored scan placed at ``pose`` (3,), world frame."""
-        cs, sn = math.cos(pose[2]), math.sin(pose[2])
-        return np.asarray(sd.points @ np.array([[cs, sn], [-sn, cs]]) + pose[:2])
+        return se2_transform_points(pose, sd.points)
 
     def _chained(self, chosen: Sequence[int]) -> tuple[BoolArray, IntArray]:
         """Chain starts and row offsets of the stored scans ``chosen``, concatenated (see :func:`crop_chains`)."""
