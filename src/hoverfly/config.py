@@ -17,20 +17,11 @@ from typing import Any, TypeVar
 
 import yaml
 
+from hoverfly.validation import ConfigError, check_choice, check_int, check_number
 
-class ConfigError(ValueError):
-    """A configuration value that is missing, of the wrong type, or out of range."""
-
-
-def _check(
-    cls_name: str, name: str, value: float, lo: float | None = None, hi: float | None = None, lo_open: bool = False
-) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
-    if lo is not None and (value < lo or (lo_open and value == lo)):
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and value > hi:
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be <= {hi}")
+_check = check_number
+_check_int = check_int
+_check_choice = check_choice
 
 
 @dataclass(frozen=True)
@@ -336,16 +327,6 @@ class ScanMatcherConfig:
             raise ConfigError(f"{n}.keyframe_inlier_range_m = {self.keyframe_inlier_range_m!r}: must be > 0 (inf: all)")
         _check_int(n, "thinning_smoothing_points", self.thinning_smoothing_points, 0, 100)
         _check_int(n, "refine_iterations", self.refine_iterations, 1, 100)
-
-
-def _check_int(cls_name: str, name: str, value: int, lo: int, hi: int) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
-        raise ConfigError(f"{cls_name}.{name} = {value!r}: must be an integer in [{lo}, {hi}]")
-
-
-def _check_choice(cls_name: str, name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ConfigError(f"{cls_name}.{name} = {value!r}: must be one of {list(allowed)}")
 
 
 @dataclass(frozen=True)
