@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from hoverfly.commands.fly import FlyResult, flight_metrics, fly_mission, run_fly
 from hoverfly.config import HoverflyConfig
 from hoverfly.eval.estimation import interpolate_truth
+from hoverfly.pipelines.fly import FlyResult, flight_metrics, fly_mission, run_fly
 from hoverfly.sim.vehicle import rotation_world_body
 from hoverfly.transform import se2_compose, se2_inverse, wrap_angle
 from hoverfly.world.builtin import builtin_world

@@ -37,8 +37,8 @@ from typing import Any
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from hoverfly.commands.explore import run_explore
 from hoverfly.config import HoverflyConfig
+from hoverfly.pipelines.explore import run_explore
 from hoverfly.world.builtin import builtin_world
 
 LOBBY_TOUR = "14,13;26,12;38,12;48,14;44,20;32,20;21,27;12,19;20,6;33,7;47,8;50,18;40,26;26,22;8,16"

@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/real_odometry.py --preset wide      # wide_window_config()
     .venv/bin/python benchmarks/real_odometry.py --preset both --out runs/real_odometry
 
-Each log runs through ``hoverfly.commands.scanmatch.run_scanmatch`` (what ``hoverfly
+Each log runs through ``hoverfly.pipelines.scanmatch.run_scanmatch`` (what ``hoverfly
 scanmatch LOG --out DIR`` calls), ignoring every pose in the log; each run folder keeps
 its config.yaml, so ``hoverfly scanmatch LOG --config DIR/config.yaml`` repeats one run.
 Errors are per consecutive scan pair against the log's corrected poses (laserazosSM3:
@@ -25,10 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from hoverfly.commands.scanmatch import run_scanmatch
 from hoverfly.config import HoverflyConfig
 from hoverfly.io.carmen_log import read_carmen_log
 from hoverfly.io.tum import read_tum
+from hoverfly.pipelines.scanmatch import run_scanmatch
 from hoverfly.transform import se2_relative, wrap_angle
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"

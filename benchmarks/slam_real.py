@@ -5,7 +5,7 @@ Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--s
        [--rbpf FIELD=VALUE ...] [--pose-graph | --no-pose-graph]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
-:func:`hoverfly.commands.replay.run_replay`.  Intel is scored on Kümmerle's relations with
+:func:`hoverfly.pipelines.replay.run_replay`.  Intel is scored on Kümmerle's relations with
 both ends among the 910 scans (exact stamps from ``gfs/intel_corrected_log.json.gz``); the
 others on relations sampled from the log's corrected trajectory (documented in the table).
 Published figures (Kümmerle et al. 2009, RBPF with odometry, 50 particles) are printed beside.
@@ -66,7 +66,7 @@ NEAR_M = 1.0
 RUN_ONE = """
 import dataclasses, json, sys
 from pathlib import Path
-from hoverfly.commands.replay import default_replay_config, run_replay
+from hoverfly.pipelines.replay import default_replay_config, run_replay
 a = json.loads(sys.argv[1])
 cfg = dataclasses.replace(default_replay_config(a["particles"]), seed=a["seed"])
 if a["threads"] is not None:

@@ -32,11 +32,11 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from hoverfly.commands.fly import default_model, default_pattern
 from hoverfly.config import HoverflyConfig
 from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.maps import score_grid
 from hoverfly.mapping.grid import OccupancyGrid
+from hoverfly.pipelines.fly import default_model, default_pattern
 from hoverfly.runtime.mission import MissionConfig, run_mission
 from hoverfly.transform import wrap_angle
 from hoverfly.world.builtin import HALLWAYS_CORRIDOR_CENTRELINE_XY_M, builtin_world

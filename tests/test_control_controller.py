@@ -130,7 +130,7 @@ def test_estimate_from_truth_gives_the_euler_yaw_rate() -> None:
 
 def test_proportional_oscillates_and_lqr_holds_under_sensor_delay() -> None:
     """Paper §3.2 on a 1 m step with the truth 100 ms late (12 s of flight each)."""
-    from hoverfly.commands.sysid import fly_step_response
+    from hoverfly.pipelines.sysid import fly_step_response
 
     sim = SimConfig()
     p = fly_step_response(ProportionalController(MODEL), sim, delay_s=0.1, duration_s=12.0)

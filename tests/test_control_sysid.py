@@ -194,7 +194,7 @@ def test_sysid_data_validation() -> None:
 
 def test_sysid_flight_recovers_the_truth_gains_within_5_percent(tmp_path: Path) -> None:
     """A 40 s excitation flight in `room`: the command wires model.yaml, the plot and metrics.json."""
-    from hoverfly.commands.sysid import run_sysid
+    from hoverfly.pipelines.sysid import run_sysid
 
     m = run_sysid(tmp_path, HoverflyConfig(), seed=1, duration_s=40.0, quiet=True)
     for name in ("model.yaml", "sysid_fit.png", "config.yaml", "metrics.json"):
@@ -221,7 +221,7 @@ def test_sysid_flight_recovers_the_truth_gains_within_5_percent(tmp_path: Path) 
 
 
 def test_sysid_flight_that_collides_says_so() -> None:
-    from hoverfly.commands.sysid import fly_excitation
+    from hoverfly.pipelines.sysid import fly_excitation
 
     tight = World(
         "closet",

@@ -13,10 +13,10 @@ import pytest
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
-from hoverfly.commands.fly import default_model, fly_mission, run_fly
 from hoverfly.config import HoverflyConfig, ScanMatcherConfig
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
+from hoverfly.pipelines.fly import default_model, fly_mission, run_fly
 from hoverfly.runtime.onboard import (
     AttitudeSmoother,
     OnboardConfig,

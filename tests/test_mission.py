@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.commands.explore import parse_goals, run_explore, start_pose
-from hoverfly.commands.fly import default_model
 from hoverfly.config import ConfigError, HoverflyConfig
+from hoverfly.pipelines.explore import parse_goals, run_explore, start_pose
+from hoverfly.pipelines.fly import default_model
 from hoverfly.runtime.mission import ENDINGS, MissionConfig, SlamConfig, run_mission
 from hoverfly.runtime.scheduler import LatencyConfig
 from hoverfly.runtime.slam import SlamWorker

@@ -12,10 +12,10 @@ import yaml
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
-from hoverfly.commands.replay import odometry_increments, run_replay
 from hoverfly.io.carmen_log import read_carmen_log
 from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.pipelines.replay import odometry_increments, run_replay
 from hoverfly.transform import se2_compose, se2_relative
 
 
@@ -186,7 +186,7 @@ def test_ctrl_c_in_the_pose_graph_keeps_the_filter_trajectory(tmp_path: Path, mo
     def interrupting(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("hoverfly.commands.replay.refine_trajectory", interrupting)
+    monkeypatch.setattr("hoverfly.pipelines.replay.refine_trajectory", interrupting)
     out = tmp_path / "run"
     m = run_replay(p, out, _cfg(), quiet=True, pose_graph=PoseGraphConfig())
     assert m["ended"] == "interrupted" and m["scans"] == 14 and "pose_graph_wall_s" not in m

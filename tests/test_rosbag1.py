@@ -14,7 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
-from hoverfly.commands.scanmatch import load_scan_log
+from hoverfly.io.logs import load_scan_log
 from hoverfly.io.rosbag1 import (
     IMU_MD5,
     IMU_TYPE,

@@ -11,11 +11,12 @@ import pytest
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
-from hoverfly.commands.scanmatch import load_scan_log, run_scanmatch
 from hoverfly.config import HoverflyConfig
 from hoverfly.io.flightlog import FlightLogWriter
+from hoverfly.io.logs import load_scan_log
 from hoverfly.io.tum import read_tum
 from hoverfly.messages import LaserScan
+from hoverfly.pipelines.scanmatch import run_scanmatch
 from hoverfly.transform import se2_compose
 
 # A 10 m x 6 m room with a pillar: segments (x0, y0, x1, y1).

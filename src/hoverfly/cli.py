@@ -104,8 +104,8 @@ def _simulate(
     resolution: float | None,
     command_name: str,
 ) -> None:
-    from hoverfly.commands.simulate import run_scripted_flight
     from hoverfly.io.flightlog import FlightLogError
+    from hoverfly.pipelines.simulate import run_scripted_flight
     from hoverfly.rundir import make_run_dir
     from hoverfly.sim.autopilot import ScriptError
     from hoverfly.sim.route import RouteError
@@ -171,9 +171,9 @@ def scanmatch(
     ] = "default",
 ) -> None:
     """Laser-only odometry over a log, ignoring every pose in it; scored against the log's reference."""
-    from hoverfly.commands.scanmatch import run_scanmatch
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.flightlog import FlightLogError
+    from hoverfly.pipelines.scanmatch import run_scanmatch
     from hoverfly.rundir import make_run_dir
 
     if strategy is not None and strategy not in ("multires", "exhaustive"):
@@ -236,11 +236,11 @@ def replay(
     ] = True,
 ) -> None:
     """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
-    from hoverfly.commands.replay import default_replay_config, run_replay
     from hoverfly.eval.relations import RelationsFormatError
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.gfs import GfsFormatError
     from hoverfly.mapping.posegraph import PoseGraphConfig
+    from hoverfly.pipelines.replay import default_replay_config, run_replay
     from hoverfly.rundir import make_run_dir
 
     try:
@@ -278,7 +278,7 @@ def sysid(
     config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
 ) -> None:
     """System identification (paper §4): excitation flight with motion capture, least-squares fit of eq. 1-2."""
-    from hoverfly.commands.sysid import run_sysid
+    from hoverfly.pipelines.sysid import run_sysid
     from hoverfly.rundir import make_run_dir
 
     cfg = _load_cfg(config_file)
@@ -320,8 +320,8 @@ def fly(
     """Fly a mission on onboard sensors only: scan matcher + IMU in the EKF, LQR control (paper §5.2).
 
     With --goals, every level flies: SLAM with late corrections and the planner on its map."""
-    from hoverfly.commands.fly import run_fly
     from hoverfly.control.model import ModelError, load_model
+    from hoverfly.pipelines.fly import run_fly
     from hoverfly.rundir import make_run_dir
     from hoverfly.sim.route import RouteError
 
@@ -377,7 +377,7 @@ def _explore_run(
     config_file: Path | None,
     resolution: float | None,
 ) -> None:
-    from hoverfly.commands.explore import run_explore
+    from hoverfly.pipelines.explore import run_explore
     from hoverfly.rundir import make_run_dir
 
     if strategy not in ("paper", "nearest"):

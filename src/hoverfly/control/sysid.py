@@ -3,7 +3,7 @@
 Bachrach, He, Roy, "Autonomous Flight in Unknown Indoor Environments", §4: fly inside a
 motion-capture system, then fit eq. 1 (x_b'' = k u + b per axis) and eq. 2 (with a damping
 term k2 s') by least squares.  This module is the math and the excitation; the flight
-itself is wired by :mod:`hoverfly.commands.sysid`.
+itself is wired by :mod:`hoverfly.pipelines.sysid`.
 
 Method (what hoverfly adds to the paper, and why):
 

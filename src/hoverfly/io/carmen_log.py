@@ -42,17 +42,15 @@ otherwise they are the robot's odometry.
 
 from __future__ import annotations
 
-import gzip
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.io.carmen import CarmenFormatError, parse_flaser, parse_robotlaser1
+from hoverfly.io.text import open_text
 from hoverfly.messages import LaserScan
 
 FloatArray = NDArray[np.float64]
@@ -141,14 +139,6 @@ class CarmenLog:
         return float(np.max(t) - np.min(t))
 
 
-def _open_text(p: Path) -> IO[str]:
-    with open(p, "rb") as f:
-        magic = f.read(2)
-    if magic == b"\x1f\x8b":
-        return io.TextIOWrapper(gzip.open(p, "rb"), errors="replace")
-    return open(p, errors="replace")
-
-
 def infer_no_return_m(ranges_m: FloatArray, min_count: int = 5, spike_ratio: float = 5.0) -> float:
     """The reading (m) at and above which a beam means "no return", or +inf if there is none.
 
@@ -233,7 +223,7 @@ def read_carmen_log(
     params: dict[str, str] = {}
     skipped: dict[str, int] = {}
     unknown: dict[str, int] = {}
-    with _open_text(p) as f:
+    with open_text(p) as f:
         for lineno, line in enumerate(f, start=1):
             parts = line.split()
             if not parts or parts[0].startswith("#"):

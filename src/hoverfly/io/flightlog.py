@@ -23,8 +23,6 @@ that reads up to its last complete line; the reader drops an unterminated last l
 
 from __future__ import annotations
 
-import gzip
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -34,10 +32,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.io.carmen import CarmenFormatError, format_robotlaser1, parse_robotlaser1
+from hoverfly.io.text import open_text
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, MocapSample
 
 FloatArray = NDArray[np.float64]
-FORMAT_LINE = "# hoverfly flight log v1"
+FLIGHT_LOG_MAGIC = "# hoverfly flight log"
+FORMAT_LINE = FLIGHT_LOG_MAGIC + " v1"
 HOSTNAME = "hoverfly-sim"
 
 
@@ -152,12 +152,6 @@ class FlightLog:
     truncated: bool = False
 
 
-def _open_text(p: Path) -> IO[str]:
-    if p.suffix == ".gz":
-        return io.TextIOWrapper(gzip.open(p, "rb"))
-    return open(p)
-
-
 def read_flight_log(path: str | Path) -> FlightLog:
     """Read a flight log written by :class:`FlightLogWriter` (plain or gzipped)."""
     p = Path(path)
@@ -166,7 +160,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
     out = FlightLog()
     truth_rows: list[list[float]] = []
     truth_t: list[float] = []
-    with _open_text(p) as f:
+    with open_text(p, errors="strict") as f:
         text = f.read()
     lines = text.split("\n")
     if lines and lines[-1] == "":
@@ -174,7 +168,7 @@ def read_flight_log(path: str | Path) -> FlightLog:
     elif lines:
         lines.pop()  # an unterminated last line is a write cut short: drop it
         out.truncated = True
-    if not lines or not lines[0].startswith("# hoverfly flight log"):
+    if not lines or not lines[0].startswith(FLIGHT_LOG_MAGIC):
         raise FlightLogError(f"{p}:1: not a hoverfly flight log (expected {FORMAT_LINE!r})")
     n_deflected = 0
     for lineno, line in enumerate(lines, start=1):

@@ -18,16 +18,16 @@ scan, ``intel_corrected_log.json.gz`` with the corrected pose)::
 
 from __future__ import annotations
 
-import gzip
-import io
 import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from hoverfly.io.text import open_text
 
 FloatArray = NDArray[np.float64]
 
@@ -59,14 +59,6 @@ class GfsLog:
         return len(self.ranges_m)
 
 
-def _open_text(p: Path) -> IO[str]:
-    with open(p, "rb") as f:
-        magic = f.read(2)
-    if magic == b"\x1f\x8b":
-        return io.TextIOWrapper(gzip.open(p, "rb"), errors="replace")
-    return open(p, errors="replace")
-
-
 def _floats(parts: list[str], where: str, what: str) -> list[float]:
     try:
         v = [float(s) for s in parts]
@@ -91,7 +83,7 @@ def read_gfs_log(path: str | Path) -> GfsLog:
     odo: list[list[float]] = []
     odo_t: list[float] = []
     skipped: dict[str, int] = {}
-    with _open_text(p) as f:
+    with open_text(p) as f:
         for lineno, line in enumerate(f, start=1):
             parts = line.split()
             if not parts or parts[0].startswith("#"):
@@ -156,7 +148,7 @@ def read_gfs_json(path: str | Path) -> GfsJson:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such JSON file")
-    with _open_text(p) as f:
+    with open_text(p) as f:
         try:
             doc: Any = json.load(f)
         except json.JSONDecodeError as e:

@@ -67,3 +67,14 @@ def read_tum(path: str | Path) -> Trajectory:
             raise TumFormatError(f"{p}:{lineno}: non-numeric value in {s!r}") from None
     a = np.array(rows, dtype=np.float64).reshape(-1, 8)
     return Trajectory(a[:, 0].copy(), a[:, 1:4].copy(), rpy_from_quat(a[:, 4:8]).reshape(-1, 3))
+
+
+def write_tum_xyt(path: str | Path, stamps_s: FloatArray, xyt: FloatArray, sort: bool = False) -> None:
+    """Write planar poses ``xyt`` (N, 3: x, y, yaw) at z = 0 as a TUM file (``sort``: by stamp, stably)."""
+    xyt = np.asarray(xyt, dtype=np.float64).reshape(-1, 3)
+    stamps = np.asarray(stamps_s, dtype=np.float64)
+    order = np.argsort(stamps, kind="stable") if sort else np.arange(xyt.shape[0])
+    n = xyt.shape[0]
+    pos = np.column_stack([xyt[:, 0], xyt[:, 1], np.zeros(n)])[order]
+    rpy = np.column_stack([np.zeros(n), np.zeros(n), xyt[:, 2]])[order]
+    write_tum(path, Trajectory(stamps[order], pos, rpy))

@@ -20,14 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from hoverfly.commands.fly import FlyResult, default_model, flight_metrics
-from hoverfly.commands.simulate import _progress
 from hoverfly.config import HoverflyConfig, dump_config
 from hoverfly.control.model import LinearModel
 from hoverfly.eval.coverage import explored_fraction, explored_fraction_of, reachable_free
 from hoverfly.eval.maps import score_grid
 from hoverfly.io.mapfiles import write_map_png, write_map_server
 from hoverfly.io.tum import Trajectory, write_tum
+from hoverfly.pipelines.fly import FlyResult, default_model, flight_metrics
+from hoverfly.pipelines.simulate import progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
 from hoverfly.runtime.mission import Mission, MissionConfig, run_mission
 from hoverfly.runtime.scheduler import LatencyConfig
@@ -225,6 +225,7 @@ def run_explore(
     dump_config(cfg, out / "config.yaml")
     coverage = CoverageRecorder(world, s0, cfg.sim.vehicle.radius_m)
     t0 = time.perf_counter()
+    bar = None if quiet else sim_progress(max_duration_s)
     try:
         m, res = run_mission(
             world,
@@ -236,7 +237,7 @@ def run_explore(
             max_duration_s,
             goals,
             log_path=out / "flight.log" if write_log else None,
-            progress=None if quiet else _progress(max_duration_s),
+            progress=None if bar is None else progress_callback(bar),
             observer=coverage,
         )
     except Exception:
@@ -244,8 +245,8 @@ def run_explore(
         metrics["wall_s"] = time.perf_counter() - t0
         write_metrics(out, metrics)
         raise
-    if not quiet:
-        print(file=sys.stderr)
+    if bar is not None:
+        bar.close()
     with (out / "config.yaml").open("a") as f:
         f.write(f"# mission: {mcfg!r}\n")
     log = m.stack.log

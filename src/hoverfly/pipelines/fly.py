@@ -21,12 +21,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from hoverfly.commands.simulate import _progress, parse_waypoints
 from hoverfly.config import HoverflyConfig, dump_config
 from hoverfly.control.model import LinearModel, load_model
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.eval.estimation import interpolate_truth, score_estimates
 from hoverfly.io.tum import Trajectory, write_tum
+from hoverfly.pipelines.simulate import parse_waypoints, progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
 from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
 from hoverfly.runtime.scheduler import LatencyConfig
@@ -237,6 +237,7 @@ def run_fly(
             f"up to {duration:.0f} s, seed {seed} -> {out}",
             file=sys.stderr,
         )
+    bar = None if quiet else sim_progress(duration)
     try:
         r = fly_mission(
             world,
@@ -250,7 +251,7 @@ def run_fly(
             model,
             latency,
             log_path=out / "flight.log" if write_log else None,
-            progress=None if quiet else _progress(duration),
+            progress=None if bar is None else progress_callback(bar),
         )
     except Exception:
         dump_config(cfg, out / "config.yaml")
@@ -258,8 +259,8 @@ def run_fly(
         write_metrics(out, metrics)
         raise
     dump_config(dataclasses.replace(cfg, scan_matcher=r.stack.matcher_cfg), out / "config.yaml")
-    if not quiet:
-        print(file=sys.stderr)
+    if bar is not None:
+        bar.close()
     res, log = r.flight, r.stack.log
     n = len(log.t_s)
     t = np.array(log.t_s)

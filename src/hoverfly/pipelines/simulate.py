@@ -6,6 +6,7 @@ import math
 import sys
 import time
 import traceback
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +15,7 @@ from numpy.typing import NDArray
 
 from hoverfly.config import HoverflyConfig, dump_config
 from hoverfly.io.tum import Trajectory, write_tum
+from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
 from hoverfly.sim.autopilot import AutopilotConfig, WaypointAutopilot, read_command_script
 from hoverfly.sim.route import default_route
@@ -42,15 +44,15 @@ def parse_waypoints(text: str, default_z_m: float) -> FloatArray:
     return np.array(pts)
 
 
-def _progress(duration_s: float) -> Any:
-    t_wall = time.perf_counter()
-    tty = sys.stderr.isatty()
+def sim_progress(duration_s: float) -> Progress:
+    """Progress of a simulated flight in simulated seconds, with the real-time factor."""
+    return Progress(duration_s, "s simulated")
 
+
+def progress_callback(bar: Progress) -> Callable[[float], None]:
     def report(t: float) -> None:
-        if tty or int(t) % 10 == 0:
-            el = time.perf_counter() - t_wall
-            msg = f"  simulated {t:6.1f} / {duration_s:.0f} s  ({t / max(el, 1e-9):5.1f}x real time)"
-            print(("\r" + msg) if tty else msg, end="" if tty else "\n", file=sys.stderr, flush=True)
+        el = time.perf_counter() - bar.t0
+        bar.update(t, f"{t / max(el, 1e-9):5.1f}x real time")
 
     return report
 
@@ -102,6 +104,7 @@ def run_scripted_flight(
         print(f"hoverfly: flying in {world.name!r} for up to {duration:.0f} s (seed {seed}) -> {out}", file=sys.stderr)
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "ended": "crashed"}
     res: FlightResult | None = None
+    bar = None if quiet else sim_progress(duration)
     try:
         res = simulate_flight(
             world,
@@ -111,15 +114,15 @@ def run_scripted_flight(
             seed,
             start,
             log_path=out / "flight.log",
-            progress=None if quiet else _progress(duration),
+            progress=None if bar is None else progress_callback(bar),
             stop_when=(lambda: autopilot.done) if autopilot is not None else None,
         )
     except Exception:
         (out / "error.txt").write_text(traceback.format_exc())
         write_metrics(out, metrics)
         raise
-    if not quiet:
-        print(file=sys.stderr)
+    if bar is not None:
+        bar.close()
     ended = "collision" if res.collision else ("interrupted" if res.interrupted else "complete")
     write_tum(out / "truth.tum", Trajectory(res.stamps_s, res.positions_m, res.rpy_rad))
     metrics.update(

@@ -24,12 +24,10 @@ wheel odometry: then the "errors" compare two estimates, not an estimate with th
 from __future__ import annotations
 
 import dataclasses
-import gzip
 import math
 import sys
 import time
 import traceback
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,114 +36,13 @@ from numpy.typing import NDArray
 
 from hoverfly.config import HoverflyConfig, dump_config
 from hoverfly.eval.trajectory import ate_se2, drift_per_10m, path_length_m, relative_errors, rot_drift_per_10m
-from hoverfly.io.carmen_log import read_carmen_log
-from hoverfly.io.flightlog import read_flight_log
-from hoverfly.io.tum import Trajectory, write_tum
-from hoverfly.messages import LaserScan
+from hoverfly.io.logs import load_scan_log
+from hoverfly.io.tum import write_tum_xyt
+from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
 from hoverfly.transform import se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
-FLIGHT_LOG_MAGIC = "# hoverfly flight log"
-
-
-@dataclass(frozen=True)
-class ScanLog:
-    """The scans of a log and the poses to score them against (never shown to the matcher).
-
-    ``reference_xyt`` (N, 3) or None; ``reference_kind`` is "corrected", "truth",
-    "odometry" or "none"; ``duration_s`` is NaN when the log's stamps are not usable.
-    """
-
-    path: Path
-    log_format: str
-    scans: list[LaserScan]
-    reference_xyt: FloatArray | None
-    reference_kind: str
-    stamps_from_log: bool
-    duration_s: float
-
-
-def _first_line(path: Path) -> str:
-    with open(path, "rb") as f:
-        head = f.read(4096)
-    if head[:2] == b"\x1f\x8b":
-        with gzip.open(path, "rb") as g:
-            head = g.read(4096)
-    return head.split(b"\n", 1)[0].decode("utf-8", errors="replace")
-
-
-def load_scan_log(path: str | Path, fov_deg: float | None = None) -> ScanLog:
-    """A hoverfly flight log or a ROS 1 bag (both detected by their first line), or a CARMEN log (FLASER / ROBOTLASER1).
-
-    A ROS bag gives the scans of its only sensor_msgs/LaserScan topic and has no reference
-    (``reference_kind`` "none"); it carries its own scan geometry, so ``fov_deg`` must be None.
-    """
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no such log")
-    first = _first_line(p)
-    if first.startswith("#ROSBAG"):  # the bag reader takes "#ROSBAG V2.0" and names any other version
-        from hoverfly.io.rosbag1 import bag_topics, read_rosbag_laserscans
-
-        if fov_deg is not None:
-            raise ValueError(f"{p}: fov_deg = {fov_deg}: a ROS bag's scans carry their own geometry; leave it unset")
-        bag_scans = read_rosbag_laserscans(p)
-        if not bag_scans:
-            raise ValueError(f"{p}: ROS bag holds no laser scan")
-        topic = next(t for t, ty in bag_topics(p).items() if ty == "sensor_msgs/LaserScan")
-        t = np.array([s.stamp_s for s in bag_scans])
-        usable = bool(np.all(np.isfinite(t)) and np.all(t > 0.0) and np.unique(t).size >= 0.9 * t.size)
-        return ScanLog(
-            p,
-            f"ROS bag {topic} (sensor_msgs/LaserScan)",
-            bag_scans,
-            None,
-            "none",
-            usable,
-            float(t.max() - t.min()) if usable else math.nan,
-        )
-    if first.startswith(FLIGHT_LOG_MAGIC):
-        fl = read_flight_log(p)
-        if not fl.scans:
-            raise ValueError(f"{p}: flight log holds no laser scan")
-        t = np.array([s.stamp_s for s in fl.scans])
-        return ScanLog(
-            p,
-            "hoverfly flight log",
-            fl.scans,
-            np.array(fl.scan_true_pose, dtype=np.float64).reshape(-1, 3),
-            "truth",
-            True,
-            float(t.max() - t.min()),
-        )
-    log = read_carmen_log(p, fov_deg=fov_deg)
-    kind = "corrected" if log.corrected else "odometry"
-    return ScanLog(
-        p,
-        "CARMEN " + "+".join(log.laser_types),
-        log.scans,
-        log.laser_pose_xyt,
-        kind,
-        log.stamps_from_log,
-        log.duration_s,
-    )
-
-
-def _progress(n_total: int, quiet: bool, every_s: float = 2.0) -> Any:
-    tty = sys.stderr.isatty()
-    state = {"last": -math.inf}
-
-    def report(i: int, ms: list[float], failed: int, final: bool = False) -> None:
-        now = time.perf_counter()
-        if quiet or (not final and now - state["last"] < every_s):
-            return
-        state["last"] = now
-        med = float(np.median(ms[1:] if len(ms) > 1 else ms)) if ms else math.nan
-        msg = f"  scans {i:6d} / {n_total}  {med:7.2f} ms/scan (median)  failed {failed}"
-        print(("\r" + msg) if tty else msg, end="\n" if (final or not tty) else "", file=sys.stderr, flush=True)
-
-    return report
 
 
 def _stats(prefix: str, values: FloatArray, unit: str, scale: float = 1.0) -> dict[str, float]:
@@ -186,13 +83,6 @@ def score_trajectory(est_xyt: FloatArray, ref_xyt: FloatArray, ok: NDArray[np.bo
     m["ref_turn_median_deg"] = float(np.median(turn))
     m["ref_turn_max_deg"] = float(np.max(turn))
     return m
-
-
-def _write_tum(path: Path, stamps_s: FloatArray, xyt: FloatArray) -> None:
-    n = xyt.shape[0]
-    pos = np.column_stack([xyt[:, 0], xyt[:, 1], np.zeros(n)])
-    rpy = np.column_stack([np.zeros(n), np.zeros(n), xyt[:, 2]])
-    write_tum(path, Trajectory(stamps_s, pos, rpy))
 
 
 def _write_scans_csv(
@@ -265,7 +155,7 @@ def run_scanmatch(
     failures: list[str] = []
     scores: list[float] = []
     ms: list[float] = []
-    report = _progress(n, quiet)
+    bar = Progress(n, "scans", quiet)
     ended = "complete"
     t_wall = time.perf_counter()
     try:
@@ -277,7 +167,7 @@ def run_scanmatch(
             ok.append(bool(est.ok))
             failures.append(est.failure)
             scores.append(float(est.score))
-            report(len(poses), ms, ok.count(False))
+            bar.update(len(poses), f"failed {ok.count(False)}")
     except KeyboardInterrupt:
         ended = "interrupted"
     except Exception:
@@ -286,17 +176,18 @@ def run_scanmatch(
         write_metrics(out, metrics)
         raise
     wall_s = time.perf_counter() - t_wall
-    report(len(poses), ms, ok.count(False), final=True)
+    med = float(np.median(ms[1:] if len(ms) > 1 else ms)) if ms else math.nan
+    bar.close(f"failed {ok.count(False)}  {med:.2f} ms/scan (median)")
 
     k = len(poses)
     est_xyt = np.array(poses, dtype=np.float64).reshape(-1, 3)
     stamps = np.array([s.stamp_s for s in scans[:k]], dtype=np.float64)
     ok_arr = np.array(ok, dtype=bool)
-    _write_tum(out / "trajectory.tum", stamps, est_xyt)
+    write_tum_xyt(out / "trajectory.tum", stamps, est_xyt)
     _write_scans_csv(out / "scans.csv", stamps, est_xyt, ok, failures, scores, ms)
     ref = log.reference_xyt[:k] if log.reference_xyt is not None else None
     if ref is not None:
-        _write_tum(out / ("odometry.tum" if log.reference_kind == "odometry" else "reference.tum"), stamps, ref)
+        write_tum_xyt(out / ("odometry.tum" if log.reference_kind == "odometry" else "reference.tum"), stamps, ref)
 
     timing = np.array(ms[1:] if k > 1 else ms)
     reasons: dict[str, int] = {}

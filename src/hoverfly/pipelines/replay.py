@@ -37,15 +37,13 @@ writes everything for the scans done (``ended`` "interrupted").
 from __future__ import annotations
 
 import dataclasses
-import gzip
-import io
 import math
 import resource
 import sys
 import time
 import traceback
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 import yaml
@@ -55,10 +53,12 @@ from hoverfly.config import ScanMatcherConfig, to_dict
 from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
-from hoverfly.io.tum import Trajectory, write_tum
+from hoverfly.io.text import open_text
+from hoverfly.io.tum import write_tum_xyt
 from hoverfly.mapping.grid import GridConfig
 from hoverfly.mapping.posegraph import PoseGraphConfig, refine_trajectory
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
 from hoverfly.transform import se2_relative
 
@@ -66,19 +66,11 @@ FloatArray = NDArray[np.float64]
 JSON_MATCH_S = 0.05
 
 
-def _open_text(p: Path) -> IO[str]:
-    with open(p, "rb") as f:
-        magic = f.read(2)
-    if magic == b"\x1f\x8b":
-        return io.TextIOWrapper(gzip.open(p, "rb"), errors="replace")
-    return open(p, errors="replace")
-
-
 def odom_before_scans(path: str | Path) -> FloatArray:
     """(N, 3) the pose of the last ODOM line before each laser line (NaN where there is none), file order."""
     out: list[list[float]] = []
     last = [math.nan, math.nan, math.nan]
-    with _open_text(Path(path)) as f:
+    with open_text(Path(path)) as f:
         for line in f:
             if line.startswith("ODOM"):
                 parts = line.split()
@@ -119,33 +111,6 @@ def _match_json(log_stamps_s: FloatArray, json_stamps_s: FloatArray, where: str)
             f"{JSON_MATCH_S} s (nearest {gap[k]:.3f} s away); check --time-offset"
         )
     return j.astype(np.int64)
-
-
-def _write_tum(path: Path, stamps_s: FloatArray, xyt: FloatArray) -> None:
-    n = xyt.shape[0]
-    order = np.argsort(stamps_s, kind="stable")
-    pos = np.column_stack([xyt[:, 0], xyt[:, 1], np.zeros(n)])[order]
-    rpy = np.column_stack([np.zeros(n), np.zeros(n), xyt[:, 2]])[order]
-    write_tum(path, Trajectory(stamps_s[order], pos, rpy))
-
-
-def _progress(n_total: int, quiet: bool, every_s: float = 2.0) -> Any:
-    tty = sys.stderr.isatty()
-    state = {"last": -math.inf, "t0": time.perf_counter()}
-
-    def report(i: int, f: Rbpf, final: bool = False) -> None:
-        now = time.perf_counter()
-        if quiet or (not final and now - state["last"] < every_s):
-            return
-        state["last"] = now
-        el = now - state["t0"]
-        msg = (
-            f"  scans {i:6d} / {n_total}  {el:7.1f} s  {1e3 * el / max(i, 1):6.1f} ms/scan  "
-            f"N_eff {f.neff:5.1f}  resampled {f.resamples}"
-        )
-        print(("\r" + msg) if tty else msg, end="\n" if (final or not tty) else "", file=sys.stderr, flush=True)
-
-    return report
 
 
 def run_replay(
@@ -230,7 +195,7 @@ def run_replay(
             f"hoverfly: SLAM ({mode}, {cfg.particles} particles) over {n} scans of {log.path} -> {out}", file=sys.stderr
         )
     f = Rbpf(cfg)
-    report = _progress(n, quiet)
+    bar = Progress(n, "scans", quiet)
     processed: list[int] = []
     ended = "complete"
     t_wall = time.perf_counter()
@@ -239,7 +204,7 @@ def run_replay(
             d = increments[i] if (increments is not None and i > 0) else None
             if f.process(log.scans[i], d):
                 processed.append(i)
-            report(i + 1, f)
+            bar.update(i + 1, f"N_eff {f.neff:5.1f}  resampled {f.resamples}")
     except KeyboardInterrupt:
         ended = "interrupted"
     except Exception:
@@ -248,7 +213,7 @@ def run_replay(
         write_metrics(out, metrics)
         raise
     filter_s = time.perf_counter() - t_wall
-    report(len(processed), f, final=True)
+    bar.close(f"N_eff {f.neff:5.1f}  resampled {f.resamples}  ({len(processed)} processed)")
 
     idx = np.array(processed, dtype=np.int64)
     _, est = f.best_trajectory()
@@ -303,12 +268,12 @@ def run_replay(
         metrics["log_duration_s"] = dur
         metrics["realtime_factor"] = dur / wall_s if wall_s > 0 else math.nan
     if k > 0:
-        _write_tum(out / "trajectory.tum", stamps, est)
+        write_tum_xyt(out / "trajectory.tum", stamps, est, sort=True)
         if pose_graph is not None:
-            _write_tum(out / "trajectory_filter.tum", stamps, est_filter)
+            write_tum_xyt(out / "trajectory_filter.tum", stamps, est_filter, sort=True)
     ref = log.laser_pose_xyt[idx] if log.corrected else None
     if ref is not None and k > 0:
-        _write_tum(out / "reference.tum", stamps, ref)
+        write_tum_xyt(out / "reference.tum", stamps, ref, sort=True)
     if k > 1:
         if rels is not None:
             tol = 1e-4 if exact else 0.005
