@@ -34,7 +34,8 @@ from scipy.optimize import least_squares
 
 from hoverfly.config import HoverflyConfig
 from hoverfly.eval.estimation import interpolate_truth
-from hoverfly.pipelines.fly import FlyResult, flight_metrics, fly_mission, run_fly
+from hoverfly.eval.flight import flight_metrics
+from hoverfly.pipelines.fly import FlyResult, fly_mission, run_fly
 from hoverfly.sim.vehicle import rotation_world_body
 from hoverfly.transform import se2_compose, se2_inverse, wrap_angle
 from hoverfly.world.builtin import builtin_world
@@ -150,7 +151,7 @@ def calibrate(a: argparse.Namespace) -> int:
     seeds = list(range(a.first_seed, a.first_seed + a.seeds))
     for seed in seeds:
         r = fly_mission(world, cfg, seed=seed, duration_s=a.duration)
-        m = flight_metrics(r)
+        m = flight_metrics(r.flight, r.stack, len(r.waypoints_m), r.reference.reached)
         _, err, truth, cov, kf = odometry_errors(r)
         e, c = err[1:], cov[1:]
         d = np.diff(e, axis=0)

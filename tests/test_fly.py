@@ -63,7 +63,7 @@ def test_the_cli_writes_the_run_folder(tmp_path: Path) -> None:
     m = json.loads((out / "metrics.json").read_text())
     assert all(k in m and m[k] is not None for k in METRIC_KEYS), sorted(set(METRIC_KEYS) - set(m))
     assert m["duration_s"] == pytest.approx(5.0, abs=0.02) and m["collisions"] == 0
-    assert json.loads(r.output.splitlines()[0])["duration_s"] == m["duration_s"]
+    assert json.loads(r.stdout.splitlines()[0])["duration_s"] == m["duration_s"]
     # The config written is the one flown: the scan matcher with its flight settings.
     text = (out / "config.yaml").read_text()
     assert "keyframe_min_inlier_fraction: 0.8" in text and "window_xy_m: 0.05" in text

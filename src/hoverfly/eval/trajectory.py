@@ -180,3 +180,43 @@ def ate_se2(est_xyt: ArrayLike, ref_xyt: ArrayLike) -> tuple[float, FloatArray]:
     aligned = se2_compose(T, e)
     rmse = float(np.sqrt(np.mean(np.sum((aligned[:, :2] - r[:, :2]) ** 2, axis=1))))
     return rmse, aligned
+
+
+def _stats(prefix: str, values: FloatArray, unit: str, scale: float = 1.0) -> dict[str, float]:
+    if values.size == 0:
+        return {}
+    v = values * scale
+    return {
+        f"{prefix}_mean_{unit}": float(np.mean(v)),
+        f"{prefix}_std_{unit}": float(np.std(v)),
+        f"{prefix}_median_{unit}": float(np.median(v)),
+        f"{prefix}_max_{unit}": float(np.max(v)),
+    }
+
+
+def score_odometry(est_xyt: FloatArray, ref_xyt: FloatArray, ok: NDArray[np.bool_]) -> dict[str, float]:
+    """Flat error metrics of ``est_xyt`` (N, 3) against ``ref_xyt`` (N, 3); ``ok`` (N,) marks matched scans."""
+    m: dict[str, float] = {}
+    if est_xyt.shape[0] < 2:
+        return m
+    t_err, r_err = relative_errors(est_xyt, ref_xyt)
+    m.update(_stats("rel_trans_error", t_err, "m"))
+    m.update(_stats("rel_rot_error", r_err, "deg", math.degrees(1.0)))
+    ok_pair = ok[1:]
+    if ok_pair.any():
+        m["rel_trans_error_mean_ok_m"] = float(np.mean(t_err[ok_pair]))
+        m["rel_rot_error_mean_ok_deg"] = math.degrees(float(np.mean(r_err[ok_pair])))
+    m["pairs"] = int(t_err.size)
+    m["pairs_over_10cm_or_2deg"] = int(np.sum((t_err > 0.10) | (r_err > math.radians(2.0))))
+    m["drift_per_10m_m"] = drift_per_10m(est_xyt, ref_xyt)
+    m["rot_drift_per_10m_deg"] = math.degrees(rot_drift_per_10m(est_xyt, ref_xyt))
+    m["ate_m"] = ate_se2(est_xyt, ref_xyt)[0]
+    m["path_length_m"] = path_length_m(ref_xyt)
+    d = se2_relative(ref_xyt[:-1], ref_xyt[1:])
+    step = np.hypot(d[:, 0], d[:, 1])
+    turn = np.degrees(np.abs(wrap_angle(d[:, 2])))
+    m["ref_step_median_m"] = float(np.median(step))
+    m["ref_step_max_m"] = float(np.max(step))
+    m["ref_turn_median_deg"] = float(np.median(turn))
+    m["ref_turn_max_deg"] = float(np.max(turn))
+    return m

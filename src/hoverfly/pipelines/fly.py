@@ -8,7 +8,6 @@ the style of the paper's Figure 5, the flight log and metrics.json.
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 import traceback
 from collections.abc import Callable
@@ -19,12 +18,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.stats import chi2
 
 from hoverfly.config import HoverflyConfig, dump_config
 from hoverfly.control.model import LinearModel, load_model
 from hoverfly.control.reference import PathReference, PathReferenceConfig
-from hoverfly.eval.estimation import interpolate_truth, score_estimates
+from hoverfly.eval.estimation import interpolate_truth
+from hoverfly.eval.flight import flight_metrics
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.pipelines.simulate import parse_waypoints, progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
@@ -32,7 +31,6 @@ from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
 from hoverfly.runtime.scheduler import LatencyConfig
 from hoverfly.sim.route import default_route
 from hoverfly.sim.simulate import FlightResult, simulate_flight
-from hoverfly.transform import wrap_angle
 from hoverfly.world.model import World
 
 FloatArray = NDArray[np.float64]
@@ -136,76 +134,6 @@ def fly_mission(
     return FlyResult(res, stack, wp, reference)
 
 
-def flight_metrics(r: FlyResult) -> dict[str, Any]:
-    """The metrics of a flown mission (see :func:`run_fly`): errors of the estimate the controller used,
-    at each control tick, against the truth at its stamp; NEES of (p, v) against its 95% chi-square bounds."""
-    res, stack = r.flight, r.stack
-    log = stack.log
-    n = len(log.t_s)
-    ended = "collision" if res.collision else ("interrupted" if res.interrupted else "complete")
-    m: dict[str, Any] = {
-        "ended": ended,
-        "duration_s": res.duration_s,
-        "distance_m": res.distance_m,
-        "collisions": 1 if res.collision else 0,
-        "collision_what": res.collision.what if res.collision else "",
-        "waypoints": len(r.waypoints_m),
-        "reached_waypoints": r.reference.reached,
-        "scans": res.scans,
-        "scan_matches_ok": stack.matches_ok,
-        "scan_matches_failed": stack.matches_failed,
-        "poses_gated": stack.poses_rejected,
-        "heights_used": stack.heights_used,
-        "keyframes": stack.matcher.keyframes_added,
-        "commands": stack.commands,
-        "late_inputs": stack.estimator.late_inputs,
-        "replayed_inputs": stack.estimator.replayed_inputs,
-        "wall_s": res.wall_s,
-        "realtime_factor": res.duration_s / res.wall_s if res.wall_s > 0 else math.nan,
-    }
-    t = np.array(log.t_s)
-    # Score from when the filter has had its first matched scan (the first tick has none).
-    skip = int(np.searchsorted(t, 0.1)) if n else 0
-    if n - skip > 1:
-        est_p = np.array(log.position_m).reshape(-1, 3)[skip:]
-        est_v = np.array(log.velocity_mps).reshape(-1, 3)[skip:]
-        cov = np.array(log.cov_posvel).reshape(-1, 6, 6)[skip:]
-        ts = t[skip:]
-        # Each estimate is scored against the truth at its own stamp (the last IMU sample it has seen).
-        true_p = interpolate_truth(res.stamps_s, res.positions_m, ts)
-        true_v = interpolate_truth(res.stamps_s, res.velocities_mps, ts)
-        s = score_estimates(ts, est_p, est_v, cov, true_p, true_v)
-        e = np.hstack([est_p - true_p, est_v - true_v])
-        nees = np.einsum("ki,kij,kj->k", e, np.linalg.inv(cov), e)
-        lo, hi = chi2.ppf(0.025, 6), chi2.ppf(0.975, 6)
-        m.update(
-            {
-                "pos_error_mean_m": s.pos_error_mean_m,
-                "pos_error_max_m": s.pos_error_max_m,
-                "pos_error_rms_m": s.pos_error_rms_m,
-                "vel_error_mean_mps": s.vel_error_mean_mps,
-                "vel_error_std_mps": s.vel_error_std_mps,
-                "vel_error_max_mps": s.vel_error_max_mps,
-                "nees_fraction_in_bounds": s.nees_fraction_in_bounds,
-                "nees_fraction_below": float(np.mean(nees <= lo)),
-                "nees_fraction_above": float(np.mean(nees >= hi)),
-                "nees_mean": s.nees_mean,
-                "nees_median": float(np.median(nees)),
-                "horizontal_pos_error_mean_m": float(np.mean(np.linalg.norm(e[:, :2], axis=1))),
-                "yaw_error_mean_rad": float(
-                    np.mean(
-                        np.abs(
-                            wrap_angle(
-                                np.array(log.yaw_rad)[skip:] - np.interp(ts, res.stamps_s, np.unwrap(res.rpy_rad[:, 2]))
-                            )
-                        )
-                    )
-                ),
-            }
-        )
-    return m
-
-
 def run_fly(
     world: World,
     out: Path,
@@ -269,7 +197,7 @@ def run_fly(
     write_tum(out / "truth.tum", Trajectory(res.stamps_s, res.positions_m, res.rpy_rad))
     est_rpy = np.column_stack([np.zeros(n), np.zeros(n), np.array(log.yaw_rad)])
     write_tum(out / "estimate.tum", Trajectory(t, est_p, est_rpy))
-    metrics.update(flight_metrics(r))
+    metrics.update(flight_metrics(r.flight, r.stack, len(r.waypoints_m), r.reference.reached))
     write_metrics(out, metrics)
     from hoverfly.viz.estimate_plot import plot_estimate_vs_truth
     from hoverfly.viz.flight_plot import plot_flight_top
