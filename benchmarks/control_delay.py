@@ -23,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from hoverfly.config import SimConfig
 from hoverfly.control.controller import PositionController, ProportionalController
 from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import AXES, LinearModel, true_small_angle_model
 from hoverfly.control.sysid import SysIdConfig, gain_errors, identify
 from hoverfly.messages import Setpoint, StateEstimate
 from hoverfly.pipelines.sysid import StepResponse, fly_excitation, fly_step_response
+from hoverfly.sim.config import SimConfig
 from hoverfly.world.builtin import builtin_world
 
 DELAYS_S = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4)

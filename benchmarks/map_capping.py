@@ -34,11 +34,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from hoverfly.config import LaserConfig, VehicleConfig
 from hoverfly.eval.maps import MapScore, score_grid
 from hoverfly.io.mapfiles import map_picture
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid, logit
 from hoverfly.scan_matching.points import scan_points
+from hoverfly.sim.config import LaserConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.world.builtin import builtin_world

@@ -20,7 +20,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from hoverfly.config import LaserConfig, RaycastConfig
+from hoverfly.sim.config import LaserConfig, RaycastConfig
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import (
     RaycastIndex,

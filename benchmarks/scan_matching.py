@@ -34,12 +34,13 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from hoverfly.config import LaserConfig, ScanMatcherConfig, VehicleConfig
+from hoverfly.config import ScanMatcherConfig
 from hoverfly.io.carmen import parse_flaser
 from hoverfly.scan_matching.likelihood import build_likelihood_table
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.scan_matching.points import beam_points, scan_points, thin_points
 from hoverfly.scan_matching.search import SearchWindow, search_exhaustive, search_multires
+from hoverfly.sim.config import LaserConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import se2_compose, se2_relative

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 import hoverfly.sim.simulate as simmod
-from hoverfly.config import SimConfig
 from hoverfly.sim.autopilot import WaypointAutopilot
+from hoverfly.sim.config import SimConfig
 from hoverfly.sim.route import default_route
 from hoverfly.sim.simulate import WaypointPilot, simulate_flight
 from hoverfly.world.builtin import builtin_world

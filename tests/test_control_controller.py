@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import SimConfig, VehicleConfig
 from hoverfly.control.controller import (
     DelayedTruthPilot,
     PositionController,
@@ -16,6 +15,7 @@ from hoverfly.control.controller import (
 from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import true_small_angle_model
 from hoverfly.messages import Command, Setpoint, StateEstimate
+from hoverfly.sim.config import SimConfig, VehicleConfig
 from hoverfly.sim.vehicle import VehicleState
 
 MODEL = true_small_angle_model(VehicleConfig())

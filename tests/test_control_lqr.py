@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError, VehicleConfig
 from hoverfly.control.lqr import (
     LqrConfig,
     axis_gains,
@@ -16,6 +15,8 @@ from hoverfly.control.lqr import (
     lqr,
 )
 from hoverfly.control.model import AxisModel, LinearModel, true_small_angle_model
+from hoverfly.sim.config import VehicleConfig
+from hoverfly.validation import ConfigError
 
 
 def test_double_integrator_matches_the_hand_solution() -> None:

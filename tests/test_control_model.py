@@ -5,7 +5,6 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hoverfly.config import VehicleConfig
 from hoverfly.control.model import (
     AXES,
     AxisModel,
@@ -15,6 +14,7 @@ from hoverfly.control.model import (
     save_model,
     true_small_angle_model,
 )
+from hoverfly.sim.config import VehicleConfig
 
 
 def _model() -> LinearModel:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_filter
 
-from hoverfly.config import ConfigError, HoverflyConfig, SimConfig
+from hoverfly.config import HoverflyConfig
 from hoverfly.control.model import load_model, true_small_angle_model
 from hoverfly.control.sysid import (
     Excitation,
@@ -24,6 +24,8 @@ from hoverfly.control.sysid import (
     savgol_window_samples,
     smoothing_kernel,
 )
+from hoverfly.sim.config import SimConfig
+from hoverfly.validation import ConfigError
 from hoverfly.world.model import Prism, World
 
 CFG = SysIdConfig()

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from hoverfly.config import ConfigError, ImuConfig
 from hoverfly.estimation import _kernels
 from hoverfly.estimation.ekf import (
     I_ANCHOR,
@@ -25,8 +24,10 @@ from hoverfly.estimation.ekf import (
     propagate_reference,
 )
 from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate
+from hoverfly.sim.config import ImuConfig
 from hoverfly.sim.vehicle import rotation_world_body
 from hoverfly.transform import se2_compose, se2_inverse, se2_relative, wrap_angle
+from hoverfly.validation import ConfigError
 from test_estimation_flight import CFG, RunResult, SyntheticFlight, make_flight, new_ekf, run, synth_poses
 
 G = CFG.vehicle.gravity_mps2

@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import SimConfig
 from hoverfly.estimation.ekf import Ekf, EkfConfig
 from hoverfly.estimation.height import HeightMeasurement, height_from_scan
 from hoverfly.messages import AttitudeSample, ImuSample, LaserScan
 from hoverfly.sim.autopilot import WaypointAutopilot
+from hoverfly.sim.config import SimConfig
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser
 from hoverfly.sim.vehicle import Vehicle, VehicleState, rotation_world_body
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle

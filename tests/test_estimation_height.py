@@ -8,11 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError, LaserConfig, RaycastConfig
 from hoverfly.estimation.height import HeightConfig, beam_heights_m, height_from_scan
 from hoverfly.messages import LaserScan
+from hoverfly.sim.config import LaserConfig, RaycastConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState, rotation_world_body
+from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import RaycastIndex

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError
 from hoverfly.estimation.ekf import I_YAW, Ekf, EkfConfig
 from hoverfly.estimation.height import HeightMeasurement, height_from_scan
 from hoverfly.estimation.history import CorrectionResult, Estimator, HistoryConfig
@@ -18,6 +17,7 @@ from hoverfly.sim.autopilot import WaypointAutopilot
 from hoverfly.sim.simulate import WaypointPilot, simulate_flight
 from hoverfly.sim.vehicle import rotation_world_body
 from hoverfly.transform import se2_compose, se2_relative
+from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
 from test_estimation_flight import (
     CFG,

@@ -5,13 +5,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError, HoverflyConfig, LaserConfig, dump_config, load_config
+from hoverfly.config import HoverflyConfig, dump_config, load_config
 from hoverfly.io.carmen import CarmenFormatError, format_robotlaser1, parse_flaser, parse_robotlaser1
 from hoverfly.io.flightlog import FlightLogError, FlightLogWriter, read_flight_log
 from hoverfly.io.tum import Trajectory, TumFormatError, read_tum, write_tum
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, MocapSample
 from hoverfly.rundir import write_metrics
 from hoverfly.sim.autopilot import ScriptError, read_command_script
+from hoverfly.sim.config import LaserConfig
+from hoverfly.validation import ConfigError
 
 
 def _scan(t: float, rng: np.random.Generator) -> LaserScan:

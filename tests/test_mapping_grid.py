@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping import _kernels
 from hoverfly.mapping.grid import (
     GridConfig,
@@ -17,6 +16,7 @@ from hoverfly.mapping.grid import (
     shared_memory_bytes,
 )
 from hoverfly.messages import LaserScan
+from hoverfly.validation import ConfigError
 
 
 def _ring_scan(radius_m: float, n: int = 360) -> tuple[np.ndarray, np.ndarray]:

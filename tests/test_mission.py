@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError, HoverflyConfig
+from hoverfly.config import HoverflyConfig
 from hoverfly.pipelines.explore import parse_goals, run_explore, start_pose
 from hoverfly.pipelines.fly import default_model
 from hoverfly.runtime.mission import ENDINGS, MissionConfig, SlamConfig, run_mission
 from hoverfly.runtime.scheduler import LatencyConfig
 from hoverfly.runtime.slam import SlamWorker
+from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
 
 

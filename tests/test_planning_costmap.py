@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.planning.costmap import (
     CostmapConfig,
@@ -18,6 +17,7 @@ from hoverfly.planning.costmap import (
     obstacle_distance_m,
     obstacle_distance_reference,
 )
+from hoverfly.validation import ConfigError
 
 
 def _room(n: int = 60) -> GridView:

@@ -10,7 +10,6 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra as csgraph_dijkstra
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, build_costmap
 from hoverfly.planning.dp import (
@@ -24,6 +23,7 @@ from hoverfly.planning.dp import (
     shortcut_reference,
     try_plan,
 )
+from hoverfly.validation import ConfigError
 
 RES = 0.05
 

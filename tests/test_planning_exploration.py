@@ -7,13 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan
 from hoverfly.planning.costmap import CostmapConfig, GridView
 from hoverfly.planning.exploration import NO_FRONTIER, Explorer, ExplorerConfig
 from hoverfly.planning.frontiers import FrontierConfig
 from hoverfly.planning.reactive import ReactiveConfig, check_ranges, check_scan
+from hoverfly.validation import ConfigError
 
 RES = 0.05
 COSTMAP = CostmapConfig(vehicle_radius_m=0.25, margin_m=0.05)

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import CostmapConfig, GridView, build_costmap
 from hoverfly.planning.frontiers import (
@@ -26,6 +25,7 @@ from hoverfly.planning.frontiers import (
     simulate_scan,
     visible_counts_reference,
 )
+from hoverfly.validation import ConfigError
 
 RES = 0.05
 COV = np.diag([0.05**2, 0.05**2, 0.02**2])

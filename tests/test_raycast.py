@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import RaycastConfig
+from hoverfly.sim.config import RaycastConfig
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import (
     RaycastIndex,

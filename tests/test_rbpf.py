@@ -10,7 +10,6 @@ import pickle
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping.posegraph import (
     PoseGraphConfig,
     consistent_loops,
@@ -36,6 +35,7 @@ from hoverfly.scan_matching.likelihood import build_likelihood_table_reference, 
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+from hoverfly.validation import ConfigError
 
 
 def _segments() -> np.ndarray:

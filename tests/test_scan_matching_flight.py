@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError, LaserConfig, ScanMatcherConfig, VehicleConfig
+from hoverfly.config import ScanMatcherConfig
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import ScanMatcher
 from hoverfly.scan_matching.covariance import estimate_covariance
@@ -26,9 +26,11 @@ from hoverfly.scan_matching.matcher import (
 )
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import SearchWindow, search_multires
+from hoverfly.sim.config import LaserConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.raycast import RaycastIndex
 

@@ -10,16 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import (
-    ConfigError,
-    HoverflyConfig,
-    LaserConfig,
-    ScanMatcherConfig,
-    SimConfig,
-    VehicleConfig,
-    from_dict,
-    to_dict,
-)
+from hoverfly.config import HoverflyConfig, ScanMatcherConfig, from_dict, to_dict
 from hoverfly.io.flightlog import read_flight_log
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import ScanMatcher, match, wide_window_config
@@ -28,10 +19,12 @@ from hoverfly.scan_matching.likelihood import build_likelihood_table
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import SearchWindow, search_multires
 from hoverfly.sim.autopilot import WaypointAutopilot
+from hoverfly.sim.config import LaserConfig, SimConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.simulate import WaypointPilot, simulate_flight
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import RaycastIndex

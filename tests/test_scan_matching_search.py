@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import LaserConfig, ScanMatcherConfig, VehicleConfig
+from hoverfly.config import ScanMatcherConfig
 from hoverfly.scan_matching.likelihood import QMAX, build_likelihood_table
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import (
@@ -25,6 +25,7 @@ from hoverfly.scan_matching.search import (
     search_exhaustive_reference,
     search_multires,
 )
+from hoverfly.sim.config import LaserConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import se2_compose

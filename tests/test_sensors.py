@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from hoverfly.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig, VehicleConfig
+from hoverfly.sim.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig, VehicleConfig
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser, Mocap, rotation_log
 from hoverfly.sim.vehicle import VehicleState, rotation_world_body
 from hoverfly.world.model import Prism, World

@@ -6,10 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import SimConfig
 from hoverfly.io.flightlog import read_flight_log
 from hoverfly.messages import Command
 from hoverfly.sim.autopilot import CommandScript, WaypointAutopilot
+from hoverfly.sim.config import SimConfig
 from hoverfly.sim.route import default_route
 from hoverfly.sim.simulate import ScriptPilot, WaypointPilot, simulate_flight
 from hoverfly.sim.vehicle import VehicleState

@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 
-from hoverfly.config import LaserConfig, VehicleConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.runtime.slam import flight_rbpf_config
+from hoverfly.sim.config import LaserConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import wrap_angle

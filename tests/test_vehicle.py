@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import VehicleConfig
 from hoverfly.messages import Command
+from hoverfly.sim.config import VehicleConfig
 from hoverfly.sim.vehicle import (
     Vehicle,
     VehicleState,

@@ -10,7 +10,8 @@ from typing import Annotated, NoReturn
 
 import typer
 
-from hoverfly.config import ConfigError, HoverflyConfig, load_config, to_dict
+from hoverfly.config import HoverflyConfig, load_config, to_dict
+from hoverfly.validation import ConfigError
 
 app = typer.Typer(
     help="hoverfly: laser + IMU autonomy for quadrotors in unknown indoor spaces.",

@@ -28,8 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_continuous_are
 
-from hoverfly.config import ConfigError
 from hoverfly.control.model import AxisModel, LinearModel
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]

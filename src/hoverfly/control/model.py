@@ -31,7 +31,7 @@ from typing import Any
 
 import yaml
 
-from hoverfly.config import VehicleConfig
+from hoverfly.sim.config import VehicleConfig
 
 AXES: tuple[str, ...] = ("pitch", "roll", "thrust", "yaw")
 """Model axes in Command order: pitch -> x_b, roll -> y_b, thrust -> z, yaw rate -> yaw."""

@@ -40,9 +40,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import lfilter, lfilter_zi, savgol_coeffs, ss2tf
 
-from hoverfly.config import ConfigError, VehicleConfig
 from hoverfly.control.model import AXES, AxisModel, LinearModel
 from hoverfly.messages import Command
+from hoverfly.sim.config import VehicleConfig
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

@@ -91,9 +91,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
-from hoverfly.config import ConfigError, ImuConfig
 from hoverfly.estimation import _kernels
 from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate, StateEstimate
+from hoverfly.sim.config import ImuConfig
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

@@ -28,8 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import ConfigError, LaserConfig
 from hoverfly.messages import LaserScan
+from hoverfly.sim.config import LaserConfig
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

@@ -40,7 +40,6 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.estimation.ekf import (
     I_YAW,
     STAMP_TOLERANCE_S,
@@ -54,6 +53,7 @@ from hoverfly.estimation.ekf import (
     check_pose,
 )
 from hoverfly.messages import AttitudeSample, ImuSample, StateEstimate
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")

@@ -40,10 +40,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping import _kernels
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching.points import scan_points
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -49,12 +49,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from hoverfly.config import ConfigError, ScanMatcherConfig, _check, _check_int
+from hoverfly.config import ScanMatcherConfig, _check, _check_int
 from hoverfly.mapping.rbpf import default_proposal_matcher
 from hoverfly.messages import ScanReference
 from hoverfly.scan_matching.likelihood import table_from_points
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.transform import se2_relative, se2_transform_points, wrap_angle
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

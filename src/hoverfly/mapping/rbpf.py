@@ -131,7 +131,7 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError, ScanMatcherConfig
+from hoverfly.config import ScanMatcherConfig
 from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan, ScanReference
@@ -151,6 +151,7 @@ from hoverfly.scan_matching.matcher import (
 )
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -22,7 +22,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, SimConfig, to_dict
+from hoverfly.config import HoverflyConfig, to_dict
 from hoverfly.control.controller import Controller, DelayedTruthPilot
 from hoverfly.control.model import AXES, save_model, true_small_angle_model
 from hoverfly.control.sysid import (
@@ -38,6 +38,7 @@ from hoverfly.control.sysid import (
 )
 from hoverfly.messages import Setpoint
 from hoverfly.rundir import write_metrics
+from hoverfly.sim.config import SimConfig
 from hoverfly.sim.simulate import FlightResult, simulate_flight
 from hoverfly.world.model import World
 

@@ -42,9 +42,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import OccupancyGrid, logit
 from hoverfly.planning import _kernels
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

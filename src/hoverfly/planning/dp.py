@@ -41,9 +41,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

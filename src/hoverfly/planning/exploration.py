@@ -51,7 +51,6 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, MapLike, as_view, build_costmap
 from hoverfly.planning.dp import Plan, PlannerConfig, cost_to_goal, try_plan
@@ -64,6 +63,7 @@ from hoverfly.planning.frontiers import (
     sample_candidates,
     unknown_side_yaw,
 )
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

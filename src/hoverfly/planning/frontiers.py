@@ -64,9 +64,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, GridView, obstacle_distance_m
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

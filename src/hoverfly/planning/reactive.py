@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.messages import LaserScan
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

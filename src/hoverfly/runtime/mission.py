@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import ConfigError, HoverflyConfig
+from hoverfly.config import HoverflyConfig
 from hoverfly.control.model import LinearModel
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.estimation.history import CorrectionResult
@@ -50,6 +50,7 @@ from hoverfly.planning.reactive import ReactiveConfig, check_scan
 from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.runtime.slam import SlamConfig, SlamModule, SlamResult, SlamWorker, make_slam
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

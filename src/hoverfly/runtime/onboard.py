@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, ScanMatcherConfig, SimConfig
+from hoverfly.config import HoverflyConfig, ScanMatcherConfig
 from hoverfly.control.controller import PositionController, ProportionalController
 from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import LinearModel
@@ -36,6 +36,7 @@ from hoverfly.estimation.history import CorrectionResult, Estimator, HistoryConf
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, ScanMatchEstimate, StateEstimate
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.scan_matching.matcher import ScanMatcher
+from hoverfly.sim.config import SimConfig
 from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]

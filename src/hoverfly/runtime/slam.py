@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import GridConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig, default_proposal_matcher
 from hoverfly.messages import LaserScan
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.transform import se2_relative
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 

@@ -30,8 +30,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig
 from hoverfly.messages import AttitudeSample, ImuSample, LaserScan, MocapSample
+from hoverfly.sim.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.world.raycast import RaycastIndex, cast_rays
 

@@ -19,10 +19,10 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import SimConfig
 from hoverfly.io.flightlog import FlightLogWriter
 from hoverfly.messages import AttitudeSample, CollisionEvent, Command, ImuSample, LaserScan
 from hoverfly.sim.autopilot import CommandScript, WaypointAutopilot
+from hoverfly.sim.config import SimConfig
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser, Mocap
 from hoverfly.sim.vehicle import Vehicle, VehicleState
 from hoverfly.world.model import World

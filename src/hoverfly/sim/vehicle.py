@@ -51,8 +51,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import VehicleConfig
 from hoverfly.messages import Command
+from hoverfly.sim.config import VehicleConfig
 
 FloatArray = NDArray[np.float64]
 

@@ -29,7 +29,7 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import RaycastConfig
+from hoverfly.sim.config import RaycastConfig
 from hoverfly.world import _kernels
 from hoverfly.world.model import World
 
