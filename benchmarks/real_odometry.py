@@ -104,9 +104,9 @@ def intel_relations_error(run_dir: Path) -> str:
 def preset_config(name: str) -> HoverflyConfig:
     cfg = HoverflyConfig()
     if name == "wide":
-        from hoverfly.scan_matching.matcher import wide_window_config
+        from hoverfly.scan_matching.matcher import wide_window_config, wide_window_odometry
 
-        cfg = dataclasses.replace(cfg, scan_matcher=wide_window_config(cfg.scan_matcher))
+        cfg = dataclasses.replace(cfg, match=wide_window_config(cfg.match), odometry=wide_window_odometry(cfg.odometry))
     return cfg
 
 
@@ -179,11 +179,11 @@ def main() -> None:
                 flush=True,
             )
             rows.append((name, m))
-        sm = cfg.scan_matcher
+        sm, od = cfg.match, cfg.odometry
         print(
             f"\n### preset `{preset}`: window ±{sm.window_xy_m} m ±{math.degrees(sm.window_theta_rad):.0f}°, "
             f"steps {sm.step_xy_m * 100:.2g} cm / {math.degrees(sm.step_theta_rad):.2g}°, "
-            f"keyframes {sm.keyframe_policy}, prediction {sm.prediction}, {sm.strategy}\n"
+            f"keyframes {od.keyframe_policy}, prediction {od.prediction}, {sm.strategy}\n"
         )
         print(table(rows))
         if any(name == "intel-corrected" and "error" not in m for name, m in rows) and args.max_scans is None:

@@ -34,8 +34,9 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from hoverfly.config import LaserConfig, ScanMatcherConfig, VehicleConfig
+from hoverfly.config import LaserConfig, VehicleConfig
 from hoverfly.io.carmen import parse_flaser
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import build_likelihood_table
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.scan_matching.points import beam_points, scan_points, thin_points
@@ -47,7 +48,7 @@ from hoverfly.world.builtin import builtin_world
 from hoverfly.world.raycast import RaycastIndex
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "real"
-CFG = ScanMatcherConfig()
+CFG = MatchConfig()
 GRID_A = replace(CFG, window_xy_m=0.075, window_theta_rad=math.radians(2.55))
 GRID_B = replace(CFG, window_xy_m=0.5, window_theta_rad=math.radians(20.0))
 

@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from hoverfly.cli import app
 from hoverfly.commands.fly import default_model, fly_mission, run_fly
-from hoverfly.config import HoverflyConfig, ScanMatcherConfig
+from hoverfly.config import HoverflyConfig
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
 from hoverfly.runtime.onboard import (
@@ -24,6 +24,7 @@ from hoverfly.runtime.onboard import (
     flight_ekf_config,
     flight_matcher_config,
 )
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.sim.simulate import simulate_flight
 from hoverfly.world.builtin import builtin_world
 
@@ -192,8 +193,8 @@ def test_the_attitude_smoother_averages_the_sample_noise_and_follows_the_gyro() 
 
 
 def test_the_flight_settings_and_their_validation() -> None:
-    mc = flight_matcher_config(ScanMatcherConfig(range_max_m=20.0))
-    assert mc.range_max_m == 20.0 and mc.window_xy_m == 0.05 and mc.keyframe_min_inlier_fraction == 0.8
+    mc, oc = flight_matcher_config(MatchConfig(range_max_m=20.0))
+    assert mc.range_max_m == 20.0 and mc.window_xy_m == 0.05 and oc.keyframe_min_inlier_fraction == 0.8
     ec = flight_ekf_config(CFG.sim)
     assert ec.laser_offset_body_m == CFG.sim.laser.offset_body_m and ec.pose_covariance_scale < 1.0
     assert ec.odom_bias_std_m > 0.0 and ec.odom_keyframe_std_rad > 0.0

@@ -10,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import ConfigError, LaserConfig, ScanMatcherConfig, VehicleConfig
+from hoverfly.config import ConfigError, LaserConfig, VehicleConfig
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import ScanMatcher
+from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.covariance import estimate_covariance
 from hoverfly.scan_matching.likelihood import build_likelihood_table, chain_starts
 from hoverfly.scan_matching.matcher import (
@@ -32,7 +33,7 @@ from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.raycast import RaycastIndex
 
-CFG = ScanMatcherConfig()
+CFG = MatchConfig()
 VCFG = VehicleConfig()
 ROOM = builtin_world("room")
 INDEX = RaycastIndex.build(ROOM)
@@ -89,10 +90,8 @@ def test_keyframes_are_kept_while_they_explain_the_scans() -> None:
     """With the overlap rule and no distance or angle rule, a keyframe is taken only once the scans see
     what the map does not (turning away), not for moving about in view of the same walls."""
     laser = Laser(LaserConfig(sweep_motion=False), INDEX, np.random.default_rng(3))
-    cfg = dataclasses.replace(
-        CFG, keyframe_distance_m=100.0, keyframe_angle_rad=2 * math.pi, keyframe_min_inlier_fraction=0.8
-    )
-    m = ScanMatcher(cfg)
+    od = OdometryConfig(keyframe_distance_m=100.0, keyframe_angle_rad=2 * math.pi, keyframe_min_inlier_fraction=0.8)
+    m = ScanMatcher(CFG, od)
     poses = [(4.0 + 0.05 * k, 3.0 + 0.02 * k, 0.0) for k in range(20)]  # 1 m of motion
     poses += [(5.0, 3.4, math.radians(10.0 * k)) for k in range(1, 19)]  # then a half turn
     added_at = []
@@ -112,8 +111,7 @@ def test_keyframes_are_kept_while_they_explain_the_scans() -> None:
 
 def test_the_caller_places_new_keyframes() -> None:
     laser = Laser(LaserConfig(sweep_motion=False), INDEX, np.random.default_rng(4))
-    cfg = dataclasses.replace(CFG, keyframe_policy="previous")  # a keyframe at every scan
-    m = ScanMatcher(cfg)
+    m = ScanMatcher(CFG, OdometryConfig(keyframe_policy="previous"))  # a keyframe at every scan
     m.process(scan_at(laser, 4.0, 3.0, 0.0))
     asked: list[tuple[np.ndarray, np.ndarray]] = []
 
@@ -191,13 +189,13 @@ def test_fewer_refinement_iterations_still_refine() -> None:
 
 
 def test_new_config_fields_are_validated() -> None:
-    with pytest.raises(ConfigError, match=r"ScanMatcherConfig.keyframe_min_inlier_fraction = 1.5: must be <= 1.0"):
-        ScanMatcherConfig(keyframe_min_inlier_fraction=1.5)
+    with pytest.raises(ConfigError, match=r"OdometryConfig.keyframe_min_inlier_fraction = 1.5: must be <= 1.0"):
+        OdometryConfig(keyframe_min_inlier_fraction=1.5)
     with pytest.raises(ConfigError, match=r"thinning_smoothing_points = -1: must be an integer in \[0, 100\]"):
-        ScanMatcherConfig(thinning_smoothing_points=-1)
-    with pytest.raises(ConfigError, match=r"ScanMatcherConfig.refine_iterations = 0: must be an integer in \[1, 100\]"):
-        ScanMatcherConfig(refine_iterations=0)
-    assert ScanMatcherConfig().refine_iterations == 10 and ScanMatcherConfig().keyframe_min_inlier_fraction == 0.0
+        MatchConfig(thinning_smoothing_points=-1)
+    with pytest.raises(ConfigError, match=r"MatchConfig.refine_iterations = 0: must be an integer in \[1, 100\]"):
+        MatchConfig(refine_iterations=0)
+    assert MatchConfig().refine_iterations == 10 and OdometryConfig().keyframe_min_inlier_fraction == 0.0
 
 
 def test_debiased_thinning_kernel_equals_its_numpy_reference() -> None:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import hoverfly.scan_matching.likelihood as lk
-from hoverfly.config import ScanMatcherConfig
 from hoverfly.scan_matching import _kernels
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import (
     QMAX,
     build_likelihood_table,
@@ -23,7 +23,7 @@ from hoverfly.scan_matching.likelihood import (
     rasterize_reference,
 )
 
-CFG = ScanMatcherConfig()
+CFG = MatchConfig()
 
 
 def wiggly_scans(rng: np.random.Generator, n_scans: int = 2) -> list[np.ndarray]:
@@ -172,7 +172,7 @@ def test_bad_references_say_what_is_wrong(monkeypatch: pytest.MonkeyPatch) -> No
     with pytest.raises(ValueError, match="contour_tolerance_m"):
         contour_segments(np.zeros((3, 2)), 0.25, -1.0)
     monkeypatch.setattr(lk, "MAX_TABLE_CELLS", 1000)
-    with pytest.raises(ValueError, match=r"lower ScanMatcherConfig\.range_max_m or raise table_resolution_m"):
+    with pytest.raises(ValueError, match=r"lower MatchConfig\.range_max_m or raise table_resolution_m"):
         build_likelihood_table(np.array([[0.0, 0.0], [5.0, 5.0]]), CFG)
 
 

@@ -14,7 +14,6 @@ from hoverfly.config import (
     ConfigError,
     HoverflyConfig,
     LaserConfig,
-    ScanMatcherConfig,
     SimConfig,
     VehicleConfig,
     from_dict,
@@ -22,7 +21,14 @@ from hoverfly.config import (
 )
 from hoverfly.io.flightlog import read_flight_log
 from hoverfly.messages import LaserScan
-from hoverfly.scan_matching import ScanMatcher, match, wide_window_config
+from hoverfly.scan_matching import (
+    MatchConfig,
+    OdometryConfig,
+    ScanMatcher,
+    match,
+    wide_window_config,
+    wide_window_odometry,
+)
 from hoverfly.scan_matching.covariance import estimate_covariance, likelihood_moments, likelihood_moments_reference
 from hoverfly.scan_matching.likelihood import build_likelihood_table
 from hoverfly.scan_matching.points import scan_points, thin_points
@@ -36,7 +42,7 @@ from hoverfly.world.builtin import builtin_world
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import RaycastIndex
 
-CFG = ScanMatcherConfig()
+CFG = MatchConfig()
 VCFG = VehicleConfig()
 
 
@@ -172,23 +178,24 @@ def test_bad_match_inputs_say_what_is_wrong() -> None:
 
 
 def test_config_is_validated_and_round_trips() -> None:
-    for kwargs, msg in (
-        ({"strategy": "fast"}, r"ScanMatcherConfig\.strategy = 'fast': must be one of \['multires', 'exhaustive'\]"),
-        ({"step_xy_m": 0.01}, r"step_xy_m = 0\.01: must be a whole multiple of table_resolution_m"),
-        ({"window_xy_m": 100.0}, r"window_xy_m = 100\.0: must be <= 20\.0"),
-        ({"window_xy_m": 19.0}, "at most 2000 steps"),
-        ({"multires_levels": 0}, r"multires_levels = 0: must be an integer in \[1, 12\]"),
-        ({"sigma_m": math.nan}, "sigma_m: expected a finite number"),
-        ({"keyframe_policy": "all"}, "keyframe_policy = 'all'"),
-        ({"prediction": "imu"}, "prediction = 'imu'"),
-        ({"deskew": 1}, "deskew = 1: must be true or false"),
-        ({"min_score_per_point": 1.5}, r"min_score_per_point = 1\.5: must be <= 1\.0"),
+    for cls, kwargs, msg in (
+        (MatchConfig, {"strategy": "fast"}, r"MatchConfig\.strategy = 'fast': must be one of \['multires', 'exh"),
+        (MatchConfig, {"step_xy_m": 0.01}, r"step_xy_m = 0\.01: must be a whole multiple of table_resolution_m"),
+        (MatchConfig, {"window_xy_m": 100.0}, r"window_xy_m = 100\.0: must be <= 20\.0"),
+        (MatchConfig, {"window_xy_m": 19.0}, "at most 2000 steps"),
+        (MatchConfig, {"multires_levels": 0}, r"multires_levels = 0: must be an integer in \[1, 12\]"),
+        (MatchConfig, {"sigma_m": math.nan}, "sigma_m: expected a finite number"),
+        (MatchConfig, {"min_score_per_point": 1.5}, r"min_score_per_point = 1\.5: must be <= 1\.0"),
+        (OdometryConfig, {"keyframe_policy": "all"}, "OdometryConfig.keyframe_policy = 'all'"),
+        (OdometryConfig, {"prediction": "imu"}, "prediction = 'imu'"),
+        (OdometryConfig, {"deskew": 1}, "deskew = 1: must be true or false"),
     ):
         with pytest.raises(ConfigError, match=msg):
-            ScanMatcherConfig(**kwargs)  # type: ignore[arg-type]
-    cfg = HoverflyConfig(scan_matcher=wide_window_config())
+            cls(**kwargs)
+    cfg = HoverflyConfig(match=wide_window_config(), odometry=wide_window_odometry())
     back = from_dict(HoverflyConfig, to_dict(cfg))
-    assert back == cfg and back.scan_matcher.window_theta_rad == pytest.approx(math.radians(80.0))
+    assert back == cfg and back.match.window_theta_rad == pytest.approx(math.radians(80.0))
+    assert back.odometry.keyframe_policy == "previous"
 
 
 def test_laser_odometry_tracks_a_simulated_flight(tmp_path: Path) -> None:
@@ -214,13 +221,13 @@ def test_laser_odometry_tracks_a_simulated_flight(tmp_path: Path) -> None:
     assert len(e) > 100 and np.hypot(*(log.scan_true_pose[-1] - first)[:2]) > 0.5
     assert np.hypot(e[:, 0], e[:, 1]).max() < 0.04
     assert np.abs(wrap_angle(e[:, 2])).max() < math.radians(1.0)
-    assert 1 < m.n_keyframes <= CFG.keyframes_kept
+    assert 1 < m.n_keyframes <= OdometryConfig().keyframes_kept
 
 
 def test_odometry_holds_the_prediction_when_a_match_fails() -> None:
     world = builtin_world("room")
     laser = Laser(LaserConfig(), RaycastIndex.build(world), np.random.default_rng(8))
-    m = ScanMatcher(dataclasses.replace(CFG, reset_after_failures=2))
+    m = ScanMatcher(CFG, OdometryConfig(reset_after_failures=2))
     first = m.process(level_scan(laser, np.array([4.0, 3.0, 0.0])))
     assert first.ok and np.all(first.pose_xyt == 0.0)
     scan = level_scan(laser, np.array([4.05, 3.0, 0.0]))

@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hoverfly.config import LaserConfig, ScanMatcherConfig, VehicleConfig
+from hoverfly.config import LaserConfig, VehicleConfig
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import QMAX, build_likelihood_table
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import (
@@ -31,7 +32,7 @@ from hoverfly.transform import se2_compose
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.raycast import RaycastIndex
 
-CFG = ScanMatcherConfig()
+CFG = MatchConfig()
 
 
 def sim_pair(world_name: str, seed: int, max_off_m: float = 0.15, max_off_deg: float = 3.0) -> tuple:

@@ -184,9 +184,9 @@ def scanmatch(
     if preset == "wide":
         import dataclasses
 
-        from hoverfly.scan_matching.matcher import wide_window_config
+        from hoverfly.scan_matching.matcher import wide_window_config, wide_window_odometry
 
-        cfg = dataclasses.replace(cfg, scan_matcher=wide_window_config(cfg.scan_matcher))
+        cfg = dataclasses.replace(cfg, match=wide_window_config(cfg.match), odometry=wide_window_odometry(cfg.odometry))
     run = make_run_dir("scanmatch", out)
     try:
         m = run_scanmatch(log, run, cfg, fov_deg=fov_deg, strategy=strategy, max_scans=max_scans)

@@ -257,7 +257,9 @@ def run_fly(
         (out / "error.txt").write_text(traceback.format_exc())
         write_metrics(out, metrics)
         raise
-    dump_config(dataclasses.replace(cfg, scan_matcher=r.stack.matcher_cfg), out / "config.yaml")
+    dump_config(
+        dataclasses.replace(cfg, match=r.stack.matcher_cfg[0], odometry=r.stack.matcher_cfg[1]), out / "config.yaml"
+    )
     if not quiet:
         print(file=sys.stderr)
     res, log = r.flight, r.stack.log

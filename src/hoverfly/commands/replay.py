@@ -51,7 +51,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
-from hoverfly.config import ScanMatcherConfig, to_dict
+from hoverfly.config import to_dict
 from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
@@ -60,6 +60,7 @@ from hoverfly.mapping.grid import GridConfig
 from hoverfly.mapping.posegraph import PoseGraphConfig, refine_trajectory
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.rundir import write_metrics
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
@@ -220,7 +221,7 @@ def run_replay(
     if dense_log(log.raw_stamps_s if log.stamps_from_log else None) and cfg.linear_update_m == 0.0:
         # A flight log (tens of scans a second, centimetres apart): SLAM on the scans every 0.4 m,
         # laser odometry in the default +-0.3 m, +-10° window, as the RBPF runs in flight.
-        cfg = dataclasses.replace(cfg, linear_update_m=0.4, angular_update_rad=0.3, laser_odometry=ScanMatcherConfig())
+        cfg = dataclasses.replace(cfg, linear_update_m=0.4, angular_update_rad=0.3, laser_odometry=MatchConfig())
         effective = _effective(options, cfg, grid_cfg, pose_graph)
         (out / "config.yaml").write_text(yaml.safe_dump(effective, sort_keys=False))
     metrics.update({"scans_in_log": len(log), "beams": log.scans[0].n_beams, "particles": cfg.particles})

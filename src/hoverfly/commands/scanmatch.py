@@ -226,7 +226,7 @@ def run_scanmatch(
 ) -> dict[str, Any]:
     """Run laser odometry over every scan of ``log_path`` (ignoring all its poses) into run folder ``out``.
 
-    ``strategy`` ("multires" or "exhaustive") overrides ``cfg.scan_matcher.strategy``;
+    ``strategy`` ("multires" or "exhaustive") overrides ``cfg.match.strategy``;
     ``max_scans`` stops after that many scans.  Returns the metrics written to
     ``out/metrics.json``; ``ended`` is "complete", "interrupted" (Ctrl-C: the folder holds
     the scans done so far) or, if it raised, "crashed".
@@ -234,7 +234,7 @@ def run_scanmatch(
     from hoverfly.scan_matching.matcher import ScanMatcher
 
     if strategy is not None:
-        cfg = dataclasses.replace(cfg, scan_matcher=dataclasses.replace(cfg.scan_matcher, strategy=strategy))
+        cfg = dataclasses.replace(cfg, match=dataclasses.replace(cfg.match, strategy=strategy))  # type: ignore[arg-type]
     if max_scans is not None and max_scans < 1:
         raise ValueError(f"max_scans = {max_scans}: must be >= 1")
     out.mkdir(parents=True, exist_ok=True)
@@ -254,12 +254,12 @@ def run_scanmatch(
             "reference_kind": log.reference_kind,
             "scans_in_log": len(log.scans),
             "beams": scans[0].n_beams,
-            "strategy": cfg.scan_matcher.strategy,
+            "strategy": cfg.match.strategy,
         }
     )
     if not quiet:
         print(f"hoverfly: laser odometry over {n} scans of {log.path} -> {out}", file=sys.stderr)
-    matcher = ScanMatcher(cfg.scan_matcher)
+    matcher = ScanMatcher(cfg.match, cfg.odometry)
     poses: list[FloatArray] = []
     ok: list[bool] = []
     failures: list[str] = []
@@ -342,6 +342,6 @@ def run_scanmatch(
             ~ok_arr,
             title,
             label.get(log.reference_kind, "reference"),
-            cfg.scan_matcher.range_max_m,
+            cfg.match.range_max_m,
         )
     return metrics

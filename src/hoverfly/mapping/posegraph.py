@@ -49,18 +49,19 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
-from hoverfly.config import ConfigError, ScanMatcherConfig, _check, _check_int
 from hoverfly.mapping.rbpf import default_proposal_matcher
 from hoverfly.messages import ScanReference
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import table_from_points
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.transform import se2_relative, se2_transform_points, wrap_angle
+from hoverfly.validation import ConfigError, check_int, check_number
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-def default_loop_matcher() -> ScanMatcherConfig:
+def default_loop_matcher() -> MatchConfig:
     """The loop search's matcher: the particle filter's proposal matcher
     (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`: 5 cm table and steps, 0.5°, beams to 30 m) in a
     +-2 m, +-25° window, accepting a heading uncertain by up to 10°.  A match whose position is uncertain by more
@@ -74,7 +75,7 @@ def default_loop_matcher() -> ScanMatcherConfig:
     )
 
 
-def default_local_matcher() -> ScanMatcherConfig:
+def default_local_matcher() -> MatchConfig:
     """The chain's matcher (:func:`local_edges`): the proposal's matcher
     (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`) in a +-1 m, +-15° window, wide enough for the
     metre-long jumps a sliding particle match leaves in the filter's trajectory and for the one-scan heading
@@ -107,8 +108,8 @@ class PoseGraphConfig:
     consistency_xy_m: float = 0.3
     consistency_theta_rad: float = math.radians(2.0)
     max_evaluations: int = 200
-    matcher: ScanMatcherConfig = field(default_factory=default_loop_matcher)
-    local_matcher: ScanMatcherConfig = field(default_factory=default_local_matcher)
+    matcher: MatchConfig = field(default_factory=default_loop_matcher)
+    local_matcher: MatchConfig = field(default_factory=default_local_matcher)
 
     def __post_init__(self) -> None:
         n = "PoseGraphConfig"
@@ -122,7 +123,7 @@ class PoseGraphConfig:
             ("consistency_scans", 1),
             ("max_evaluations", 1),
         ):
-            _check_int(n, name, getattr(self, name), lo, 100_000)
+            check_int(n, name, getattr(self, name), lo, 100_000)
         for name in (
             "candidate_radius_m",
             "chain_std_xy_m",
@@ -135,9 +136,9 @@ class PoseGraphConfig:
             "consistency_xy_m",
             "consistency_theta_rad",
         ):
-            _check(n, name, getattr(self, name), 0.0, lo_open=True)
-        _check(n, "min_score_per_point", self.min_score_per_point, 0.0, 1.0)
-        _check(n, "min_inlier_fraction", self.min_inlier_fraction, 0.0, 1.0)
+            check_number(n, name, getattr(self, name), 0.0, lo_open=True)
+        check_number(n, "min_score_per_point", self.min_score_per_point, 0.0, 1.0)
+        check_number(n, "min_inlier_fraction", self.min_inlier_fraction, 0.0, 1.0)
         if not isinstance(self.local_edges, bool):
             raise ConfigError(f"{n}.local_edges = {self.local_edges!r}: must be true or false")
 

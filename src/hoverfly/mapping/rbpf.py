@@ -131,10 +131,10 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError, ScanMatcherConfig
 from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan, ScanReference
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import (
     QMAX,
     LikelihoodTable,
@@ -151,6 +151,7 @@ from hoverfly.scan_matching.matcher import (
 )
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
+from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -177,7 +178,7 @@ def default_threads() -> int:
     return min(2, os.cpu_count() or 1)
 
 
-def default_proposal_matcher() -> ScanMatcherConfig:
+def default_proposal_matcher() -> MatchConfig:
     """The matcher of the proposal: 5 cm table and steps (the grid's cells), sigma 5 cm, 0.5° steps, 20 effective
     points, beams to 30 m (a UTM-30LX's range, and the laser odometry's).  In a long corridor the along-track
     position and the heading are in the far beams: on ACES (laser only, 30 particles, 15 seeds) the near-pair
@@ -200,7 +201,7 @@ def default_proposal_matcher() -> ScanMatcherConfig:
     )
 
 
-def default_laser_odometry_matcher() -> ScanMatcherConfig:
+def default_laser_odometry_matcher() -> MatchConfig:
     """The laser odometry without wheel odometry: :func:`~hoverfly.scan_matching.matcher.wide_window_config`
     (+-1.6 m, +-80°, each scan against the previous one) accepting a score per point down to 0.2 (a metre and
     25° between scans in clutter scores 0.27 on Seattle at the right pose)."""
@@ -265,8 +266,8 @@ class RbpfConfig:
     ref_point_spacing_m: float = 0.05
     seed: int = 0
     threads: int = field(default_factory=default_threads)
-    proposal: ScanMatcherConfig = field(default_factory=default_proposal_matcher)
-    laser_odometry: ScanMatcherConfig = field(default_factory=default_laser_odometry_matcher)
+    proposal: MatchConfig = field(default_factory=default_proposal_matcher)
+    laser_odometry: MatchConfig = field(default_factory=default_laser_odometry_matcher)
 
     def __post_init__(self) -> None:
         if not isinstance(self.particles, int) or isinstance(self.particles, bool) or not 1 <= self.particles <= 10000:
@@ -386,7 +387,7 @@ def crop_chains_reference(
     return np.concatenate(pts_out), np.concatenate(st_out)
 
 
-def likelihood_table(pts: ArrayLike, starts: ArrayLike, cfg: ScanMatcherConfig) -> LikelihoodTable:
+def likelihood_table(pts: ArrayLike, starts: ArrayLike, cfg: MatchConfig) -> LikelihoodTable:
     """The likelihood table of points (P >= 1, 2) in one frame with their chain starts (P,) (e.g. from
     :func:`crop_chains`): :func:`~hoverfly.scan_matching.likelihood.table_from_points`, one kernel that releases
     the GIL (the particles' tables are built on several threads)."""
@@ -394,7 +395,7 @@ def likelihood_table(pts: ArrayLike, starts: ArrayLike, cfg: ScanMatcherConfig) 
 
 
 def fast_match(
-    table: LikelihoodTable, points: FloatArray, thinned: FloatArray, center_xyt: FloatArray, cfg: ScanMatcherConfig
+    table: LikelihoodTable, points: FloatArray, thinned: FloatArray, center_xyt: FloatArray, cfg: MatchConfig
 ) -> MatchResult:
     """:func:`~hoverfly.scan_matching.matcher.match_table` (``table``, ``points`` (N, 2), ``center_xyt`` (3,),
     ``cfg``), the same result bit for bit, with ``thinned`` the points thinned by ``cfg`` (done once for all
@@ -423,7 +424,7 @@ def fast_match(
         table.slot_widths, table.origin_xy_m[0], table.origin_xy_m[1], table.resolution_m, table.cells_per_step,
         table.n_coarse_levels, ix.segments, ix.packed, ix.offsets, ix.ids, ix.origin_xy_m[0], ix.origin_xy_m[1],
         ix.bucket_m, ix.shape[0], ix.shape[1], table.saturation_m, thinned, cx, cy, ct, hxy, ht, cfg.step_xy_m,
-        cfg.step_theta_rad, min_units, cfg.refine_iterations, float(cfg.keyframe_inlier_range_m), cfg.min_points,
+        cfg.step_theta_rad, min_units, cfg.refine_iterations, math.inf, cfg.min_points,
         cfg.cov_half_steps, beta_nats, 0.02,
     )  # fmt: skip
     if status == 0:
@@ -587,7 +588,7 @@ class Rbpf:
         self.scans_seen = 0
         # Per particle, its last ref_recent_scans scans' reference points in the world (M_j, 2), oldest first.
         self._recent_world: list[list[FloatArray]] = [[] for _ in range(n)]
-        self._wcfg: dict[tuple[float, float], ScanMatcherConfig] = {}
+        self._wcfg: dict[tuple[float, float], MatchConfig] = {}
         self._lcfg = dataclasses.replace(
             self.cfg.proposal, window_xy_m=self.cfg.loop_window_xy_m, window_theta_rad=self.cfg.loop_window_theta_rad
         )
@@ -919,7 +920,7 @@ class Rbpf:
         hi = w.max(axis=0) + margin_m
         return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
 
-    def _window_cfg(self, win_xy: float, win_t: float) -> ScanMatcherConfig:
+    def _window_cfg(self, win_xy: float, win_t: float) -> MatchConfig:
         """The proposal's matcher with the window (win_xy m, win_t rad), cached (the same few windows recur)."""
         key = (win_xy, win_t)
         w = self._wcfg.get(key)
@@ -956,7 +957,7 @@ class Rbpf:
         q_thin = thin_points(q, pc.point_min_spacing_m) if q.shape[0] >= pc.min_points else q
         preds: list[FloatArray] = []
         cov_preds: list[FloatArray] = []
-        wcfgs: list[ScanMatcherConfig] = []
+        wcfgs: list[MatchConfig] = []
         for i in range(n):
             x_prev = self._poses[i, k - 1]
             cov_pred = _rot_cov(cov_d, float(x_prev[2]))

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, ScanMatcherConfig, SimConfig
+from hoverfly.config import HoverflyConfig, SimConfig
 from hoverfly.control.controller import PositionController, ProportionalController
 from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import LinearModel
@@ -35,13 +35,16 @@ from hoverfly.estimation.height import HeightConfig, height_from_scan
 from hoverfly.estimation.history import CorrectionResult, Estimator, HistoryConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, ScanMatchEstimate, StateEstimate
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
+from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.matcher import ScanMatcher
 from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
 
 
-def flight_matcher_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConfig:
+def flight_matcher_config(
+    match: MatchConfig | None = None, odometry: OdometryConfig | None = None
+) -> tuple[MatchConfig, OdometryConfig]:
     """The scan matcher's settings in flight, where every search is centred on the EKF's prediction.
 
     * Window +-5 cm, +-2° (a 13 x 13 x 27 grid, against +-30 cm, +-10° by default): the
@@ -66,22 +69,25 @@ def flight_matcher_config(base: ScanMatcherConfig | None = None) -> ScanMatcherC
       anchor and bias states), so the measurement covariance should be the white part;
       its grid is +-3 steps (343 candidates, 2.2x cheaper than +-4, the same spread).
     """
-    b = base or ScanMatcherConfig()
-    return dataclasses.replace(
-        b,
+    m = dataclasses.replace(
+        match or MatchConfig(),
         window_xy_m=0.05,
         window_theta_rad=math.radians(2.0),
+        thinning_smoothing_points=2,
+        refine_iterations=5,
+        cov_effective_points=1000.0,
+        cov_half_steps=3,
+    )
+    o = dataclasses.replace(
+        odometry or OdometryConfig(),
         retry_window_scale=6.0,
         keyframe_policy="local_map",
         keyframe_distance_m=100.0,
         keyframe_angle_rad=2.0 * math.pi,
         keyframe_min_inlier_fraction=0.8,
         keyframe_inlier_range_m=10.0,
-        thinning_smoothing_points=2,
-        refine_iterations=5,
-        cov_effective_points=1000.0,
-        cov_half_steps=3,
     )
+    return m, o
 
 
 def flight_ekf_config(sim: SimConfig, start_position_std_m: float = 1e-4, start_yaw_std_rad: float = 2e-5) -> EkfConfig:
@@ -131,8 +137,8 @@ class OnboardConfig:
 
     ``controller`` "lqr" or "proportional"; ``scan_match_latency`` when the matcher's
     result is usable; ``use_height_beams``; ``use_ekf_prediction`` centres the matcher's
-    search on the EKF's motion; ``scan_matcher`` the matcher's settings (None:
-    :func:`flight_matcher_config` of the root config's); ``start_position_std_m`` and
+    search on the EKF's motion; ``scan_matcher`` the matcher's match and odometry
+    settings (None: :func:`flight_matcher_config` of the root config's); ``start_position_std_m`` and
     ``start_yaw_std_rad`` how well the start pose is known: it defines the world frame of
     the flight (the paper's vehicle has no map), so in the simulator it is exact and these
     are a token 0.1 mm and 0.001° (the EKF's own default, 1 cm and 0.3°, would say the world
@@ -147,7 +153,7 @@ class OnboardConfig:
     scan_match_latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 0.005))
     use_height_beams: bool = True
     use_ekf_prediction: bool = True
-    scan_matcher: ScanMatcherConfig | None = None
+    scan_matcher: tuple[MatchConfig, OdometryConfig] | None = None
     start_position_std_m: float = 1e-4
     start_yaw_std_rad: float = 2e-5
     attitude_smoothing_s: float = 0.1
@@ -300,8 +306,8 @@ class OnboardStack:
         ekf_cfg = ekf_cfg or flight_ekf_config(sim, self.onboard.start_position_std_m, self.onboard.start_yaw_std_rad)
         ekf = Ekf(ekf_cfg, sim.imu, np.array(start_xyz_yaw[:3], dtype=np.float64), start_xyz_yaw[3], stamp_s)
         self.estimator = Estimator(ekf, history_cfg or HistoryConfig())
-        self.matcher_cfg = self.onboard.scan_matcher or flight_matcher_config(cfg.scan_matcher)
-        self.matcher = ScanMatcher(self.matcher_cfg)
+        self.matcher_cfg = self.onboard.scan_matcher or flight_matcher_config(cfg.match, cfg.odometry)
+        self.matcher = ScanMatcher(*self.matcher_cfg)
         self.reference = reference
         lqr = lqr_cfg or LqrConfig()
         self.controller: PositionController | ProportionalController = (

@@ -42,8 +42,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ScanMatcherConfig
 from hoverfly.scan_matching import _kernels
+from hoverfly.scan_matching.config import MatchConfig
 
 FloatArray = NDArray[np.float64]
 QMAX = 255
@@ -378,7 +378,7 @@ def pool_strided_reference(src: NDArray[np.uint8], c: int) -> NDArray[np.uint8]:
 
 def build_likelihood_table(
     reference: ArrayLike | Sequence[ArrayLike],
-    cfg: ScanMatcherConfig,
+    cfg: MatchConfig,
     coarse_levels: int | None = None,
     starts: Sequence[ArrayLike] | None = None,
 ) -> LikelihoodTable:
@@ -401,7 +401,7 @@ def build_likelihood_table(
 def table_from_points(
     pts: ArrayLike,
     starts: ArrayLike,
-    cfg: ScanMatcherConfig,
+    cfg: MatchConfig,
     coarse_levels: int | None = None,
     where: str = "table_from_points",
 ) -> LikelihoodTable:
@@ -429,7 +429,7 @@ def table_from_points(
         h, w = (int(v) for v in shapes[0])
         raise ValueError(
             f"{where}: the reference spans {h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower "
-            "ScanMatcherConfig.range_max_m or raise table_resolution_m"
+            "MatchConfig.range_max_m or raise table_resolution_m"
         )
     index = SegmentIndex(segs, (float(iox), float(ioy)), bucket, (int(nbx), int(nby)), dsat, boff, ids, packed)
     return LikelihoodTable(
@@ -449,7 +449,7 @@ def table_from_points(
 
 def build_likelihood_table_reference(
     reference: ArrayLike | Sequence[ArrayLike],
-    cfg: ScanMatcherConfig,
+    cfg: MatchConfig,
     coarse_levels: int | None = None,
     starts: Sequence[ArrayLike] | None = None,
 ) -> LikelihoodTable:
@@ -480,7 +480,7 @@ def build_likelihood_table_reference(
     if h * w > MAX_TABLE_CELLS:
         raise ValueError(
             f"build_likelihood_table_reference: the reference spans {hi[0] - lo[0]:.1f} x {hi[1] - lo[1]:.1f} m, "
-            f"{h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower ScanMatcherConfig.range_max_m "
+            f"{h} x {w} cells of {res} m (limit {MAX_TABLE_CELLS}); lower MatchConfig.range_max_m "
             "or raise table_resolution_m"
         )
     shapes = [(h, w)]

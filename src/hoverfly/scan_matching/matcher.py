@@ -53,9 +53,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ScanMatcherConfig
 from hoverfly.messages import LaserScan, ScanMatchEstimate
 from hoverfly.scan_matching import _kernels
+from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.covariance import estimate_covariance
 from hoverfly.scan_matching.likelihood import QMAX, LikelihoodTable, as_scans, build_likelihood_table, chain_starts
 from hoverfly.scan_matching.points import scan_points, thin_points
@@ -161,7 +161,7 @@ def likelihood_covariance(
     return est.covariance, est.n_candidates
 
 
-def _failed(center: FloatArray, cfg: ScanMatcherConfig, n: int, why: str, window: SearchWindow) -> MatchResult:
+def _failed(center: FloatArray, cfg: MatchConfig, n: int, why: str, window: SearchWindow) -> MatchResult:
     wide = np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
         [cfg.step_xy_m**2, cfg.step_xy_m**2, cfg.step_theta_rad**2]
     )
@@ -177,7 +177,7 @@ def _center(center_xyt: ArrayLike) -> FloatArray:
     return c
 
 
-def _covariance_failure(cov: FloatArray, cfg: ScanMatcherConfig) -> str:
+def _covariance_failure(cov: FloatArray, cfg: MatchConfig) -> str:
     """Why a match covariance (3, 3) is degenerate, or "" if it is not."""
     # Plain floats: this runs for every scan, and numpy's per-call overhead on a 3 x 3 is most of its cost.
     (a, b, c), (d, e, f), (g, h, i) = cov.tolist()
@@ -199,11 +199,13 @@ def match_table(
     table: LikelihoodTable,
     points: ArrayLike,
     center_xyt: ArrayLike,
-    cfg: ScanMatcherConfig,
+    cfg: MatchConfig,
     window_scale: float = 1.0,
+    inlier_range_m: float = math.inf,
 ) -> MatchResult:
     """Match sensor-frame points (N, 2) (thinned here per ``cfg``) against a built table, around ``center_xyt``,
-    in ``cfg``'s window scaled by ``window_scale``."""
+    in ``cfg``'s window scaled by ``window_scale``; the result's ``inlier_fraction`` counts the points closer
+    than ``inlier_range_m`` to the sensor (all by default)."""
     p = np.asarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise ValueError(f"match: points must have shape (N, 2), got {p.shape}")
@@ -240,9 +242,9 @@ def match_table(
             evaluated=best.coarse_nodes + best.leaves,
         )
     fine, n_inliers, n_in_near, n_near = refine_pose_inliers(
-        table, q, best.pose_xyt, cfg.refine_iterations, near_m=cfg.keyframe_inlier_range_m
+        table, q, best.pose_xyt, cfg.refine_iterations, near_m=inlier_range_m
     )
-    # The fraction the keyframe rule looks at: over the points within keyframe_inlier_range_m (all by default).
+    # The fraction the keyframe rule looks at: over the points within inlier_range_m (all by default).
     inlier_fraction = n_in_near / n_near if n_near else n_inliers / n
     step = fine - best.pose_xyt
     step[2] = float(wrap_angle(step[2]))
@@ -281,7 +283,7 @@ def match(
     reference_points: ArrayLike | Sequence[ArrayLike],
     points: ArrayLike,
     center_xyt: ArrayLike,
-    cfg: ScanMatcherConfig,
+    cfg: MatchConfig,
 ) -> MatchResult:
     """Match sensor-frame points (N, 2) against reference points (M, 2) (or a sequence of scans, one frame).
 
@@ -301,19 +303,14 @@ def match(
     return match_table(table, points, c, cfg)
 
 
-def wide_window_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConfig:
+def wide_window_config(base: MatchConfig | None = None) -> MatchConfig:
     """A preset for logs with large motion between scans and no prediction (the corrected CARMEN logs).
 
-    +-1.6 m and +-80° at 2 cm and 0.5° steps on a 2 cm table (sigma 5 cm), matching each
-    scan against the previous one; the search is the multi-resolution one (an exhaustive
-    search of that window would score 8e6 candidates, the BnB a few thousand nodes).
-    Scans a metre apart share less and are less independent: the covariance counts 20
-    effective points (calibrated on 60 Intel and ACES pairs against the logs' corrected
-    poses: median NEES 3.2, chi-square(3) median 2.4, the reference's own ~3 cm error
-    included) and a match is accepted up to 0.3 m xy standard deviation (a failed match
-    in a log without odometry loses the whole step; the covariance says how good it is).
+    +-1.6 m and +-80° at 2 cm and 0.5° steps on a 2 cm table (sigma 5 cm), searched by the
+    multi-resolution search; the covariance counts 20 effective points and a match is accepted
+    up to 0.3 m xy standard deviation.  Its odometry counterpart is :func:`wide_window_odometry`.
     """
-    b = base or ScanMatcherConfig()
+    b = base or MatchConfig()
     return dataclasses.replace(
         b,
         table_resolution_m=0.02,
@@ -322,12 +319,16 @@ def wide_window_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConf
         sigma_m=0.05,
         window_xy_m=1.6,
         window_theta_rad=math.radians(80.0),
-        keyframe_policy="previous",
-        prediction="zero",
         strategy="multires",
         cov_effective_points=20.0,
         max_std_xy_m=0.3,
     )
+
+
+def wide_window_odometry(base: OdometryConfig | None = None) -> OdometryConfig:
+    """The odometry of the :func:`wide_window_config` preset: each scan matched against the previous one, the
+    search centred on no motion."""
+    return dataclasses.replace(base or OdometryConfig(), keyframe_policy="previous", prediction="zero")
 
 
 def _compose(a: FloatArray, b: FloatArray) -> FloatArray:
@@ -373,8 +374,9 @@ class ScanMatcher:
     (1 for the first scan).
     """
 
-    def __init__(self, cfg: ScanMatcherConfig | None = None) -> None:
-        self.cfg = cfg or ScanMatcherConfig()
+    def __init__(self, match: MatchConfig | None = None, odometry: OdometryConfig | None = None) -> None:
+        self.match_cfg = match or MatchConfig()
+        self.odometry_cfg = odometry or OdometryConfig()
         self.reset()
 
     def reset(self) -> None:
@@ -402,15 +404,15 @@ class ScanMatcher:
         return len(self._keyframes)
 
     def _add_keyframe(self, pose: FloatArray, pts_sensor: FloatArray) -> None:
-        cfg = self.cfg
+        cfg, od = self.match_cfg, self.odometry_cfg
         # Contours are chained in the keyframe's own sensor frame (the rule needs ranges and bearings).
         starts = chain_starts(pts_sensor, cfg.contour_gap_m, cfg.contour_gap_ratio)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         pts = pts_sensor @ np.array([[c, s], [-s, c]]) + pose[:2]
         self.keyframes_added += 1
-        frames = [] if cfg.keyframe_policy == "previous" else list(self._keyframes)
+        frames = [] if od.keyframe_policy == "previous" else list(self._keyframes)
         frames.append((pose.copy(), pts, starts))
-        self._keyframes = frames[-cfg.keyframes_kept :]
+        self._keyframes = frames[-od.keyframes_kept :]
         self._table = build_likelihood_table(
             [f[1] for f in self._keyframes], cfg, starts=[f[2] for f in self._keyframes]
         )
@@ -443,7 +445,7 @@ class ScanMatcher:
         the previous scan's frame (dx m, dy m, dtheta rad).  ``roll_pitch_rad`` is the
         sensor's attitude during the scan (e.g. the vehicle's onboard estimate): the
         points are then levelled before matching, so the pose is that of the levelled
-        sensor frame.  With ``cfg.deskew`` each scan is de-skewed with the predicted
+        sensor frame.  With ``deskew`` each scan is de-skewed with the predicted
         motion when one is given, else with the velocity of the last few estimates.
 
         ``keyframe_pose(pose_xyt, covariance)``, if given, is asked where to place a new
@@ -453,12 +455,12 @@ class ScanMatcher:
         is worth having there.  The matcher's own pose then moves with it; the estimate
         returned is still the match.
         """
-        cfg = self.cfg
+        cfg, od = self.match_cfg, self.odometry_cfg
         given = None if prediction_delta_xyt is None else _as_delta(prediction_delta_xyt)
         roll, pitch = (0.0, 0.0) if roll_pitch_rad is None else (float(roll_pitch_rad[0]), float(roll_pitch_rad[1]))
         dt = scan.stamp_s - self._last_stamp_s
         twist = None
-        if cfg.deskew and self._started and math.isfinite(dt) and dt > 0.0:
+        if od.deskew and self._started and math.isfinite(dt) and dt > 0.0:
             twist = given / dt if given is not None else self._twist(scan.stamp_s, None)
 
         def points(tw: FloatArray | None) -> FloatArray:
@@ -487,16 +489,17 @@ class ScanMatcher:
         if given is not None:
             pred = given
         else:
-            pred = self._last_delta.copy() if cfg.prediction == "constant_velocity" else np.zeros(3)
+            pred = self._last_delta.copy() if od.prediction == "constant_velocity" else np.zeros(3)
         predicted = _compose(self._pose, pred)
         assert self._table is not None
         if pts.shape[0] == 0:
             window = SearchWindow.from_config(predicted, cfg)
             res = _failed(predicted, cfg, 0, f"{FAIL_FEW_POINTS}: 0 < min_points {cfg.min_points}", window)
         else:
-            res = match_table(self._table, pts, predicted, cfg)
-            if not res.ok and res.failure.startswith(FAIL_LOW_SCORE) and cfg.retry_window_scale > 1.0:
-                res = match_table(self._table, pts, predicted, cfg, cfg.retry_window_scale)
+            near = od.keyframe_inlier_range_m
+            res = match_table(self._table, pts, predicted, cfg, inlier_range_m=near)
+            if not res.ok and res.failure.startswith(FAIL_LOW_SCORE) and od.retry_window_scale > 1.0:
+                res = match_table(self._table, pts, predicted, cfg, od.retry_window_scale, near)
         self.last_result = res
         previous = self._pose
         if res.ok:
@@ -513,10 +516,10 @@ class ScanMatcher:
             last_kf = self._keyframes[-1][0]
             moved = _relative(last_kf, pose)
             if (
-                cfg.keyframe_policy == "previous"
-                or math.hypot(moved[0], moved[1]) > cfg.keyframe_distance_m
-                or abs(float(wrap_angle(moved[2]))) > cfg.keyframe_angle_rad
-                or res.inlier_fraction < cfg.keyframe_min_inlier_fraction
+                od.keyframe_policy == "previous"
+                or math.hypot(moved[0], moved[1]) > od.keyframe_distance_m
+                or abs(float(wrap_angle(moved[2]))) > od.keyframe_angle_rad
+                or res.inlier_fraction < od.keyframe_min_inlier_fraction
             ):
                 if twist is not None and given is None:
                     # The reference outlives this scan: de-skew it with the velocity including this match.
@@ -526,7 +529,7 @@ class ScanMatcher:
                     kf_pose = _as_pose(keyframe_pose(pose.copy(), res.covariance.copy()))
                     self._pose = kf_pose
                 self._add_keyframe(kf_pose, pts)
-        elif self._fails >= cfg.reset_after_failures and pts.shape[0] >= cfg.min_points:
+        elif self._fails >= od.reset_after_failures and pts.shape[0] >= cfg.min_points:
             # Lost: restart the local map from this scan at the predicted pose.
             self._keyframes = []
             self._add_keyframe(pose, pts)

@@ -34,8 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ScanMatcherConfig
 from hoverfly.scan_matching import _kernels
+from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import LikelihoodTable
 from hoverfly.transform import wrap_angle
 
@@ -70,7 +70,7 @@ class SearchWindow:
             raise ValueError(f"SearchWindow.step_theta_rad = {self.step_theta_rad}: must be > 0")
 
     @staticmethod
-    def from_config(center_xyt: ArrayLike, cfg: ScanMatcherConfig, scale: float = 1.0) -> SearchWindow:
+    def from_config(center_xyt: ArrayLike, cfg: MatchConfig, scale: float = 1.0) -> SearchWindow:
         """The window of ``cfg`` (half-widths window_xy_m and window_theta_rad, times ``scale``) around a centre."""
         eps = 1e-9
         return SearchWindow(
