@@ -1,4 +1,4 @@
-"""The ``hoverfly`` command.  Sub-commands are thin: they parse, then call library functions."""
+"""The ``hoverfly`` command.  Each sub-command parses, builds the config, calls a pipeline and prints a summary."""
 
 from __future__ import annotations
 
@@ -6,11 +6,12 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Annotated, NoReturn
+from typing import Annotated, Any, NoReturn
 
 import typer
+import yaml
 
-from hoverfly.config import HoverflyConfig, load_config, to_dict
+from hoverfly.config import HoverflyConfig, build_config, config_yaml, measured_latencies, preset_names
 from hoverfly.validation import ConfigError
 
 app = typer.Typer(
@@ -22,12 +23,30 @@ app = typer.Typer(
 world_app = typer.Typer(help="Look at a world.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
 
+# The preset each command starts from when --preset is not given.
+DEFAULT_PRESET = {"simulate": "flight", "fly": "flight", "explore": "flight", "demo": "flight", "replay": "replay"}
+
 WorldArg = Annotated[
     str, typer.Argument(help="A built-in world name, a world YAML file, a floor-plan image or a map_server YAML.")
+]
+WorldOpt = Annotated[
+    str | None,
+    typer.Option("--world", help="World: built-in name, world file or floor plan (default: the config's, else {d})."),
 ]
 ResolutionOpt = Annotated[
     float | None, typer.Option("--resolution", help="Metres per pixel of a plain floor-plan image.")
 ]
+ConfigOpt = Annotated[
+    list[Path] | None,
+    typer.Option("--config", help="YAML over the preset (repeatable; a run's config.yaml repeats that run)."),
+]
+PresetOpt = Annotated[str | None, typer.Option("--preset", help="Preset to start from (see `hoverfly config --list`).")]
+SetOpt = Annotated[
+    list[str] | None,
+    typer.Option("--set", help="Override one value: --set slam.rbpf.particles=60 (YAML value; repeatable)."),
+]
+OutOpt = Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<command>-<time>).")]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed: same seed, same run (default 0).")]
 
 
 def _fail(msg: str) -> NoReturn:
@@ -45,13 +64,46 @@ def _load_world(spec: str, resolution: float | None = None):  # type: ignore[no-
         _fail(str(e))
 
 
-def _load_cfg(path: Path | None) -> HoverflyConfig:
-    if path is None:
-        return HoverflyConfig()
+def _sets(items: list[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            _fail(f"--set {item!r}: expected SECTION.FIELD=VALUE, e.g. slam.rbpf.particles=60")
+        try:
+            out[key.strip()] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            _fail(f"--set {item!r}: the value is not valid YAML")
+    return out
+
+
+def _config(
+    command: str,
+    preset: str | None,
+    files: list[Path] | None,
+    sets: list[str] | None,
+    flags: dict[str, Any],
+) -> HoverflyConfig:
+    """defaults -> preset -> files -> --set -> the command's own flags (those given: not None)."""
+    overrides = {k: v for k, v in flags.items() if v is not None}
+    overrides.update(_sets(sets))
+    overrides["run.command"] = command
     try:
-        return load_config(path)
+        return build_config(preset or DEFAULT_PRESET.get(command), files or (), overrides)
     except ConfigError as e:
         _fail(str(e))
+
+
+def _summary(run: Path, keys: list[str]) -> None:
+    written = json.loads((run / "metrics.json").read_text())  # non-finite numbers are null there
+    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
+    typer.echo(f"run folder: {run}")
+
+
+def _run_dir(command: str, out: Path | None) -> Path:
+    from hoverfly.rundir import make_run_dir
+
+    return make_run_dir(command, out)
 
 
 @app.command()
@@ -84,64 +136,67 @@ def world_show(
 
 @app.command()
 def config(
-    config_file: Annotated[Path | None, typer.Option("--config", help="YAML to merge over the defaults.")] = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
+    list_presets: Annotated[bool, typer.Option("--list", help="List the presets and exit.")] = False,
 ) -> None:
-    """Print the effective configuration as YAML."""
-    import yaml
-
-    typer.echo(yaml.safe_dump(to_dict(_load_cfg(config_file)), sort_keys=False), nl=False)
-
-
-def _simulate(
-    world: str,
-    out: Path | None,
-    seed: int,
-    duration: float | None,
-    waypoints: str | None,
-    commands: Path | None,
-    height: float,
-    speed: float,
-    config_file: Path | None,
-    resolution: float | None,
-    command_name: str,
-) -> None:
-    from hoverfly.io.flightlog import FlightLogError
-    from hoverfly.pipelines.simulate import run_scripted_flight
-    from hoverfly.rundir import make_run_dir
-    from hoverfly.sim.autopilot import ScriptError
-    from hoverfly.sim.route import RouteError
-
-    w = _load_world(world, resolution)
-    cfg = _load_cfg(config_file)
-    run = make_run_dir(command_name, out)
+    """Print the effective configuration as YAML: exactly what a run with the same options uses."""
+    if list_presets:
+        for name in preset_names():
+            used = ", ".join(c for c, p in DEFAULT_PRESET.items() if p == name)
+            typer.echo(f"{name:10s} {'(default of ' + used + ')' if used else ''}")
+        return
     try:
-        m = run_scripted_flight(w, run, cfg, seed, duration, waypoints, commands, height, speed)
-    except (ValueError, ScriptError, RouteError, FlightLogError) as e:
+        cfg = build_config(preset, config_file or (), _sets(sets))
+    except ConfigError as e:
         _fail(str(e))
-    keys = ["ended", "duration_s", "distance_m", "scans", "collisions", "reached_waypoints", "realtime_factor"]
-    typer.echo(json.dumps({k: m[k] for k in keys if k in m}))
-    typer.echo(f"run folder: {run}")
-    if m.get("collisions"):
-        typer.echo(f"collision: {m.get('collision_what')}", err=True)
+    typer.echo(config_yaml(cfg), nl=False)
 
 
 @app.command()
 def simulate(
-    world: Annotated[str, typer.Option("--world", help="World: built-in name, world file or floor plan.")] = "hallways",
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/simulate-<time>).")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
+    world: WorldOpt = None,
+    out: OutOpt = None,
+    seed: SeedOpt = None,
     duration: Annotated[float | None, typer.Option("--duration", help="Seconds to fly (default: the route).")] = None,
     waypoints: Annotated[str | None, typer.Option("--waypoints", help='"x,y[,z];x,y[,z];..." in metres.')] = None,
     commands: Annotated[
         Path | None, typer.Option("--commands", help="CSV t_s,pitch_rad,roll_rad,thrust,yaw_rate_radps.")
     ] = None,
-    height: Annotated[float, typer.Option("--height", help="Flight height (m).")] = 1.0,
-    speed: Annotated[float, typer.Option("--speed", help="Cruise speed (m/s).")] = 0.6,
-    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    height: Annotated[float | None, typer.Option("--height", help="Flight height (m, default 1).")] = None,
+    speed: Annotated[float | None, typer.Option("--speed", help="Cruise speed (m/s, default 0.6).")] = None,
     resolution: ResolutionOpt = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
 ) -> None:
     """Fly a scripted flight (truth-state autopilot or a command script) and log every sensor."""
-    _simulate(world, out, seed, duration, waypoints, commands, height, speed, config_file, resolution, "simulate")
+    from hoverfly.io.flightlog import FlightLogError
+    from hoverfly.pipelines.simulate import run_scripted_flight
+    from hoverfly.sim.autopilot import ScriptError
+    from hoverfly.sim.route import RouteError
+
+    flags = {
+        "run.world": world,
+        "run.seed": seed,
+        "run.duration_s": duration,
+        "run.waypoints": waypoints,
+        "run.commands_csv": None if commands is None else str(commands),
+        "run.height_m": height,
+        "run.speed_mps": speed,
+        "run.resolution_m_per_px": resolution,
+    }
+    cfg = _config("simulate", preset, config_file, sets, flags)
+    w = _load_world(cfg.run.world or "hallways", cfg.run.resolution_m_per_px)
+    run = _run_dir("simulate", out)
+    try:
+        m = run_scripted_flight(w, run, cfg)
+    except (ValueError, ScriptError, RouteError, FlightLogError) as e:
+        _fail(str(e))
+    _summary(run, ["ended", "duration_s", "distance_m", "scans", "collisions", "reached_waypoints", "realtime_factor"])
+    if m.get("collisions"):
+        typer.echo(f"collision: {m.get('collision_what')}", err=True)
 
 
 @app.command()
@@ -150,8 +205,7 @@ def scanmatch(
         Path,
         typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz), a hoverfly flight log or a ROS 1 bag."),
     ],
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/scanmatch-<time>).")] = None,
-    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    out: OutOpt = None,
     fov_deg: Annotated[
         float | None,
         typer.Option(
@@ -162,41 +216,30 @@ def scanmatch(
         str | None, typer.Option("--strategy", help="Search: multires or exhaustive (default: the config's).")
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
+    config_file: ConfigOpt = None,
     preset: Annotated[
-        str,
+        str | None,
         typer.Option(
             "--preset",
-            help="default (the config's matcher: 40 Hz logs) or wide (±1.6 m ±80°, for sparse logs such as "
+            help="None (the matcher's defaults: 40 Hz logs) or wide (±1.6 m ±80°, for sparse logs such as "
             "GMapping's corrected logs, about one scan per metre).",
         ),
-    ] = "default",
+    ] = None,
+    sets: SetOpt = None,
 ) -> None:
     """Laser-only odometry over a log, ignoring every pose in it; scored against the log's reference."""
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.flightlog import FlightLogError
     from hoverfly.pipelines.scanmatch import run_scanmatch
-    from hoverfly.rundir import make_run_dir
 
-    if strategy is not None and strategy not in ("multires", "exhaustive"):
-        _fail(f"--strategy {strategy!r}: must be one of ['multires', 'exhaustive']")
-    if preset not in ("default", "wide"):
-        _fail(f"--preset {preset!r}: must be 'default' or 'wide'")
-    cfg = _load_cfg(config_file)
-    if preset == "wide":
-        import dataclasses
-
-        from hoverfly.scan_matching.matcher import wide_window_config
-
-        cfg = dataclasses.replace(cfg, scan_matcher=wide_window_config(cfg.scan_matcher))
-    run = make_run_dir("scanmatch", out)
+    flags = {"onboard.match.strategy": strategy, "run.max_scans": max_scans, "run.fov_deg": fov_deg}
+    cfg = _config("scanmatch", preset, config_file, sets, flags)
+    run = _run_dir("scanmatch", out)
     try:
-        m = run_scanmatch(log, run, cfg, fov_deg=fov_deg, strategy=strategy, max_scans=max_scans)
-    except (CarmenFormatError, FlightLogError, FileNotFoundError, ConfigError, ValueError) as e:
+        m = run_scanmatch(log, run, cfg)
+    except (CarmenFormatError, FlightLogError, FileNotFoundError, IsADirectoryError, ConfigError, ValueError) as e:
         _fail(str(e))
-    keys = ["ended", "scans", "failed_scans", "ms_per_scan_median", "rel_trans_error_mean_m", "drift_per_10m_m"]
-    written = json.loads((run / "metrics.json").read_text())  # non-finite numbers are null there
-    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
-    typer.echo(f"run folder: {run}")
+    _summary(run, ["ended", "scans", "failed_scans", "ms_per_scan_median", "rel_trans_error_mean_m", "drift_per_10m_m"])
     if m.get("ended") == "interrupted":
         raise typer.Exit(130)
 
@@ -204,88 +247,89 @@ def scanmatch(
 @app.command()
 def replay(
     log: Annotated[Path, typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz).")],
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/replay-<time>).")] = None,
+    out: OutOpt = None,
+    seed: SeedOpt = None,
     odometry: Annotated[
-        bool, typer.Option("--odometry/--no-odometry", help="Use the raw wheel odometry (default: laser only).")
-    ] = False,
+        bool | None,
+        typer.Option("--odometry/--no-odometry", help="Use the raw wheel odometry (default: laser only)."),
+    ] = None,
     relations: Annotated[
         Path | None, typer.Option("--relations", help="Kümmerle relations file (default: sampled from the reference).")
     ] = None,
     time_offset: Annotated[
-        float, typer.Option("--time-offset", help="Relations (and JSON) time minus log time, s.")
-    ] = 0.0,
+        float | None, typer.Option("--time-offset", help="Relations (and JSON) time minus log time, s.")
+    ] = None,
     gfs_json: Annotated[
         Path | None,
         typer.Option("--gfs-json", help="GMapping JSON export with raw odometry and exact stamps per scan."),
     ] = None,
     particles: Annotated[
-        int | None,
-        typer.Option(
-            "--particles",
-            help="Number of particles (default 30; 60 halve the filter's own error on ACES at 0.6-0.7 of the "
-            "speed, measured without the pose graph, see docs/results.md).",
-        ),
+        int | None, typer.Option("--particles", help="Number of particles (default: the preset's, 30).")
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
     pose_graph: Annotated[
-        bool,
+        bool | None,
         typer.Option(
             "--pose-graph/--no-pose-graph",
-            help="Refine the best trajectory by loop closures and least squares once the filter is done "
-            "(hoverfly.mapping.posegraph): ACES laser-only 0.31 -> 0.055 m over 100 seeds, see docs/results.md.",
+            help="Refine the best trajectory by loop closures and least squares once the filter is done (default on).",
         ),
-    ] = True,
+    ] = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
 ) -> None:
     """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
     from hoverfly.eval.relations import RelationsFormatError
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.gfs import GfsFormatError
-    from hoverfly.mapping.posegraph import PoseGraphConfig
-    from hoverfly.pipelines.replay import default_replay_config, run_replay
-    from hoverfly.rundir import make_run_dir
+    from hoverfly.pipelines.replay import run_replay
 
+    flags = {
+        "run.seed": seed,
+        "replay.odometry": odometry,
+        "run.relations": None if relations is None else str(relations),
+        "run.time_offset_s": time_offset,
+        "run.gfs_json": None if gfs_json is None else str(gfs_json),
+        "slam.rbpf.particles": particles,
+        "run.max_scans": max_scans,
+        "replay.pose_graph": pose_graph,
+    }
+    cfg = _config("replay", preset, config_file, sets, flags)
+    run = _run_dir("replay", out)
     try:
-        cfg = default_replay_config(particles)
-    except ConfigError as e:
+        m = run_replay(log, run, cfg)
+    except (
+        CarmenFormatError,
+        RelationsFormatError,
+        GfsFormatError,
+        FileNotFoundError,
+        IsADirectoryError,
+        ValueError,
+    ) as e:
         _fail(str(e))
-    run = make_run_dir("replay", out)
-    try:
-        m = run_replay(
-            log,
-            run,
-            cfg,
-            odometry=odometry,
-            relations_path=relations,
-            time_offset_s=time_offset,
-            gfs_json=gfs_json,
-            max_scans=max_scans,
-            pose_graph=PoseGraphConfig() if pose_graph else None,
-        )
-    except (CarmenFormatError, RelationsFormatError, GfsFormatError, FileNotFoundError, ValueError) as e:
-        _fail(str(e))
-    keys = ["ended", "scans", "trans_error_mean_m", "rot_error_mean_deg", "relations_used", "realtime_factor"]
-    written = json.loads((run / "metrics.json").read_text())
-    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
-    typer.echo(f"run folder: {run}")
+    _summary(run, ["ended", "scans", "trans_error_mean_m", "rot_error_mean_deg", "relations_used", "realtime_factor"])
     if m.get("ended") == "interrupted":
         raise typer.Exit(130)
 
 
 @app.command()
 def sysid(
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/sysid-<time>).")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
-    duration: Annotated[float, typer.Option("--duration", help="Seconds of excitation flight.")] = 60.0,
-    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    out: OutOpt = None,
+    seed: SeedOpt = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Seconds of excitation flight (default 60).")
+    ] = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
 ) -> None:
     """System identification (paper §4): excitation flight with motion capture, least-squares fit of eq. 1-2."""
     from hoverfly.pipelines.sysid import run_sysid
-    from hoverfly.rundir import make_run_dir
 
-    cfg = _load_cfg(config_file)
-    run = make_run_dir("sysid", out)
+    cfg = _config("sysid", preset, config_file, sets, {"run.seed": seed, "run.duration_s": duration})
+    run = _run_dir("sysid", out)
     try:
-        m = run_sysid(run, cfg, seed=seed, duration_s=duration)
+        m = run_sysid(run, cfg)
     except ValueError as e:
         _fail(str(e))
     keys = ["k_pitch", "k_roll", "k_thrust", "b_thrust", "k_yaw", "k2_pitch", "gain_error_max_rel"]
@@ -293,23 +337,37 @@ def sysid(
     typer.echo(f"run folder: {run}  (model: {run / 'model.yaml'})")
 
 
+LatencyOpt = Annotated[
+    str | None, typer.Option("--latency", help="fixed (the config's delays) or measured (the compute times).")
+]
+
+
+def _latency(cfg: HoverflyConfig, latency: str | None, onboard: bool, high_level: bool) -> HoverflyConfig:
+    if latency is None or latency == "fixed":
+        return cfg
+    if latency != "measured":
+        _fail(f"--latency {latency!r}: must be 'fixed' or 'measured'")
+    return measured_latencies(cfg, onboard=onboard, high_level=high_level)
+
+
 @app.command()
 def fly(
-    world: Annotated[str, typer.Option("--world", help="World: built-in name, world file or floor plan.")] = "room",
+    world: WorldOpt = None,
     waypoints: Annotated[str | None, typer.Option("--waypoints", help='"x,y[,z];x,y[,z];..." in metres.')] = None,
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/fly-<time>).")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
-    duration: Annotated[float | None, typer.Option("--duration", help="Seconds to fly at most (default 60).")] = None,
-    height: Annotated[float, typer.Option("--height", help="Flight height (m).")] = 1.0,
-    speed: Annotated[float, typer.Option("--speed", help="Cruise speed (m/s).")] = 0.5,
-    controller: Annotated[str, typer.Option("--controller", help="lqr or proportional.")] = "lqr",
+    out: OutOpt = None,
+    seed: SeedOpt = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", help="Seconds to fly at most (default 60; 600 with --goals).")
+    ] = None,
+    height: Annotated[float | None, typer.Option("--height", help="Flight height (m, default 1).")] = None,
+    speed: Annotated[float | None, typer.Option("--speed", help="Cruise speed (m/s, default 0.5).")] = None,
+    controller: Annotated[
+        str | None, typer.Option("--controller", help="lqr or proportional (default: the config's, lqr).")
+    ] = None,
     model: Annotated[
         Path | None, typer.Option("--model", help="Fitted model YAML (hoverfly sysid); default: the shipped fit.")
     ] = None,
-    latency: Annotated[
-        str, typer.Option("--latency", help="Scan-matcher latency: fixed (5 ms) or measured (its compute time).")
-    ] = "fixed",
-    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+    latency: LatencyOpt = None,
     resolution: ResolutionOpt = None,
     goals: Annotated[
         str | None,
@@ -317,35 +375,47 @@ def fly(
             "--goals", help='Operator goals "x,y;x,y;..." (m): SLAM + planner fly to each in turn (paper §6.1).'
         ),
     ] = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
 ) -> None:
     """Fly a mission on onboard sensors only: scan matcher + IMU in the EKF, LQR control (paper §5.2).
 
     With --goals, every level flies: SLAM with late corrections and the planner on its map."""
     from hoverfly.control.model import ModelError, load_model
     from hoverfly.pipelines.fly import run_fly
-    from hoverfly.rundir import make_run_dir
     from hoverfly.sim.route import RouteError
 
-    if goals is not None:
-        if waypoints is not None:
-            _fail("--goals and --waypoints: give one (goals are planned around obstacles, waypoints are not)")
-        _explore_run(
-            world, out, seed, "paper", None, duration or 600.0, goals, height, latency, config_file, resolution
-        )
+    if goals is not None and waypoints is not None:
+        _fail("--goals and --waypoints: give one (goals are planned around obstacles, waypoints are not)")
+    flags = {
+        "run.world": world,
+        "run.seed": seed,
+        "run.duration_s": duration,
+        "run.waypoints": waypoints,
+        "run.goals": goals,
+        "run.height_m": height,
+        "run.speed_mps": speed,
+        "run.resolution_m_per_px": resolution,
+        "run.model": None if model is None else str(model),
+        "onboard.controller": controller,
+    }
+    if goals is not None and height is not None:
+        flags["mission.height_m"] = height
+    cfg = _config("fly", preset, config_file, sets, flags)
+    if cfg.run.goals:
+        cfg = _latency(cfg, latency, onboard=False, high_level=True)
+        _explore(cfg, out, "fly")
         return
-    if controller not in ("lqr", "proportional"):
-        _fail(f"--controller {controller!r}: must be 'lqr' or 'proportional'")
-    if latency not in ("fixed", "measured"):
-        _fail(f"--latency {latency!r}: must be 'fixed' or 'measured'")
-    w = _load_world(world, resolution)
-    cfg = _load_cfg(config_file)
+    cfg = _latency(cfg, latency, onboard=True, high_level=False)
+    w = _load_world(cfg.run.world or "room", cfg.run.resolution_m_per_px)
     try:
-        mdl = load_model(model) if model is not None else None
+        mdl = load_model(cfg.run.model) if cfg.run.model is not None else None
     except ModelError as e:
         _fail(str(e))
-    run = make_run_dir("fly", out)
+    run = _run_dir("fly", out)
     try:
-        run_fly(w, run, cfg, seed, duration, waypoints, height, speed, controller, mdl, latency)
+        run_fly(w, run, cfg, model=mdl)
     except (ValueError, RouteError) as e:
         _fail(str(e))
     keys = [
@@ -360,38 +430,24 @@ def fly(
         "reached_waypoints",
         "realtime_factor",
     ]
-    written = json.loads((run / "metrics.json").read_text())
-    typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
-    typer.echo(f"run folder: {run}")
+    _summary(run, keys)
 
 
-def _explore_run(
-    world: str,
-    out: Path | None,
-    seed: int,
-    strategy: str,
-    start: str | None,
-    max_duration: float,
-    goals: str | None,
-    height: float,
-    latency: str,
-    config_file: Path | None,
-    resolution: float | None,
-) -> None:
+def _explore(cfg: HoverflyConfig, out: Path | None, command: str) -> None:
+    from hoverfly.control.model import ModelError, load_model
     from hoverfly.pipelines.explore import run_explore
-    from hoverfly.rundir import make_run_dir
 
-    if strategy not in ("paper", "nearest"):
-        _fail(f"--strategy {strategy!r}: must be 'paper' or 'nearest'")
-    if latency not in ("fixed", "measured"):
-        _fail(f"--latency {latency!r}: must be 'fixed' or 'measured'")
-    if not (max_duration > 0 and math.isfinite(max_duration)):
-        _fail(f"--max-duration {max_duration}: must be a positive number of seconds")
-    w = _load_world(world, resolution)
-    cfg = _load_cfg(config_file)
-    run = make_run_dir("explore" if goals is None else "fly", out)
+    d = cfg.run.duration_s
+    if d is not None and not (d > 0 and math.isfinite(d)):
+        _fail(f"--max-duration {d}: must be a positive number of seconds")
+    w = _load_world(cfg.run.world or "hallways", cfg.run.resolution_m_per_px)
     try:
-        m = run_explore(w, run, cfg, seed, strategy, start, max_duration, goals, height, latency)
+        mdl = load_model(cfg.run.model) if cfg.run.model is not None else None
+    except ModelError as e:
+        _fail(str(e))
+    run = _run_dir(command, out)
+    try:
+        run_explore(w, run, cfg, model=mdl)
     except ValueError as e:
         _fail(str(e))
     keys = [
@@ -406,38 +462,50 @@ def _explore_run(
         "map_recall",
         "realtime_factor",
     ]
-    typer.echo(json.dumps({k: m[k] for k in keys if k in m}))
-    typer.echo(f"run folder: {run}")
+    _summary(run, keys)
 
 
 @app.command()
 def explore(
-    world: Annotated[str, typer.Option("--world", help="World: built-in name, world file or floor plan.")] = "hallways",
+    world: WorldOpt = None,
     strategy: Annotated[
-        str, typer.Option("--strategy", help="paper (frontiers by I_UR + I_SU) or nearest (Yamauchi 1997).")
-    ] = "paper",
-    seed: Annotated[int, typer.Option("--seed", help="Random seed: same seed, same flight.")] = 0,
+        str | None,
+        typer.Option("--strategy", help="paper (frontiers by I_UR + I_SU, default) or nearest (Yamauchi 1997)."),
+    ] = None,
+    seed: SeedOpt = None,
     start: Annotated[str | None, typer.Option("--start", help="x,y[,yaw] (m, rad); default the world's start.")] = None,
-    max_duration: Annotated[float, typer.Option("--max-duration", help="Seconds to fly at most.")] = 600.0,
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/explore-<time>).")] = None,
-    height: Annotated[float, typer.Option("--height", help="Flight height (m).")] = 1.0,
+    max_duration: Annotated[
+        float | None, typer.Option("--max-duration", help="Seconds to fly at most (default 600).")
+    ] = None,
+    out: OutOpt = None,
+    height: Annotated[float | None, typer.Option("--height", help="Flight height (m, default 1).")] = None,
     latency: Annotated[
-        str, typer.Option("--latency", help="SLAM and planning latency: fixed (1 s, 0.2 s) or measured.")
-    ] = "fixed",
-    config_file: Annotated[Path | None, typer.Option("--config", help="YAML config over the defaults.")] = None,
+        str | None, typer.Option("--latency", help="SLAM and planning latency: fixed (1 s, 0.2 s) or measured.")
+    ] = None,
     resolution: ResolutionOpt = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
 ) -> None:
     """Explore an unknown world autonomously: every level of the paper's Figure 3 (paper §5.4, §6.3)."""
-    _explore_run(world, out, seed, strategy, start, max_duration, None, height, latency, config_file, resolution)
+    flags = {
+        "run.world": world,
+        "run.seed": seed,
+        "run.start": start,
+        "run.duration_s": max_duration,
+        "run.resolution_m_per_px": resolution,
+        "exploration.strategy": strategy,
+        "mission.height_m": height,
+    }
+    cfg = _config("explore", preset, config_file, sets, flags)
+    _explore(_latency(cfg, latency, onboard=False, high_level=True), out, "explore")
 
 
 @app.command()
-def demo(
-    out: Annotated[Path | None, typer.Option("--out", help="Run folder.")] = None,
-    seed: Annotated[int, typer.Option("--seed")] = 0,
-) -> None:
+def demo(out: OutOpt = None, seed: SeedOpt = None) -> None:
     """What a newcomer should see first: the vehicle exploring `hallways` on its own (every level flying)."""
-    _explore_run("hallways", out, seed, "paper", None, 600.0, None, 1.0, "fixed", None, None)
+    cfg = _config("demo", None, None, None, {"run.world": "hallways", "run.seed": seed})
+    _explore(cfg, out, "explore")
 
 
 def main() -> None:

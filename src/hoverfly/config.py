@@ -1,158 +1,335 @@
-"""Configuration: one frozen dataclass per component, nested in a root config.
+"""The root configuration: every component's config, nested; presets; YAML in and out.
 
-Every field carries its unit in its name.  Validation happens in ``__post_init__``
-and names the field and the allowed range.  YAML is read and written only at the
-edge (the CLI) through :func:`load_config` / :func:`dump_config`.
+Component configs live in their own modules, each a frozen dataclass that validates itself
+(:mod:`hoverfly.validation`).  Only the nesting lives here.  A run's effective config is
+built in layers, each merged over the one before::
+
+    defaults  ->  preset (YAML shipped in hoverfly/presets/)  ->  user file (--config)  ->  flags
+
+and written whole as the run folder's ``config.yaml``, so ``--config RUN/config.yaml``
+repeats the run.  An error names the layer (the file), the section and the field.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import math
-from dataclasses import dataclass
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, TypeVar
 
-from hoverfly.validation import ConfigError, check_choice, check_int, check_number
+import yaml
 
-_check = check_number
-_check_int = check_int
-_check_choice = check_choice
+from hoverfly.control.lqr import LqrConfig  # noqa: F401  (re-exported for users of the root config)
+from hoverfly.control.sysid import SysIdConfig
+from hoverfly.mapping.grid import GridConfig  # noqa: F401
+from hoverfly.mapping.posegraph import PoseGraphConfig  # noqa: F401
+from hoverfly.mapping.rbpf import RbpfConfig  # noqa: F401
+from hoverfly.pipelines.replay_config import ReplayConfig
+from hoverfly.planning.exploration import ExplorerConfig
+from hoverfly.runtime.mission import MissionConfig
+from hoverfly.runtime.onboard import OnboardConfig
+from hoverfly.runtime.slam import SlamConfig
+from hoverfly.scan_matching.config import MatchConfig, OdometryConfig  # noqa: F401
+from hoverfly.sim.config import SimConfig
+from hoverfly.validation import ConfigError, check_number, choices
+
+COMMANDS = ("simulate", "fly", "explore", "scanmatch", "replay", "sysid", "demo")
 
 
 @dataclass(frozen=True)
-class ScanMatcherConfig:
-    """The laser scan matcher (paper §5.1, after Olson, "Real-time correlative scan matching", ICRA 2009).
+class RunConfig:
+    """What a run was given besides the components' settings: its inputs.
 
-    Likelihood: the reference is reduced to piece-wise linear contours (consecutive points
-    closer than ``contour_gap_m``, or than ``contour_gap_ratio`` times the arc between
-    their beams, are joined, then simplified to ``contour_tolerance_m``),
-    rasterized at ``table_resolution_m``; a point at distance d from the nearest contour
-    has log-likelihood max(-d / sigma_m, ln score_floor) nats, so a point far from every
-    contour (occlusion, 3D effects) costs at most -ln score_floor.
-
-    Search: a grid of (x, y, theta) candidates ``step_xy_m`` and ``step_theta_rad`` apart,
-    within +-``window_xy_m`` and +-``window_theta_rad`` of the centre; ``step_xy_m`` must
-    be a whole multiple of ``table_resolution_m`` (translations are then integer cell
-    shifts).  ``strategy`` is "multires" (exact branch and bound over ``multires_levels``
-    max-pooled tables) or "exhaustive"; both return the same best candidate.
-
-    Query points: beams beyond ``range_max_m`` are dropped and the remaining points are
-    thinned along the scan to at least ``point_min_spacing_m`` apart (0 keeps all); with
-    ``thinning_smoothing_points`` > 0 the thinning decides on the points smoothed by a moving
-    average of that many neighbours each side (plain thinning of noisy points biases yaw,
-    see ``matcher.thin_points_debiased``).
-
-    Refinement: the best grid candidate is refined continuously by ``refine_iterations``
-    Gauss-Newton steps with L1 reweighting.
-
-    Covariance: the candidates within +-``cov_half_steps`` steps of the best (the support
-    is widened where the likelihood has not decayed at its edge) weighted by
-    exp(n_eff / n * (L - L_best)), L the log-likelihood in nats, n_eff =
-    min(n, ``cov_effective_points``): the scan's points are not independent, so it counts
-    as at most that many independent measurements.  Plus a floor of step^2 / 12 per axis.
-
-    Failure: fewer than ``min_points`` query points, a best score per point (fraction of
-    the on-contour score, in [0, 1]) under ``min_score_per_point``, or a covariance whose
-    largest xy standard deviation exceeds ``max_std_xy_m`` (or theta std ``max_std_theta_rad``).
-
-    Odometry (``ScanMatcher``): ``keyframe_policy`` "local_map" matches against the last
-    ``keyframes_kept`` keyframes, a new one taken after moving ``keyframe_distance_m`` or
-    turning ``keyframe_angle_rad`` from the last; "previous" matches against the previous
-    scan.  Without a prediction the search centre is the last motion repeated
-    (``prediction`` "constant_velocity") or no motion ("zero").  After a low-score failure
-    the match is retried once with the window scaled by ``retry_window_scale`` (1 disables).
-    With ``deskew`` the motion during each sweep (the predicted motion over the time
-    since the previous scan) is removed from the points before matching.
-    After ``reset_after_failures`` failures in a row the local map restarts from the
-    current scan at the predicted pose.  ``keyframe_min_inlier_fraction`` > 0 also takes a
-    new keyframe when fewer than that fraction of a matched scan's points lie within the
-    table's saturation distance of the map (the scan sees what the map does not), so in a
-    room whose walls stay in view a keyframe is kept as long as it still explains the
-    scan.  That fraction counts only the points closer than ``keyframe_inlier_range_m`` to the
-    sensor (default: all): at 20-30 m the beams are 9-13 cm apart and a keyframe's contours
-    there are broken, so in a lobby far points would take a new keyframe on every scan.
+    ``command`` the pipeline; ``preset`` the preset the config was built on (for the record:
+    its values are already in the other sections); ``world`` a built-in name, a world file or
+    a floor plan (``resolution_m_per_px`` for a plain image); ``log`` a recorded log (any
+    supported format); the rest as the command's flags of the same name say.  None: the
+    command's default.
     """
 
-    range_max_m: float = 30.0
-    point_min_spacing_m: float = 0.075
-    sigma_m: float = 0.03
-    score_floor: float = 0.05
-    table_resolution_m: float = 0.0075
-    contour_gap_m: float = 0.25
-    contour_gap_ratio: float = 10.0
-    contour_tolerance_m: float = 0.01
-    step_xy_m: float = 0.0075
-    step_theta_rad: float = math.radians(0.15)
-    window_xy_m: float = 0.3
-    window_theta_rad: float = math.radians(10.0)
-    strategy: str = "multires"
-    multires_levels: int = 6
-    cov_half_steps: int = 4
-    cov_effective_points: float = 50.0
-    min_points: int = 30
-    min_score_per_point: float = 0.3
-    max_std_xy_m: float = 0.1
-    max_std_theta_rad: float = math.radians(3.0)
-    keyframe_policy: str = "local_map"
-    keyframe_distance_m: float = 0.25
-    keyframe_angle_rad: float = math.radians(10.0)
-    keyframes_kept: int = 5
-    prediction: str = "constant_velocity"
-    deskew: bool = True
-    retry_window_scale: float = 1.0
-    reset_after_failures: int = 3
-    keyframe_min_inlier_fraction: float = 0.0
-    keyframe_inlier_range_m: float = math.inf
-    thinning_smoothing_points: int = 0
-    refine_iterations: int = 10
-
-    STRATEGIES = ("multires", "exhaustive")
-    KEYFRAME_POLICIES = ("local_map", "previous")
-    PREDICTIONS = ("constant_velocity", "zero")
+    command: str = ""
+    preset: str = ""
+    seed: int = 0
+    world: str | None = None
+    resolution_m_per_px: float | None = None
+    log: str | None = None
+    duration_s: float | None = None
+    waypoints: str | None = None
+    goals: str | None = None
+    start: str | None = None
+    commands_csv: str | None = None
+    model: str | None = None
+    height_m: float | None = None
+    speed_mps: float | None = None
+    relations: str | None = None
+    time_offset_s: float = 0.0
+    gfs_json: str | None = None
+    max_scans: int | None = None
+    fov_deg: float | None = None
+    write_log: bool = True
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _check(n, "range_max_m", self.range_max_m, 0.0, 1000.0, lo_open=True)
-        _check(n, "point_min_spacing_m", self.point_min_spacing_m, 0.0, 1.0)
-        _check(n, "sigma_m", self.sigma_m, 1e-4, 1.0)
-        _check(n, "score_floor", self.score_floor, 1e-6, 0.9)
-        _check(n, "table_resolution_m", self.table_resolution_m, 1e-3, 0.5)
-        _check(n, "contour_gap_m", self.contour_gap_m, 0.0, 10.0)
-        _check(n, "contour_gap_ratio", self.contour_gap_ratio, 0.0, 1000.0)
-        _check(n, "contour_tolerance_m", self.contour_tolerance_m, 0.0, 1.0)
-        _check(n, "step_xy_m", self.step_xy_m, self.table_resolution_m, 1.0)
-        ratio = self.step_xy_m / self.table_resolution_m
-        if abs(ratio - round(ratio)) > 1e-6 * ratio:
-            raise ConfigError(
-                f"{n}.step_xy_m = {self.step_xy_m}: must be a whole multiple of table_resolution_m "
-                f"({self.table_resolution_m})"
-            )
-        _check(n, "step_theta_rad", self.step_theta_rad, 1e-5, 0.2)
-        _check(n, "window_xy_m", self.window_xy_m, 0.0, 20.0)
-        _check(n, "window_theta_rad", self.window_theta_rad, 0.0, math.pi)
-        if self.window_xy_m / self.step_xy_m > 2000:
-            raise ConfigError(f"{n}.window_xy_m = {self.window_xy_m}: at most 2000 steps of step_xy_m each side")
-        if self.window_theta_rad / self.step_theta_rad > 2000:
-            raise ConfigError(
-                f"{n}.window_theta_rad = {self.window_theta_rad}: at most 2000 steps of step_theta_rad each side"
-            )
-        _check_choice(n, "strategy", self.strategy, self.STRATEGIES)
-        _check_int(n, "multires_levels", self.multires_levels, 1, 12)
-        _check_int(n, "cov_half_steps", self.cov_half_steps, 1, 50)
-        _check(n, "cov_effective_points", self.cov_effective_points, 1.0)
-        _check_int(n, "min_points", self.min_points, 1, 100000)
-        _check(n, "min_score_per_point", self.min_score_per_point, 0.0, 1.0)
-        _check(n, "max_std_xy_m", self.max_std_xy_m, 0.0, lo_open=True)
-        _check(n, "max_std_theta_rad", self.max_std_theta_rad, 0.0, lo_open=True)
-        _check_choice(n, "keyframe_policy", self.keyframe_policy, self.KEYFRAME_POLICIES)
-        _check(n, "keyframe_distance_m", self.keyframe_distance_m, 0.0, 100.0)
-        _check(n, "keyframe_angle_rad", self.keyframe_angle_rad, 0.0, 2 * math.pi)
-        _check_int(n, "keyframes_kept", self.keyframes_kept, 1, 100)
-        _check_choice(n, "prediction", self.prediction, self.PREDICTIONS)
-        if not isinstance(self.deskew, bool):
-            raise ConfigError(f"{n}.deskew = {self.deskew!r}: must be true or false")
-        _check(n, "retry_window_scale", self.retry_window_scale, 1.0, 20.0)
-        _check_int(n, "reset_after_failures", self.reset_after_failures, 1, 1000000)
-        _check(n, "keyframe_min_inlier_fraction", self.keyframe_min_inlier_fraction, 0.0, 1.0)
-        if not (isinstance(self.keyframe_inlier_range_m, (int, float)) and self.keyframe_inlier_range_m > 0.0):
-            raise ConfigError(f"{n}.keyframe_inlier_range_m = {self.keyframe_inlier_range_m!r}: must be > 0 (inf: all)")
-        _check_int(n, "thinning_smoothing_points", self.thinning_smoothing_points, 0, 100)
-        _check_int(n, "refine_iterations", self.refine_iterations, 1, 100)
+        if self.command and self.command not in COMMANDS:
+            raise ConfigError(f"{n}.command = {self.command!r}: must be one of {list(COMMANDS)}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ConfigError(f"{n}.seed = {self.seed!r}: must be an integer >= 0")
+        if self.duration_s is not None:
+            check_number(n, "duration_s", self.duration_s, 0.0, 1e6, lo_open=True)
+        if self.max_scans is not None and (not isinstance(self.max_scans, int) or self.max_scans < 1):
+            raise ConfigError(f"{n}.max_scans = {self.max_scans!r}: must be an integer >= 1")
+        check_number(n, "time_offset_s", self.time_offset_s)
+        for name in ("height_m", "speed_mps", "resolution_m_per_px", "fov_deg"):
+            v = getattr(self, name)
+            if v is not None:
+                check_number(n, name, v, 0.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class HoverflyConfig:
+    """Every setting of hoverfly, one section per level of the system.
+
+    ``sim`` the simulated vehicle and sensors; ``onboard`` the real-time level (match, laser
+    odometry, EKF, history, height, controller); ``slam`` the RBPF, its grid and the pose graph;
+    ``exploration`` the explorer (its cost map, planner and frontiers); ``mission`` the high
+    level's rates, speeds and goals; ``sysid`` the excitation flight and fit; ``replay`` SLAM
+    over a recorded log; ``run`` the run's inputs.
+    """
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    onboard: OnboardConfig = field(default_factory=OnboardConfig)
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    exploration: ExplorerConfig = field(default_factory=ExplorerConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    sysid: SysIdConfig = field(default_factory=SysIdConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+T = TypeVar("T")
+
+
+# --- dicts <-> dataclasses ------------------------------------------------------------------
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A plain, YAML-safe dict of a config dataclass (tuples become lists, enums their values)."""
+
+    def conv(v: Any) -> Any:
+        if dataclasses.is_dataclass(v) and not isinstance(v, type):
+            return {f.name: conv(getattr(v, f.name)) for f in dataclasses.fields(v)}
+        if isinstance(v, tuple):
+            return [conv(x) for x in v]
+        if isinstance(v, enum.Enum):
+            return v.value
+        return v
+
+    out = conv(cfg)
+    assert isinstance(out, dict)
+    return out
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _convert(hint: Any, value: Any, where: str) -> Any:
+    """``value`` read from YAML as the type ``hint`` asks, or a ConfigError naming ``where``."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        args = typing.get_args(hint)
+        if value is None and type(None) in args:
+            return None
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) == 1:
+            return _convert(rest[0], value, where)
+        return value
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return from_dict(hint, value, where)
+    allowed = choices(hint)
+    if allowed is not None:
+        if value not in allowed:
+            raise ConfigError(f"{where} = {value!r}: must be one of {list(allowed)}")
+        return hint(value) if isinstance(hint, type) and issubclass(hint, enum.Enum) else value
+    if hint is float:
+        if not _number(value):
+            if isinstance(value, str) and value.strip().lower() in ("inf", ".inf", "+inf"):
+                return math.inf
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    if typing.get_origin(hint) is tuple:
+        if not isinstance(value, (list, tuple)) or not all(_number(v) for v in value):
+            raise ConfigError(f"{where}: expected a list of numbers, got {value!r}")
+        return tuple(float(v) for v in value)
+    return value
+
+
+def from_dict(cls: type[T], data: Any, where: str = "") -> T:
+    """Build a config dataclass from a dict, refusing unknown keys and wrong types; missing keys take defaults."""
+    prefix = where or cls.__name__
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix}: expected a mapping, got {type(data).__name__}")
+    assert dataclasses.is_dataclass(cls)
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        raise ConfigError(f"{prefix}: unknown field(s) {unknown}; allowed: {names}")
+    kwargs = {k: _convert(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
+    try:
+        return cls(**kwargs)
+    except ConfigError as e:
+        raise ConfigError(f"{where + ': ' if where else ''}{e}") from None
+
+
+# --- presets and layers ---------------------------------------------------------------------
+
+
+def preset_names() -> list[str]:
+    """The presets shipped with hoverfly (``hoverfly/presets/*.yaml``)."""
+    folder = resources.files("hoverfly").joinpath("presets")
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def preset_data(name: str) -> dict[str, Any]:
+    """The raw mapping of preset ``name``; a ConfigError listing the presets if there is none such."""
+    if name not in preset_names():
+        raise ConfigError(f"preset {name!r}: no such preset; available: {preset_names()}")
+    text = resources.files("hoverfly").joinpath("presets", f"{name}.yaml").read_text()
+    data = yaml.safe_load(text) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"preset {name!r}: expected a mapping")
+    return data
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def read_yaml_file(path: str | Path) -> dict[str, Any]:
+    """A YAML mapping from ``path``, with one-line errors for a missing, unreadable or non-YAML file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{p}: is a directory, not a config file") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not a text file (expected YAML)") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{p}: not valid YAML: {e}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: expected a mapping of sections, got {type(data).__name__}")
+    return data
+
+
+def overrides_from_dotted(items: dict[str, Any]) -> dict[str, Any]:
+    """``{"slam.rbpf.particles": 60}`` -> ``{"slam": {"rbpf": {"particles": 60}}}``."""
+    out: dict[str, Any] = {}
+    for key, value in items.items():
+        node = out
+        parts = key.split(".")
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return out
+
+
+def build_config(
+    preset: str | None = None,
+    files: typing.Sequence[str | Path] = (),
+    overrides: dict[str, Any] | None = None,
+) -> HoverflyConfig:
+    """The effective config: defaults, then ``preset``, then each file, then ``overrides`` (nested or dotted keys).
+
+    Each layer is checked as it is merged, so an error names the layer it comes from.
+    """
+    data = to_dict(HoverflyConfig())
+    layers: list[tuple[str, dict[str, Any]]] = []
+    if preset:
+        layers.append((f"preset {preset!r}", preset_data(preset)))
+    for f in files:
+        layers.append((str(f), read_yaml_file(f)))
+    if overrides:
+        flat = {k: v for k, v in overrides.items() if "." in k}
+        nested = {k: v for k, v in overrides.items() if "." not in k}
+        layers.append(("command line", _merge(nested, overrides_from_dotted(flat))))
+    cfg = HoverflyConfig()
+    for name, layer in layers:
+        data = _merge(data, layer)
+        try:
+            cfg = from_dict(HoverflyConfig, data, "")
+        except ConfigError as e:
+            raise ConfigError(f"{name}: {e}") from None
+    if preset:
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, preset=preset))
+    return cfg
+
+
+def preset_config(name: str) -> HoverflyConfig:
+    """The defaults with preset ``name`` over them (what a library user starts from)."""
+    return build_config(preset=name)
+
+
+def load_config(path: str | Path) -> HoverflyConfig:
+    """Read a root config from YAML over the defaults (no preset)."""
+    return build_config(files=[path])
+
+
+def dump_config(cfg: Any, path: str | Path) -> None:
+    """Write the effective config as YAML (atomically: a crash never leaves half a file)."""
+    p = Path(path)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    tmp.replace(p)
+
+
+def config_yaml(cfg: HoverflyConfig) -> str:
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)
+
+
+def with_run(cfg: HoverflyConfig, **inputs: Any) -> HoverflyConfig:
+    """``cfg`` with the run inputs ``inputs`` (fields of :class:`RunConfig`; None leaves a field as it is)."""
+    given = {k: v for k, v in inputs.items() if v is not None}
+    return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, **given)) if given else cfg
+
+
+def measured_latencies(cfg: HoverflyConfig, onboard: bool = True, high_level: bool = True) -> HoverflyConfig:
+    """``cfg`` with latencies set to the compute time they measure: the scan matcher's (``onboard``), SLAM's and
+    planning's (``high_level``; SLAM then runs inline, since the delay is its own compute time)."""
+    from hoverfly.runtime.scheduler import LatencyConfig
+
+    measured = LatencyConfig("measured", 0.0)
+    if onboard:
+        cfg = dataclasses.replace(cfg, onboard=dataclasses.replace(cfg.onboard, scan_match_latency=measured))
+    if high_level:
+        cfg = dataclasses.replace(
+            cfg,
+            slam=dataclasses.replace(cfg.slam, latency=measured, run_in="inline"),
+            mission=dataclasses.replace(cfg.mission, planning_latency=measured),
+        )
+    return cfg

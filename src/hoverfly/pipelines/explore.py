@@ -10,7 +10,6 @@ or Ctrl-C still writes every file it can and ``metrics.json`` with ``ended``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
@@ -20,16 +19,15 @@ from typing import Any
 
 import numpy as np
 
-from hoverfly.config import HoverflyConfig, dump_config
+from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.model import LinearModel
 from hoverfly.eval.mission import CoverageRecorder, mission_metrics
+from hoverfly.harness import run_mission
 from hoverfly.io.mapfiles import write_map_png, write_map_server
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.pipelines.fly import default_model
 from hoverfly.pipelines.simulate import progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
-from hoverfly.runtime.mission import MissionConfig, run_mission
-from hoverfly.runtime.scheduler import LatencyConfig
 from hoverfly.world.model import World
 from hoverfly.world.occupancy import true_occupancy
 
@@ -81,36 +79,21 @@ def run_explore(
     world: World,
     out: Path,
     cfg: HoverflyConfig,
-    seed: int = 0,
-    strategy: str = "paper",
-    start: str | None = None,
-    max_duration_s: float = 600.0,
-    goals_text: str | None = None,
-    height_m: float = 1.0,
-    latency: str = "fixed",
     model: LinearModel | None = None,
-    mission_cfg: MissionConfig | None = None,
     quiet: bool = False,
-    write_log: bool = True,
+    **run: Any,
 ) -> dict[str, Any]:
-    """Explore ``world`` (or fly to ``goals_text``) and write the run folder; return the metrics."""
-    if strategy not in ("paper", "nearest"):
-        raise ValueError(f"--strategy {strategy!r}: must be 'paper' or 'nearest'")
-    if latency not in ("fixed", "measured"):
-        raise ValueError(f"--latency {latency!r}: must be 'fixed' or 'measured'")
-    goals = parse_goals(goals_text) if goals_text else None
-    s0 = start_pose(world, start, height_m)
-    base = mission_cfg or MissionConfig(height_m=height_m)
-    mcfg = dataclasses.replace(
-        base,
-        explorer=dataclasses.replace(base.explorer, strategy=strategy),  # type: ignore[arg-type]
-    )
-    if latency == "measured":
-        mcfg = dataclasses.replace(
-            mcfg,
-            slam=dataclasses.replace(mcfg.slam, latency=LatencyConfig("measured", 0.0), run_in="inline"),
-            planning_latency=LatencyConfig("measured", 0.0),
-        )
+    """Explore ``world`` (or fly to ``run.goals``) and write the run folder; return the metrics.
+
+    ``run.duration_s`` bounds the flight (default 600 s), ``run.start`` "x,y[,yaw]" (default the
+    world's); the strategy is ``cfg.exploration.strategy``, the height ``cfg.mission.height_m``.
+    ``run`` fields given as keywords override ``cfg.run``."""
+    cfg = with_run(cfg, command="explore" if not (run.get("goals") or cfg.run.goals) else "fly", **run)
+    r = cfg.run
+    seed, strategy = r.seed, cfg.exploration.strategy
+    max_duration_s = r.duration_s or 600.0
+    goals = parse_goals(r.goals) if r.goals else None
+    s0 = start_pose(world, r.start, cfg.mission.height_m)
     what = f"flying to {len(goals)} goals" if goals is not None else f"exploring ({strategy})"
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "strategy": strategy, "ended": "crashed"}
     if not quiet:
@@ -129,11 +112,10 @@ def run_explore(
             cfg,
             model or default_model(),
             s0,
-            mcfg,
             seed,
             max_duration_s,
             goals,
-            log_path=out / "flight.log" if write_log else None,
+            log_path=out / "flight.log" if r.write_log else None,
             progress=None if bar is None else progress_callback(bar),
             observer=coverage,
         )
@@ -144,8 +126,6 @@ def run_explore(
         raise
     if bar is not None:
         bar.close()
-    with (out / "config.yaml").open("a") as f:
-        f.write(f"# mission: {mcfg!r}\n")
     log = m.stack.log
     t = np.array(log.t_s)
     est_p = np.array(log.position_m).reshape(-1, 3)

@@ -7,7 +7,6 @@ the style of the paper's Figure 5, the flight log and metrics.json.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import traceback
 from collections.abc import Callable
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, dump_config
+from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.model import LinearModel, load_model
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.eval.estimation import interpolate_truth
@@ -27,8 +26,7 @@ from hoverfly.eval.flight import flight_metrics
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.pipelines.simulate import parse_waypoints, progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
-from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
-from hoverfly.runtime.scheduler import LatencyConfig
+from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.sim.route import default_route
 from hoverfly.sim.simulate import FlightResult, simulate_flight
 from hoverfly.world.model import World
@@ -81,55 +79,42 @@ class FlyResult:
 def fly_mission(
     world: World,
     cfg: HoverflyConfig,
-    seed: int = 0,
-    duration_s: float | None = None,
-    waypoints_text: str | None = None,
-    height_m: float = 1.0,
-    speed_mps: float = 0.5,
-    controller: str = "lqr",
     model: LinearModel | None = None,
-    latency: str = "fixed",
     log_path: Path | None = None,
     progress: Callable[[float], None] | None = None,
-    onboard: OnboardConfig | None = None,
+    **run: Any,
 ) -> FlyResult:
-    """Fly waypoints (``waypoints_text`` "x,y[,z];...", else :func:`default_pattern` for ``duration_s``,
-    default 60 s) on onboard sensors only; ``onboard`` overrides the stack's wiring (its controller and
-    latency then come from it, not from ``controller`` and ``latency``)."""
+    """Fly waypoints on onboard sensors only: ``run.waypoints`` "x,y[,z];...", else :func:`default_pattern`
+    for ``run.duration_s`` (default 60 s) at ``run.height_m`` (1 m) and ``run.speed_mps`` (0.5 m/s).
+    ``run`` fields given as keywords override ``cfg.run``."""
+    cfg = with_run(cfg, **run)
+    r = cfg.run
     sim = cfg.sim
     if world.start_xyz_yaw is None:
         raise ValueError(f"world {world.name!r} declares no start pose")
-    if controller not in ("lqr", "proportional"):
-        raise ValueError(f"controller {controller!r}: must be 'lqr' or 'proportional'")
-    if latency not in ("fixed", "measured"):
-        raise ValueError(f"latency {latency!r}: must be 'fixed' or 'measured'")
+    height_m = r.height_m or 1.0
+    speed_mps = r.speed_mps or 0.5
     sx, sy, _, syaw = world.start_xyz_yaw
-    duration = duration_s or 60.0
-    if waypoints_text:
-        wp = np.vstack([[sx, sy, height_m], parse_waypoints(waypoints_text, height_m)])
+    duration = r.duration_s or 60.0
+    if r.waypoints:
+        wp = np.vstack([[sx, sy, height_m], parse_waypoints(r.waypoints, height_m)])
     else:
         wp = default_pattern(world, (sx, sy), height_m, duration, speed_mps, sim.vehicle.radius_m + 0.45)
         sx, sy = float(wp[0, 0]), float(wp[0, 1])
     start = (sx, sy, height_m, syaw)
     reference = PathReference(wp, PathReferenceConfig(cruise_speed_mps=speed_mps), yaw0_rad=syaw)
-    onboard_cfg = onboard or OnboardConfig(
-        controller=controller,
-        scan_match_latency=LatencyConfig(
-            "measured" if latency == "measured" else "fixed", 0.005 if latency != "measured" else 0.0
-        ),
-    )
-    stack = OnboardStack(cfg, model or default_model(), reference, start, 0.0, onboard_cfg)
+    stack = OnboardStack(cfg, model or default_model(), reference, start, 0.0)
     res = simulate_flight(
         world,
         sim,
         None,
         duration,
-        seed,
+        r.seed,
         start,
         log_path=log_path,
         onboard=stack,
         progress=progress,
-        stop_when=lambda: reference.done and waypoints_text is not None,
+        stop_when=lambda: reference.done and bool(r.waypoints),
     )
     return FlyResult(res, stack, wp, reference)
 
@@ -138,27 +123,23 @@ def run_fly(
     world: World,
     out: Path,
     cfg: HoverflyConfig,
-    seed: int = 0,
-    duration_s: float | None = None,
-    waypoints_text: str | None = None,
-    height_m: float = 1.0,
-    speed_mps: float = 0.5,
-    controller: str = "lqr",
     model: LinearModel | None = None,
-    latency: str = "fixed",
     quiet: bool = False,
-    write_log: bool = True,
+    **run: Any,
 ) -> dict[str, Any]:
     """Fly waypoints on onboard sensors; write the run folder and return its metrics.
 
-    The folder: ``config.yaml`` (the configuration flown, the scan matcher's flight
-    settings included), ``flight.log`` (unless ``write_log`` is False: writing every scan
+    The folder: ``config.yaml`` (the configuration flown, written first), ``flight.log`` (unless
+    ``run.write_log`` is False: writing every scan
     as text costs ~10% of the run's wall time, which ``realtime_factor`` includes),
     ``estimate.tum`` and ``truth.tum``, ``estimate_vs_truth.png`` (paper Figure 5),
     ``flight_top.png`` and ``metrics.json``.
     """
+    cfg = with_run(cfg, command="fly", **run)
+    seed, controller = cfg.run.seed, cfg.onboard.controller
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "controller": controller, "ended": "crashed"}
-    duration = duration_s or 60.0
+    duration = cfg.run.duration_s or 60.0
+    dump_config(cfg, out / "config.yaml")
     if not quiet:
         print(
             f"hoverfly: flying in {world.name!r} on onboard sensors ({controller}), "
@@ -170,23 +151,14 @@ def run_fly(
         r = fly_mission(
             world,
             cfg,
-            seed,
-            duration_s,
-            waypoints_text,
-            height_m,
-            speed_mps,
-            controller,
             model,
-            latency,
-            log_path=out / "flight.log" if write_log else None,
+            log_path=out / "flight.log" if cfg.run.write_log else None,
             progress=None if bar is None else progress_callback(bar),
         )
     except Exception:
-        dump_config(cfg, out / "config.yaml")
         (out / "error.txt").write_text(traceback.format_exc())
         write_metrics(out, metrics)
         raise
-    dump_config(dataclasses.replace(cfg, scan_matcher=r.stack.matcher_cfg), out / "config.yaml")
     if bar is not None:
         bar.close()
     res, log = r.flight, r.stack.log

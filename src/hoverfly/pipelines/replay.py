@@ -46,24 +46,21 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
-from hoverfly.config import ScanMatcherConfig, to_dict
+from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
 from hoverfly.io.text import open_text
 from hoverfly.io.tum import write_tum_xyt
-from hoverfly.mapping.grid import GridConfig
-from hoverfly.mapping.posegraph import PoseGraphConfig, refine_trajectory
-from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
+from hoverfly.mapping.posegraph import refine_trajectory
+from hoverfly.mapping.rbpf import Rbpf
 from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
 from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
-JSON_MATCH_S = 0.05
 
 
 def odom_before_scans(path: str | Path) -> FloatArray:
@@ -99,16 +96,18 @@ def odometry_increments(log: CarmenLog) -> FloatArray:
     return d
 
 
-def _match_json(log_stamps_s: FloatArray, json_stamps_s: FloatArray, where: str) -> NDArray[np.int64]:
+def _match_json(
+    log_stamps_s: FloatArray, json_stamps_s: FloatArray, where: str, tolerance_s: float
+) -> NDArray[np.int64]:
     hi = np.clip(np.searchsorted(json_stamps_s, log_stamps_s), 0, json_stamps_s.size - 1)
     lo = np.clip(hi - 1, 0, json_stamps_s.size - 1)
     j = np.where(np.abs(json_stamps_s[lo] - log_stamps_s) <= np.abs(json_stamps_s[hi] - log_stamps_s), lo, hi)
     gap = np.abs(json_stamps_s[j] - log_stamps_s)
-    if np.any(gap > JSON_MATCH_S):
+    if np.any(gap > tolerance_s):
         k = int(np.argmax(gap))
         raise ValueError(
             f"{where}: scan {k} (log time + offset {log_stamps_s[k]:.3f} s) has no JSON entry within "
-            f"{JSON_MATCH_S} s (nearest {gap[k]:.3f} s away); check --time-offset"
+            f"{tolerance_s} s (nearest {gap[k]:.3f} s away); check --time-offset"
         )
     return j.astype(np.int64)
 
@@ -116,46 +115,34 @@ def _match_json(log_stamps_s: FloatArray, json_stamps_s: FloatArray, where: str)
 def run_replay(
     log_path: str | Path,
     out: Path,
-    cfg: RbpfConfig | None = None,
-    odometry: bool = False,
-    relations_path: str | Path | None = None,
-    time_offset_s: float = 0.0,
-    gfs_json: str | Path | None = None,
-    max_scans: int | None = None,
-    grid_cfg: GridConfig | None = None,
+    config: HoverflyConfig,
     quiet: bool = False,
-    pose_graph: PoseGraphConfig | None = None,
+    **run: Any,
 ) -> dict[str, Any]:
     """Run SLAM over ``log_path`` into run folder ``out``; returns the metrics written to ``out/metrics.json``.
 
-    ``cfg`` defaults to :func:`default_replay_config` (every scan processed: ``linear_update_m`` =
-    ``angular_update_rad`` = 0, right for GMapping's corrected logs).  See the module
-    docstring for ``odometry``, ``relations_path``, ``time_offset_s`` and ``gfs_json``.
-    ``ended`` is "complete", "interrupted" or "crashed".  With ``pose_graph`` the best particle's trajectory is
-    refined by :func:`~hoverfly.mapping.posegraph.refine_trajectory` once the filter is done: the metrics, the
-    map and ``trajectory.tum`` are then the refined trajectory's, ``trajectory_filter.tum`` the filter's, and
-    ``wall_s`` (and the real-time factor) counts both stages.
+    The RBPF is ``cfg.slam.rbpf`` (its seed the run's), its map ``cfg.slam.grid``; ``cfg.replay`` says
+    whether to use the log's odometry and to refine by the pose graph (``cfg.slam.pose_graph``).  See the
+    module docstring for ``run.relations``, ``run.time_offset_s`` and ``run.gfs_json``.  ``ended`` is
+    "complete", "interrupted" or "crashed".  With the pose graph the metrics, the map and ``trajectory.tum``
+    are the refined trajectory's, ``trajectory_filter.tum`` the filter's, and ``wall_s`` (and the real-time
+    factor) counts both stages.  ``run`` fields given as keywords override ``cfg.run``.
     """
     from hoverfly.io.gfs import read_gfs_json
     from hoverfly.io.mapfiles import write_map_png, write_map_server
 
-    cfg = cfg or default_replay_config()
-    grid_cfg = grid_cfg or GridConfig()
-    if max_scans is not None and max_scans < 1:
-        raise ValueError(f"max_scans = {max_scans}: must be >= 1")
-    if not math.isfinite(time_offset_s):
-        raise ValueError(f"time_offset_s = {time_offset_s}: must be finite")
+    root = with_run(config, command="replay", log=str(log_path), **run)
+    r = root.run
+    root = dataclasses.replace(
+        root, slam=dataclasses.replace(root.slam, rbpf=dataclasses.replace(root.slam.rbpf, seed=r.seed))
+    )
+    cfg = root.slam.rbpf
+    grid_cfg = root.slam.grid
+    odometry = root.replay.odometry
+    pose_graph = root.slam.pose_graph if root.replay.pose_graph else None
+    relations_path, time_offset_s, gfs_json, max_scans = r.relations, r.time_offset_s, r.gfs_json, r.max_scans
     out.mkdir(parents=True, exist_ok=True)
-    options = {
-        "log": str(log_path),
-        "odometry": odometry,
-        "relations": None if relations_path is None else str(relations_path),
-        "time_offset_s": time_offset_s,
-        "gfs_json": None if gfs_json is None else str(gfs_json),
-        "max_scans": max_scans,
-        "pose_graph": pose_graph is not None,
-    }
-    (out / "config.yaml").write_text(yaml.safe_dump(_effective(options, cfg, grid_cfg, pose_graph), sort_keys=False))
+    dump_config(root, out / "config.yaml")
     metrics: dict[str, Any] = {
         "log": str(log_path),
         "ended": "crashed",
@@ -169,7 +156,7 @@ def run_replay(
         increments = None
         if gfs_json is not None:
             js = read_gfs_json(gfs_json)
-            j = _match_json(log.raw_stamps_s + time_offset_s, js.stamps_s, str(gfs_json))
+            j = _match_json(log.raw_stamps_s + time_offset_s, js.stamps_s, str(gfs_json), root.replay.json_match_s)
             stamps_all = js.stamps_s[j] - time_offset_s
             exact = True
             if odometry:
@@ -182,12 +169,17 @@ def run_replay(
         write_metrics(out, metrics)
         raise
     n = len(log) if max_scans is None else min(len(log), max_scans)
-    if dense_log(log.raw_stamps_s if log.stamps_from_log else None) and cfg.linear_update_m == 0.0:
-        # A flight log (tens of scans a second, centimetres apart): SLAM on the scans every 0.4 m,
-        # laser odometry in the default +-0.3 m, +-10° window, as the RBPF runs in flight.
-        cfg = dataclasses.replace(cfg, linear_update_m=0.4, angular_update_rad=0.3, laser_odometry=ScanMatcherConfig())
-        effective = _effective(options, cfg, grid_cfg, pose_graph)
-        (out / "config.yaml").write_text(yaml.safe_dump(effective, sort_keys=False))
+    rp = root.replay
+    if dense_log(log.raw_stamps_s if log.stamps_from_log else None, rp.dense_period_s) and cfg.linear_update_m == 0.0:
+        # A flight log (tens of scans a second, centimetres apart): SLAM as the RBPF runs in flight.
+        cfg = dataclasses.replace(
+            cfg,
+            linear_update_m=rp.dense_linear_update_m,
+            angular_update_rad=rp.dense_angular_update_rad,
+            laser_odometry=rp.dense_laser_odometry,
+        )
+        root = dataclasses.replace(root, slam=dataclasses.replace(root.slam, rbpf=cfg))
+        dump_config(root, out / "config.yaml")
     metrics.update({"scans_in_log": len(log), "beams": log.scans[0].n_beams, "particles": cfg.particles})
     if not quiet:
         mode = "with odometry" if odometry else "laser-only"
@@ -322,42 +314,9 @@ def run_replay(
     return metrics
 
 
-def _effective(
-    options: dict[str, Any], cfg: RbpfConfig, grid_cfg: GridConfig, pose_graph: PoseGraphConfig | None
-) -> dict[str, Any]:
-    """The run's effective configuration, as config.yaml holds it."""
-    out: dict[str, Any] = {"replay": options, "rbpf": to_dict(cfg), "grid": to_dict(grid_cfg)}
-    if pose_graph is not None:
-        out["pose_graph"] = to_dict(pose_graph)
-    return out
-
-
-def dense_log(stamps_s: FloatArray | None) -> bool:
-    """Whether a log's scans come at more than 5 Hz (a flight log, not a SLAM-corrected one)."""
+def dense_log(stamps_s: FloatArray | None, period_s: float = 0.2) -> bool:
+    """Whether a log's median scan period is under ``period_s`` (a flight log, not a SLAM-corrected one)."""
     if stamps_s is None or len(stamps_s) < 10:
         return False
     dt = np.diff(np.sort(np.asarray(stamps_s, dtype=np.float64)))
-    return bool(np.median(dt) < 0.2)
-
-
-def default_replay_config(particles: int | None = None) -> RbpfConfig:
-    """The RBPF configuration of ``hoverfly replay``, ``particles`` if given:
-
-    * every scan processed;
-    * the local matches against the particle's old scans nearby as well (``local_map_old_scans``: on Intel
-      0.059 -> 0.041 m on Kümmerle's relations, ACES 0.453 -> 0.318 m on near pairs over 15 seeds, at about
-      0.6 of the speed);
-    * the particles' window up to 1.2 m (``window_xy_max_m``, 0.6 in ``RbpfConfig``) and a weak
-      constant-velocity prior in the laser odometry (``motion_prior_std_xy_m`` 2 m, 0.5 in ``RbpfConfig``),
-      so that a step the laser odometry could not measure along a corridor can still be found by the
-      particles.  ACES laser-only over 100 seeds: near pairs 0.430 -> 0.313 m mean, 0.367 -> 0.158 median
-      (Wilcoxon p = 0.005); with odometry over 15 seeds 0.375 -> 0.230 m.
-    """
-    cfg = RbpfConfig(
-        linear_update_m=0.0,
-        angular_update_rad=0.0,
-        local_map_old_scans=True,
-        window_xy_max_m=1.2,
-        motion_prior_std_xy_m=2.0,
-    )
-    return cfg if particles is None else dataclasses.replace(cfg, particles=particles)
+    return bool(np.median(dt) < period_s)

@@ -23,7 +23,6 @@ wheel odometry: then the "errors" compare two estimates, not an estimate with th
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 import time
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, dump_config
+from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.eval.trajectory import score_odometry
 from hoverfly.io.logs import load_scan_log
 from hoverfly.io.tum import write_tum_xyt
@@ -67,25 +66,21 @@ def run_scanmatch(
     log_path: str | Path,
     out: Path,
     cfg: HoverflyConfig,
-    fov_deg: float | None = None,
-    strategy: str | None = None,
-    max_scans: int | None = None,
     quiet: bool = False,
     plot: bool = True,
+    **run: Any,
 ) -> dict[str, Any]:
-    """Run laser odometry over every scan of ``log_path`` (ignoring all its poses) into run folder ``out``.
+    """Run laser odometry (``cfg.onboard.match`` and ``cfg.onboard.odometry``) over every scan of ``log_path``,
+    ignoring all its poses, into run folder ``out``.
 
-    ``strategy`` ("multires" or "exhaustive") overrides ``cfg.scan_matcher.strategy``;
-    ``max_scans`` stops after that many scans.  Returns the metrics written to
-    ``out/metrics.json``; ``ended`` is "complete", "interrupted" (Ctrl-C: the folder holds
-    the scans done so far) or, if it raised, "crashed".
+    ``run.max_scans`` stops after that many scans, ``run.fov_deg`` sets the field of view of FLASER scans.
+    Returns the metrics written to ``out/metrics.json``; ``ended`` is "complete", "interrupted" (Ctrl-C:
+    the folder holds the scans done so far) or, if it raised, "crashed".
     """
     from hoverfly.scan_matching.matcher import ScanMatcher
 
-    if strategy is not None:
-        cfg = dataclasses.replace(cfg, scan_matcher=dataclasses.replace(cfg.scan_matcher, strategy=strategy))
-    if max_scans is not None and max_scans < 1:
-        raise ValueError(f"max_scans = {max_scans}: must be >= 1")
+    cfg = with_run(cfg, command="scanmatch", log=str(log_path), **run)
+    max_scans, fov_deg = cfg.run.max_scans, cfg.run.fov_deg
     out.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, out / "config.yaml")
     metrics: dict[str, Any] = {"log": str(log_path), "ended": "crashed"}
@@ -103,12 +98,12 @@ def run_scanmatch(
             "reference_kind": log.reference_kind,
             "scans_in_log": len(log.scans),
             "beams": scans[0].n_beams,
-            "strategy": cfg.scan_matcher.strategy,
+            "strategy": cfg.onboard.match.strategy,
         }
     )
     if not quiet:
         print(f"hoverfly: laser odometry over {n} scans of {log.path} -> {out}", file=sys.stderr)
-    matcher = ScanMatcher(cfg.scan_matcher)
+    matcher = ScanMatcher(cfg.onboard.match, cfg.onboard.odometry)
     poses: list[FloatArray] = []
     ok: list[bool] = []
     failures: list[str] = []
@@ -192,6 +187,6 @@ def run_scanmatch(
             ~ok_arr,
             title,
             label.get(log.reference_kind, "reference"),
-            cfg.scan_matcher.range_max_m,
+            cfg.onboard.match.range_max_m,
         )
     return metrics

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, dump_config
+from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
@@ -61,16 +61,17 @@ def run_scripted_flight(
     world: World,
     out: Path,
     cfg: HoverflyConfig,
-    seed: int = 0,
-    duration_s: float | None = None,
-    waypoints_text: str | None = None,
-    commands_path: Path | None = None,
-    height_m: float = 1.0,
-    speed_mps: float = 0.6,
     quiet: bool = False,
+    **run: Any,
 ) -> dict[str, Any]:
-    """Fly waypoints (given, or a default route that fits the world) or a command script;
-    write flight.log, truth.tum, figures, config.yaml and metrics.json into ``out``."""
+    """Fly ``run.waypoints`` (or a default route that fits the world) or the command script
+    ``run.commands_csv`` at ``run.height_m`` (1 m) and ``run.speed_mps`` (0.6 m/s); write flight.log,
+    truth.tum, figures, config.yaml and metrics.json into ``out``."""
+    cfg = with_run(cfg, command="simulate", **run)
+    r = cfg.run
+    seed, duration_s, waypoints_text = r.seed, r.duration_s, r.waypoints
+    commands_path = Path(r.commands_csv) if r.commands_csv else None
+    height_m, speed_mps = r.height_m or 1.0, r.speed_mps or 0.6
     dump_config(cfg, out / "config.yaml")
     sim = cfg.sim
     if world.start_xyz_yaw is None:

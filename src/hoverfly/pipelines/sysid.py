@@ -19,10 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, to_dict
+from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.controller import Controller, DelayedTruthPilot
 from hoverfly.control.model import AXES, save_model, true_small_angle_model
 from hoverfly.control.sysid import (
@@ -124,21 +123,18 @@ def sysid_metrics(result: SysIdResult, truth_vehicle: Any) -> dict[str, Any]:
 def run_sysid(
     out: Path,
     cfg: HoverflyConfig,
-    seed: int = 0,
-    duration_s: float = 60.0,
     world: World | None = None,
-    sysid: SysIdConfig | None = None,
     quiet: bool = False,
+    **run: Any,
 ) -> dict[str, Any]:
-    """Fly the excitation, fit the model, and write ``out``/{config.yaml, model.yaml,
-    sysid_fit.png, metrics.json}.  ``sysid`` defaults to ``cfg.sysid`` if the root config
-    has one, else :class:`SysIdConfig` (); ``world`` defaults to ``sysid.world``."""
+    """Fly the excitation (``cfg.sysid``) for ``run.duration_s`` (default 60 s), fit the model, and write
+    ``out``/{config.yaml, model.yaml, sysid_fit.png, metrics.json}; ``world`` defaults to ``cfg.sysid.world``."""
     t_wall = time.perf_counter()
-    scfg: SysIdConfig = sysid or getattr(cfg, "sysid", None) or SysIdConfig()
+    cfg = with_run(cfg, command="sysid", **run)
+    seed, duration_s = cfg.run.seed, cfg.run.duration_s or 60.0
+    scfg = cfg.sysid
     out.mkdir(parents=True, exist_ok=True)
-    conf = to_dict(cfg)
-    conf["sysid"] = to_dict(scfg)
-    (out / "config.yaml").write_text(yaml.safe_dump(conf, sort_keys=False))
+    dump_config(cfg, out / "config.yaml")
     if world is None:
         from hoverfly.world.resolve import resolve_world
 

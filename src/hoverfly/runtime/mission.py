@@ -30,40 +30,32 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig
 from hoverfly.control.model import LinearModel
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.estimation.history import CorrectionResult
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
-from hoverfly.planning.costmap import Costmap, CostmapConfig, as_view, build_costmap
+from hoverfly.planning.costmap import Costmap, as_view, build_costmap
 from hoverfly.planning.dp import Plan, nearest_reachable, try_plan
-from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
+from hoverfly.planning.exploration import ExplorationDecision, Explorer
 from hoverfly.planning.reactive import ReactiveConfig, check_scan
-from hoverfly.runtime.onboard import OnboardConfig, OnboardStack
+from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
-from hoverfly.runtime.slam import SlamConfig, SlamModule, SlamResult, SlamWorker, make_slam
+from hoverfly.runtime.slam import SlamModule, SlamResult, SlamWorker, make_slam
 from hoverfly.validation import ConfigError
+
+if TYPE_CHECKING:
+    from hoverfly.config import HoverflyConfig
 
 FloatArray = NDArray[np.float64]
 
 ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted")
-
-
-def mission_explorer_config(strategy: str = "paper") -> ExplorerConfig:
-    """The explorer in a mission: obstacles inflated by 0.3 m (the vehicle's 0.28 m radius) plus 0.1 m, so a
-    0.9 m door stays open (the planner's default 0.35 + 0.15 m would close every door of ``hallways``)."""
-    return ExplorerConfig(
-        strategy=strategy,  # type: ignore[arg-type]
-        costmap=CostmapConfig(vehicle_radius_m=0.3, margin_m=0.1),
-    )
 
 
 @dataclass(frozen=True)
@@ -76,8 +68,6 @@ class MissionConfig:
     SLAM-processed scans at the best particle's poses ("slam", the paper's GMapping map; measured
     less precise in flight: docs/results.md)."""
 
-    slam: SlamConfig = field(default_factory=SlamConfig)
-    explorer: ExplorerConfig = field(default_factory=lambda: mission_explorer_config())
     # Inside the cost map's inflation, so a path through a 0.9 m door (0.45 m to each jamb) does not trigger it.
     reactive: ReactiveConfig = field(default_factory=lambda: ReactiveConfig(safety_radius_m=0.30))
     planning_rate_hz: float = 1.0
@@ -85,6 +75,8 @@ class MissionConfig:
     height_m: float = 1.0
     cruise_speed_mps: float = 0.5
     goal_radius_m: float = 0.4
+    waypoint_radius_m: float = 0.3
+    lateral_accel_max_mps2: float = 0.3
     goal_snap_m: float = 1.0
     goal_skip_failures: int = 30
     lost_std_m: float = 0.5
@@ -105,6 +97,8 @@ class MissionConfig:
             "height_m",
             "cruise_speed_mps",
             "goal_radius_m",
+            "waypoint_radius_m",
+            "lateral_accel_max_mps2",
             "lost_std_m",
             "slow_clearance_m",
             "slow_speed_mps",
@@ -185,31 +179,31 @@ class Mission:
         cfg: HoverflyConfig,
         model: LinearModel,
         start_xyz_yaw: tuple[float, float, float, float],
-        mission: MissionConfig | None = None,
-        onboard: OnboardConfig | None = None,
         goals_xy: FloatArray | None = None,
         seed: int = 0,
         max_duration_s: float = 600.0,
         route_xyz: FloatArray | None = None,
     ) -> None:
         self.cfg = cfg
-        self.mcfg = mission or MissionConfig()
+        self.mcfg = cfg.mission
         m = self.mcfg
         sx, sy, _, syaw = start_xyz_yaw
-        # Bends flown within 0.3 m/s^2 of lateral acceleration: at cruise speed a turn into a door overshot.
         self._ref_cfg = PathReferenceConfig(
-            cruise_speed_mps=m.cruise_speed_mps, waypoint_radius_m=0.3, lateral_accel_max_mps2=0.3
+            cruise_speed_mps=m.cruise_speed_mps,
+            waypoint_radius_m=m.waypoint_radius_m,
+            lateral_accel_max_mps2=m.lateral_accel_max_mps2,
         )
         hold = np.array([[sx, sy, m.height_m]])
-        self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0, onboard)
-        slam_cfg = dataclasses.replace(m.slam, rbpf=dataclasses.replace(m.slam.rbpf, seed=seed))
+        self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0)
+        self.slam_cfg = dataclasses.replace(cfg.slam, rbpf=dataclasses.replace(cfg.slam.rbpf, seed=seed))
+        sc = self.slam_cfg
         laser0 = self.stack.estimator.ekf.laser_pose_xyt()
-        self.slam: SlamModule | SlamWorker | None = make_slam(slam_cfg, laser0) if m.slam.enabled else None
-        self.map = MapBuilder(m.slam.grid, (float(laser0[0]), float(laser0[1])), m.slam.rebuild_shift_m)
+        self.slam: SlamModule | SlamWorker | None = make_slam(sc, laser0) if sc.enabled else None
+        self.map = MapBuilder(sc.grid, (float(laser0[0]), float(laser0[1])), sc.rebuild_shift_m)
         self.route = None if route_xyz is None else np.asarray(route_xyz, dtype=np.float64).reshape(-1, 3)
         if self.route is not None:
             self.stack.set_reference(PathReference(self.route, self._ref_cfg, syaw))
-        self.explorer = Explorer(m.explorer, seed) if goals_xy is None and self.route is None else None
+        self.explorer = Explorer(cfg.exploration, seed) if goals_xy is None and self.route is None else None
         self.goals_xy = None if goals_xy is None else np.asarray(goals_xy, dtype=np.float64).reshape(-1, 2)
         self._goal_i = 0
         self._goal_failures = 0
@@ -282,7 +276,7 @@ class Mission:
 
     def _apply_slam(self, r: SlamResult, t: float) -> None:
         assert self.slam is not None
-        c = self.mcfg.slam
+        c = self.slam_cfg
         ekf_pose = self.stack.estimator.laser_pose_at(r.stamp_s)
         apply = ekf_pose is None
         if ekf_pose is not None:
@@ -347,9 +341,9 @@ class Mission:
         bad goal does not stop the tour."""
         assert self.goals_xy is not None
         m = self.mcfg
-        cm = build_costmap(as_view(self.map.grid), m.explorer.costmap)
+        cm = build_costmap(as_view(self.map.grid), self.cfg.exploration.costmap)
         self._costmap = cm
-        esc = m.explorer.planner.escape_radius_m
+        esc = self.cfg.exploration.planner.escape_radius_m
         target = None
         while self._goal_i < len(self.goals_xy):
             goal = self.goals_xy[self._goal_i]
@@ -364,7 +358,7 @@ class Mission:
         if self._goal_i >= len(self.goals_xy):
             return "every goal was visited"
         goal = self.goals_xy[self._goal_i]
-        p, why = try_plan(cm, pose[:2], goal if target is None else target, m.explorer.planner)
+        p, why = try_plan(cm, pose[:2], goal if target is None else target, self.cfg.exploration.planner)
         if p is None:
             self._goal_failures += 1
             if self._goal_failures >= m.goal_skip_failures:
@@ -468,60 +462,3 @@ class Mission:
     def stop(self) -> bool:
         """For the simulator's ``stop_when``: the mission has ended."""
         return bool(self.ended)
-
-
-def run_mission(
-    world: Any,
-    cfg: HoverflyConfig,
-    model: LinearModel,
-    start_xyz_yaw: tuple[float, float, float, float],
-    mission_cfg: MissionConfig,
-    seed: int,
-    max_duration_s: float,
-    goals_xy: FloatArray | None = None,
-    onboard: OnboardConfig | None = None,
-    log_path: Any = None,
-    progress: Callable[[float], None] | None = None,
-    route_xyz: FloatArray | None = None,
-    observer: Callable[[float, Mission], None] | None = None,
-) -> tuple[Mission, Any]:
-    """Fly a mission in ``world`` from ``start_xyz_yaw`` (z is the take-off height the vehicle starts at).
-
-    ``progress(t)`` and ``observer(t, mission)`` are called once per simulated second (the observer is
-    for evaluation, e.g. coverage over time; it must not change the mission)."""
-    from hoverfly.sim.simulate import simulate_flight
-
-    m = Mission(cfg, model, start_xyz_yaw, mission_cfg, onboard, goals_xy, seed, max_duration_s, route_xyz)
-
-    def tick(t: float) -> None:
-        if progress is not None:
-            progress(t)
-        if observer is not None:
-            observer(t, m)
-
-    try:
-        res = simulate_flight(
-            world,
-            cfg.sim,
-            None,
-            max_duration_s + 1.0,
-            seed,
-            start_xyz_yaw,
-            log_path=log_path,
-            onboard=m,
-            progress=tick if (progress is not None or observer is not None) else None,
-            stop_when=m.stop,
-        )
-    finally:
-        if m.slam is not None:
-            m.slam.close()
-    if not m.ended:
-        if res.collision is not None:
-            m.ended, m.reason = "collision", f"collided with {res.collision.what}"
-        elif res.interrupted:
-            m.ended, m.reason = "interrupted", "stopped by the user"
-        else:
-            m.ended, m.reason = "timeout", f"the mission reached its maximum duration of {max_duration_s:.0f} s"
-    elif res.collision is not None:
-        m.ended, m.reason = "collision", f"collided with {res.collision.what}"
-    return m, res

@@ -10,22 +10,21 @@ The controller runs at the control rate on the latest estimate and never waits f
 anything: results that are not ready yet simply are not used yet.  SLAM corrections
 (later issues) enter through :meth:`OnboardStack.correction`.
 
-The scan matcher runs with :func:`flight_matcher_config`: settings for a matcher whose
-search centre comes from the EKF (see there).
+In flight the matcher runs with the ``flight`` preset's settings (hoverfly/presets/flight.yaml):
+a narrow window around the EKF's prediction and keyframes taken for overlap only.
 """
 
 from __future__ import annotations
 
 import bisect
-import dataclasses
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.config import HoverflyConfig, ScanMatcherConfig
 from hoverfly.control.controller import PositionController, ProportionalController
 from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import LinearModel
@@ -35,132 +34,51 @@ from hoverfly.estimation.height import HeightConfig, height_from_scan
 from hoverfly.estimation.history import CorrectionResult, Estimator, HistoryConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, ScanMatchEstimate, StateEstimate
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
+from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.matcher import ScanMatcher
-from hoverfly.sim.config import SimConfig
 from hoverfly.transform import se2_relative
+from hoverfly.validation import check_bool, check_literals, check_number
+
+if TYPE_CHECKING:
+    from hoverfly.config import HoverflyConfig
 
 FloatArray = NDArray[np.float64]
 
 
-def flight_matcher_config(base: ScanMatcherConfig | None = None) -> ScanMatcherConfig:
-    """The scan matcher's settings in flight, where every search is centred on the EKF's prediction.
-
-    * Window +-5 cm, +-2° (a 13 x 13 x 27 grid, against +-30 cm, +-10° by default): the
-      EKF predicts the 25 ms between scans to a few millimetres; a match that still fails
-      on its score is retried once in a 6x wider window (``retry_window_scale``).
-    * Keyframes for overlap only: a new one when fewer than 80% of the scan's points lie
-      near the map (``keyframe_min_inlier_fraction``), none for distance or angle.  Every
-      keyframe is placed with its match's error, so in a room whose walls stay in view
-      (paper §5.2) this takes 3 keyframes in 60 s instead of ~100 at 0.25 m, and the
-      odometry's error stays at a few millimetres instead of random-walking (measured:
-      docs/estimation.md).
-    * The overlap counted within 10 m of the sensor (``keyframe_inlier_range_m``): in a 56 m lobby
-      the far points, 9-13 cm apart, were never all near the keyframe's broken far contours, and a
-      new keyframe (a 0.3 s table over the whole lobby) was taken on almost every scan.
-    * Thinning decided on smoothed points (``thinning_smoothing_points`` 2): plain
-      thinning of noisy points biased the yaw by ~0.05°.
-    * 5 refinement iterations instead of 10 (``refine_iterations``): the L1 reweighting
-      never meets its convergence test in 10 anyway, and 5 cost a third of a match while
-      changing its error by less than 10%.
-    * The covariance counts every point as independent (``cov_effective_points`` 1000):
-      the EKF models the correlated part of the odometry's error itself (its odometry
-      anchor and bias states), so the measurement covariance should be the white part;
-      its grid is +-3 steps (343 candidates, 2.2x cheaper than +-4, the same spread).
-    """
-    b = base or ScanMatcherConfig()
-    return dataclasses.replace(
-        b,
-        window_xy_m=0.05,
-        window_theta_rad=math.radians(2.0),
-        retry_window_scale=6.0,
-        keyframe_policy="local_map",
-        keyframe_distance_m=100.0,
-        keyframe_angle_rad=2.0 * math.pi,
-        keyframe_min_inlier_fraction=0.8,
-        keyframe_inlier_range_m=10.0,
-        thinning_smoothing_points=2,
-        refine_iterations=5,
-        cov_effective_points=1000.0,
-        cov_half_steps=3,
-    )
-
-
-def flight_ekf_config(sim: SimConfig, start_position_std_m: float = 1e-4, start_yaw_std_rad: float = 2e-5) -> EkfConfig:
-    """The EKF in flight: the vehicle's gravity, laser mount and attitude rate, the start pose's
-    uncertainty (see :class:`OnboardConfig`), and the drift model of the odometry of
-    :func:`flight_matcher_config`, calibrated on 60 s flights in ``room`` with seeds 11-18
-    (``benchmarks/ekf_room.py --calibrate``; never the benchmark's seeds 1-5; docs/estimation.md),
-    against the laser's true pose:
-
-    * white noise of a match (std of scan-to-scan changes / sqrt 2): 1.9 mm (x), 1.3 mm (y),
-      0.028° against a reported 3.3, 2.4 mm, 0.049° (the covariance's grid floor dominates
-      it): ``pose_covariance_scale`` 0.2, the mean of the variance ratios 0.29, 0.15, 0.16;
-    * the odometry bias: a Gauss-Markov fit to the semivariogram of the error's 0.5 s means
-      against the distance moved gives 0.56 mm over 1.4 m (x), 0.47 mm over 0.6 m (y),
-      0.23 mrad (0.013°) over 0.7 m (yaw); the change across a new keyframe (0.8 mm, 0.5 mm,
-      0.011° rms over 16 keyframes) is no larger than the white noise and the bias's own
-      change in that time.  With those values as they are the filter claimed too much in x
-      (mean e^2 / var 2.1, NEES in bounds down to 0.66 on one flight): a flight's slow error
-      is set mostly by its keyframes and its attitude bias and varies from flight to flight
-      more than the 0.5 s means show.  Used: 0.9 mm over 2.0 m, 0.225 mrad over 0.85 m, a
-      keyframe 0.8 mm and 0.2 mrad: e^2 / var (x y z vx vy vz) 0.93, 0.62, 0.87, 1.01,
-      0.97, 0.86 over the eight flights, NEES in bounds 0.908-0.980 (mean 0.942), NEES
-      mean 5.2;
-    * the vertical unmodelled acceleration 5e-4 instead of the horizontal 2e-3 m/s^2/sqrt(Hz):
-      with 2e-3 the vertical velocity's e^2 / var was 0.6 (it has no tilt errors to cover).
-    """
-    return EkfConfig(
-        gravity_mps2=sim.vehicle.gravity_mps2,
-        laser_offset_body_m=sim.laser.offset_body_m,
-        attitude_rate_hz=sim.attitude.rate_hz,
-        initial_position_std_m=start_position_std_m,
-        initial_yaw_std_rad=start_yaw_std_rad,
-        pose_covariance_scale=0.2,
-        odom_bias_std_m=0.0009,
-        odom_bias_length_m=2.0,
-        odom_bias_std_rad=0.000225,
-        odom_bias_yaw_length_m=0.85,
-        odom_keyframe_std_m=0.0008,
-        odom_keyframe_std_rad=0.0002,
-        accel_unmodelled_vertical_density_mps2_per_sqrt_hz=0.0005,
-    )
-
-
 @dataclass(frozen=True)
 class OnboardConfig:
-    """How the onboard stack is wired.
+    """The real-time level: the scan matcher (``match``, laser ``odometry``), the ``ekf`` and its
+    ``history``, the laser ``height``, the ``controller`` ("lqr" or "proportional", with ``lqr``
+    gains) and how they are wired.
 
-    ``controller`` "lqr" or "proportional"; ``scan_match_latency`` when the matcher's
-    result is usable; ``use_height_beams``; ``use_ekf_prediction`` centres the matcher's
-    search on the EKF's motion; ``scan_matcher`` the matcher's settings (None:
-    :func:`flight_matcher_config` of the root config's); ``start_position_std_m`` and
-    ``start_yaw_std_rad`` how well the start pose is known: it defines the world frame of
-    the flight (the paper's vehicle has no map), so in the simulator it is exact and these
-    are a token 0.1 mm and 0.001° (the EKF's own default, 1 cm and 0.3°, would say the world
-    frame itself is uncertain by that much for the whole flight, since nothing onboard
-    observes it); ``attitude_smoothing_s`` the time constant of the :class:`AttitudeSmoother`
-    whose roll and pitch level the scans (0: the raw samples, as the EKF uses them);
-    ``fuse_keyframes`` places a new keyframe of the matcher at the fusion of its match and the
-    EKF's prediction (the filter's information form: R (R + P)^-1 toward the prediction).
+    ``scan_match_latency`` when a match's result is usable; ``use_height_beams``;
+    ``use_ekf_prediction`` centres the matcher's search on the EKF's motion;
+    ``attitude_smoothing_s`` the time constant of the :class:`AttitudeSmoother` whose roll and
+    pitch level the scans (0: the raw samples); ``fuse_keyframes`` places a new keyframe where
+    the filter and its match together put the scan (R (R + P)^-1 toward the prediction), so one
+    match's white noise does not stay in the map.  The flight values are in the ``flight`` preset.
     """
 
-    controller: str = "lqr"
+    controller: Literal["lqr", "proportional"] = "lqr"
     scan_match_latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 0.005))
     use_height_beams: bool = True
     use_ekf_prediction: bool = True
-    scan_matcher: ScanMatcherConfig | None = None
-    start_position_std_m: float = 1e-4
-    start_yaw_std_rad: float = 2e-5
     attitude_smoothing_s: float = 0.1
     fuse_keyframes: bool = True
+    match: MatchConfig = field(default_factory=MatchConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    ekf: EkfConfig = field(default_factory=EkfConfig)
+    history: HistoryConfig = field(default_factory=HistoryConfig)
+    height: HeightConfig = field(default_factory=HeightConfig)
+    lqr: LqrConfig = field(default_factory=LqrConfig)
 
     def __post_init__(self) -> None:
-        if self.controller not in ("lqr", "proportional"):
-            raise ValueError(f"OnboardConfig.controller = {self.controller!r}: must be 'lqr' or 'proportional'")
-        for name in ("start_position_std_m", "start_yaw_std_rad"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
-                raise ValueError(f"OnboardConfig.{name} = {v!r}: must be a positive number")
+        n = type(self).__name__
+        check_literals(self)
+        check_bool(n, "use_height_beams", self.use_height_beams)
+        check_bool(n, "use_ekf_prediction", self.use_ekf_prediction)
+        check_bool(n, "fuse_keyframes", self.fuse_keyframes)
+        check_number(n, "attitude_smoothing_s", self.attitude_smoothing_s, 0.0, 10.0)
 
 
 class AttitudeSmoother:
@@ -290,25 +208,19 @@ class OnboardStack:
         start_xyz_yaw: tuple[float, float, float, float],
         stamp_s: float = 0.0,
         onboard: OnboardConfig | None = None,
-        ekf_cfg: EkfConfig | None = None,
-        history_cfg: HistoryConfig | None = None,
-        lqr_cfg: LqrConfig | None = None,
-        height_cfg: HeightConfig | None = None,
     ) -> None:
         self.cfg = cfg
-        self.onboard = onboard or OnboardConfig()
+        self.onboard = onboard or cfg.onboard
         sim = cfg.sim
-        ekf_cfg = ekf_cfg or flight_ekf_config(sim, self.onboard.start_position_std_m, self.onboard.start_yaw_std_rad)
-        ekf = Ekf(ekf_cfg, sim.imu, np.array(start_xyz_yaw[:3], dtype=np.float64), start_xyz_yaw[3], stamp_s)
-        self.estimator = Estimator(ekf, history_cfg or HistoryConfig())
-        self.matcher_cfg = self.onboard.scan_matcher or flight_matcher_config(cfg.scan_matcher)
-        self.matcher = ScanMatcher(self.matcher_cfg)
+        ekf = Ekf(self.onboard.ekf, sim.imu, np.array(start_xyz_yaw[:3], dtype=np.float64), start_xyz_yaw[3], stamp_s)
+        self.estimator = Estimator(ekf, self.onboard.history)
+        self.matcher = ScanMatcher(self.onboard.match, self.onboard.odometry)
         self.reference = reference
-        lqr = lqr_cfg or LqrConfig()
+        lqr = self.onboard.lqr
         self.controller: PositionController | ProportionalController = (
             PositionController(model, lqr) if self.onboard.controller == "lqr" else ProportionalController(model, lqr)
         )
-        self.height_cfg = height_cfg or HeightConfig()
+        self.height_cfg = self.onboard.height
         self._results: DelayedQueue[_ScanResult] = DelayedQueue(self.onboard.scan_match_latency)
         self.attitude_smoother = AttitudeSmoother(self.onboard.attitude_smoothing_s)
         self._now = stamp_s

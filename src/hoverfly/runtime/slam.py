@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import collections
 import contextlib
-import dataclasses
 import math
 import multiprocessing
 import os
@@ -37,7 +36,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.mapping.grid import GridConfig
-from hoverfly.mapping.rbpf import Rbpf, RbpfConfig, default_proposal_matcher
+from hoverfly.mapping.posegraph import PoseGraphConfig
+from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import LaserScan
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.transform import se2_relative
@@ -46,35 +46,6 @@ from hoverfly.validation import ConfigError
 FloatArray = NDArray[np.float64]
 
 BATCH_SCANS = 16  # scans per message to the worker (see SlamWorker)
-
-
-def flight_rbpf_config(particles: int = 10, seed: int = 0) -> RbpfConfig:
-    """The RBPF in flight: the scan matcher's motion between processed scans is precise to a few
-    millimetres per metre, so 10 particles, an update every 0.4 m or 0.3 rad, and proposal windows
-    from +-6 cm and +-2° (not the wheel-odometry logs' +-12 cm, +-3°) suffice; the query points stop
-    2 m short of the proposal's range (corridors longer than it stall the matches otherwise), which reaches
-    12 m rather than the replay's 30 m: every flight figure was measured so, and the smaller tables keep the
-    worker ahead of the vehicle.  One thread: the SLAM worker has one core, the flight loop the other."""
-    return RbpfConfig(
-        particles=particles,
-        proposal=dataclasses.replace(default_proposal_matcher(), range_max_m=12.0),
-        threads=1,
-        linear_update_m=0.4,
-        angular_update_rad=0.3,
-        window_xy_min_m=0.06,
-        window_theta_min_rad=math.radians(2.0),
-        loop_gap_scans=50,
-        motion_floor_xy_m=0.003,
-        motion_floor_theta_rad=math.radians(0.1),
-        query_range_margin_m=2.0,
-        seed=seed,
-    )
-
-
-def mission_grid_config() -> GridConfig:
-    """The planner's grid: SLAM processes a scan every 0.4 m, so one pass marks a cell free (l_free -1.2:
-    p 0.23 < free_threshold 0.25) and one return marks it occupied (l_occ 1.0: p 0.73), capped at +-3.5."""
-    return GridConfig(l_free=-1.2, l_occ=1.0)
 
 
 @dataclass(frozen=True)
@@ -103,9 +74,10 @@ class SlamConfig:
     """
 
     enabled: bool = True
-    rbpf: RbpfConfig = field(default_factory=flight_rbpf_config)
+    rbpf: RbpfConfig = field(default_factory=RbpfConfig)
     latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 1.0))
-    grid: GridConfig = field(default_factory=lambda: mission_grid_config())
+    grid: GridConfig = field(default_factory=GridConfig)
+    pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
     run_in: str = "worker"
     motion_std_xy_m: float = 0.003
     motion_std_theta_rad: float = math.radians(0.2)

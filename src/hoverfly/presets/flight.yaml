@@ -1,0 +1,49 @@
+# Flight (fly, explore, simulate, demo): the onboard matcher's search is centred on the EKF's
+# prediction, SLAM runs on scans every 0.4 m in a worker with one core. Why each value:
+# docs/estimation.md (matcher and EKF) and docs/slam.md (the RBPF in flight).
+onboard:
+  match:
+    window_xy_m: 0.05                       # the EKF predicts the 25 ms between scans to millimetres
+    window_theta_rad: 0.03490658503988659   # 2 deg
+    cov_half_steps: 3
+    cov_effective_points: 1000.0            # the EKF models the correlated odometry error itself
+    thinning_smoothing_points: 2            # plain thinning of noisy points biases the yaw
+    refine_iterations: 5
+  odometry:
+    keyframe_distance_m: 100.0              # keyframes for overlap only, not distance or angle
+    keyframe_angle_rad: 6.283185307179586
+    retry_window_scale: 6.0
+    keyframe_min_inlier_fraction: 0.8
+    keyframe_inlier_range_m: 10.0
+  ekf:
+    initial_position_std_m: 0.0001          # the start pose defines the world frame of the flight
+    initial_yaw_std_rad: 2.0e-05
+    accel_unmodelled_vertical_density_mps2_per_sqrt_hz: 0.0005
+    odom_keyframe_std_m: 0.0008             # odometry drift model, calibrated on room seeds 11-18
+    odom_keyframe_std_rad: 0.0002
+    odom_bias_std_m: 0.0009
+    odom_bias_std_rad: 0.000225
+    odom_bias_length_m: 2.0
+    odom_bias_yaw_length_m: 0.85
+    pose_covariance_scale: 0.2
+slam:
+  rbpf:
+    particles: 10
+    linear_update_m: 0.4
+    angular_update_rad: 0.3
+    motion_floor_xy_m: 0.003
+    motion_floor_theta_rad: 0.0017453292519943296
+    window_xy_min_m: 0.06
+    window_theta_min_rad: 0.03490658503988659
+    loop_gap_scans: 50
+    query_range_margin_m: 2.0
+    threads: 1                              # the worker has one core, the flight loop the other
+    proposal:
+      range_max_m: 12.0
+  grid:
+    l_occ: 1.0                              # one pass marks a cell free, one return occupied
+    l_free: -1.2
+exploration:
+  costmap:
+    vehicle_radius_m: 0.3                   # the vehicle's 0.28 m plus 0.1 m keeps a 0.9 m door open
+    margin_m: 0.1
