@@ -14,7 +14,7 @@ the real-time loop but costs ~10% of the wall time).
 `--calibrate` instead measures the scan-matcher odometry's error against the laser's true
 pose on flights with seeds `--first-seed`.. (default 11..18, never the benchmark's 1..5)
 and prints the statistics the EKF's odometry-drift model is calibrated from
-(runtime/onboard.flight_ekf_config, docs/estimation.md): the white noise of a match (std of
+(the ``flight`` preset's ``onboard.ekf``, hoverfly/presets/flight.yaml, docs/estimation.md): the white noise of a match (std of
 scan-to-scan changes / sqrt 2) against the matcher's reported std, the semivariogram of
 the error's 0.5 s means against the distance moved with a Gauss-Markov fit, the change of
 the error across each new keyframe, and the per-axis NEES ratio (mean e^2 / var) of the
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import build_config, preset_config
 from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.flight import flight_metrics
 from hoverfly.pipelines.fly import FlyResult, fly_mission, run_fly
@@ -68,23 +68,19 @@ TARGETS = {
 
 def benchmark(a: argparse.Namespace) -> int:
     world = builtin_world("room")
-    cfg = HoverflyConfig()
+    cfg = build_config("flight", overrides={"onboard.controller": a.controller})
     # Warm-up (not timed, not scored): numba loads its cached kernels on first use, inside the first flight.
     fly_mission(world, cfg, seed=0, duration_s=1.0)
     rows = []
     for seed in range(1, a.seeds + 1):
         out = a.out / f"seed{seed}"
         out.mkdir(parents=True, exist_ok=True)
-        m = run_fly(
-            world, out, cfg, seed=seed, duration_s=a.duration, controller=a.controller, quiet=True, write_log=a.log
-        )
+        m = run_fly(world, out, cfg, seed=seed, duration_s=a.duration, quiet=True, write_log=a.log)
         # The flight is deterministic for its seed; only its wall time varies (a shared 2-core VM moves it by
         # +-20 %): the real-time factor is the median over ``--repeats`` runs of the same flight.
         rts = [float(m["realtime_factor"])]
         for _ in range(a.repeats - 1):
-            again = run_fly(
-                world, out, cfg, seed=seed, duration_s=a.duration, controller=a.controller, quiet=True, write_log=a.log
-            )
+            again = run_fly(world, out, cfg, seed=seed, duration_s=a.duration, quiet=True, write_log=a.log)
             if again.get("pos_error_mean_m") != m.get("pos_error_mean_m"):
                 raise RuntimeError(f"seed {seed}: a repeated flight differs from the first; flights must be repeatable")
             rts.append(float(again["realtime_factor"]))
@@ -143,7 +139,7 @@ def odometry_errors(r: FlyResult) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
 
 def calibrate(a: argparse.Namespace) -> int:
     world = builtin_world("room")
-    cfg = HoverflyConfig()
+    cfg = preset_config("flight")
     lags = np.array([0.05, 0.1, 0.25, 0.5, 1.0, 2.0, 3.0, 4.0, 6.0, 8.0])
     white, reported, nwhite, jumps, ratios = [], [], [], [], []
     vg: list[list[np.ndarray]] = [[] for _ in lags]
@@ -224,7 +220,7 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=5, help="number of seeds (benchmark: 1..N)")
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--out", type=Path, default=Path("runs/ekf_room"))
-    ap.add_argument("--controller", default="lqr")
+    ap.add_argument("--controller", choices=["lqr", "proportional"], default="lqr")
     ap.add_argument("--log", action="store_true", help="also write each run's flight.log")
     ap.add_argument("--repeats", type=int, default=3, help="runs per seed; the real-time factor is their median")
     ap.add_argument("--calibrate", action="store_true", help="measure the odometry's drift statistics instead")

@@ -37,7 +37,7 @@ from typing import Any
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import HoverflyConfig, build_config, preset_config
 from hoverfly.pipelines.explore import run_explore
 from hoverfly.world.builtin import builtin_world
 
@@ -67,11 +67,20 @@ COLS = [
 ]
 
 
-def one(world: str, out: Path, seed: int, **kw: Any) -> dict[str, Any]:
+def one(world: str, out: Path, seed: int, cfg: HoverflyConfig | None = None, **run: Any) -> dict[str, Any]:
+    """One ``hoverfly explore`` run: ``cfg`` (default: the ``flight`` preset, as the CLI flies) with the run
+    inputs ``run`` (RunConfig fields: ``goals``, ``duration_s``, ...)."""
+    cfg = cfg or preset_config("flight")
     out.mkdir(parents=True, exist_ok=True)
-    m = run_explore(builtin_world(world), out, HoverflyConfig(), seed=seed, quiet=True, **kw)
-    print(f"{world} seed {seed} {kw.get('strategy', 'paper')}: " + json.dumps({k: m.get(k) for k in COLS}), flush=True)
+    m = run_explore(builtin_world(world), out, cfg, seed=seed, quiet=True, **run)
+    strategy = cfg.exploration.strategy
+    print(f"{world} seed {seed} {strategy}: " + json.dumps({k: m.get(k) for k in COLS}), flush=True)
     return m
+
+
+def strategy_config(strategy: str) -> HoverflyConfig:
+    """The ``flight`` preset exploring with ``strategy`` ("paper" or "nearest")."""
+    return build_config("flight", overrides={"exploration.strategy": strategy})
 
 
 def fmt(v: Any) -> str:
@@ -82,9 +91,16 @@ def fmt(v: Any) -> str:
 
 def experiments(a: argparse.Namespace) -> None:
     rows = {
-        "lobby": one("lobby", a.out / "lobby", 1, goals_text=LOBBY_TOUR, max_duration_s=480.0),
-        "lab": one("lab", a.out / "lab", 1, goals_text=LAB_TOUR, max_duration_s=360.0, height_m=0.6),
-        "hallways": one("hallways", a.out / "hallways", 1, strategy="paper", max_duration_s=600.0),
+        "lobby": one("lobby", a.out / "lobby", 1, goals=LOBBY_TOUR, duration_s=480.0),
+        "lab": one(
+            "lab",
+            a.out / "lab",
+            1,
+            build_config("flight", overrides={"mission.height_m": 0.6}),
+            goals=LAB_TOUR,
+            duration_s=360.0,
+        ),
+        "hallways": one("hallways", a.out / "hallways", 1, strategy_config("paper"), duration_s=600.0),
     }
     print("\n| experiment | " + " | ".join(COLS) + " | paper |")
     print("|" + " --- |" * (len(COLS) + 2))
@@ -94,7 +110,7 @@ def experiments(a: argparse.Namespace) -> None:
 
 def _job(args: tuple[str, Path, int, str, float]) -> tuple[str, str, dict[str, Any]]:
     world, out, seed, strategy, max_duration = args
-    return world, strategy, one(world, out, seed, strategy=strategy, max_duration_s=max_duration)
+    return world, strategy, one(world, out, seed, strategy_config(strategy), duration_s=max_duration)
 
 
 def compare(a: argparse.Namespace) -> None:
@@ -142,30 +158,22 @@ def compare(a: argparse.Namespace) -> None:
 def realtime(a: argparse.Namespace) -> None:
     """``hoverfly explore --world W`` (the paper's strategy, the defaults) on each seed, one run at a time,
     and on the first seed the reference build of the same mission: SLAM inline in the flight loop's process
-    and every planning check on the whole map (``SlamConfig.run_in="inline"``,
-    ``ExplorerConfig.window_checks=False``).  Both must fly the same flight (checked: same distance and
+    and every planning check on the whole map (``slam.run_in: inline``,
+    ``exploration.window_checks: false`` over the ``flight`` preset).  Both must fly the same flight (checked: same distance and
     coverage); the ratio of their wall times is the speed-up.  CPU: the flight process's and its SLAM
     worker's, from getrusage."""
-    import dataclasses
     import resource
-
-    from hoverfly.runtime.mission import MissionConfig
 
     def cpu(who: int) -> float:
         r = resource.getrusage(who)
         return float(r.ru_utime + r.ru_stime)
 
     def run(world: str, seed: int, reference: bool) -> dict[str, Any]:
-        mcfg = MissionConfig()
-        if reference:
-            mcfg = dataclasses.replace(
-                mcfg,
-                slam=dataclasses.replace(mcfg.slam, run_in="inline"),
-                explorer=dataclasses.replace(mcfg.explorer, window_checks=False),
-            )
+        overrides = {"slam.run_in": "inline", "exploration.window_checks": False} if reference else {}
+        cfg = build_config("flight", overrides=overrides)
         c0, k0 = cpu(resource.RUSAGE_SELF), cpu(resource.RUSAGE_CHILDREN)
         tag = "reference" if reference else "default"
-        m = one(world, a.out / f"rt_{world}_{tag}_{seed}", seed, mission_cfg=mcfg, max_duration_s=a.max_duration)
+        m = one(world, a.out / f"rt_{world}_{tag}_{seed}", seed, cfg, duration_s=a.max_duration)
         m["cpu_flight_s"] = cpu(resource.RUSAGE_SELF) - c0
         m["cpu_slam_worker_s"] = cpu(resource.RUSAGE_CHILDREN) - k0
         return m

@@ -1,7 +1,7 @@
 """Laser-only odometry on every real CARMEN log in ../shared/data/real; prints markdown tables.
 
-    .venv/bin/python benchmarks/real_odometry.py                    # default matcher settings
-    .venv/bin/python benchmarks/real_odometry.py --preset wide      # wide_window_config()
+    .venv/bin/python benchmarks/real_odometry.py                    # default matcher settings (no preset)
+    .venv/bin/python benchmarks/real_odometry.py --preset wide      # the `wide` preset (hoverfly/presets/wide.yaml)
     .venv/bin/python benchmarks/real_odometry.py --preset both --out runs/real_odometry
 
 Each log runs through ``hoverfly.pipelines.scanmatch.run_scanmatch`` (what ``hoverfly
@@ -14,7 +14,6 @@ against its wheel odometry, which is no ground truth).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gzip
 import json
 import math
@@ -25,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import HoverflyConfig, preset_config
 from hoverfly.io.carmen_log import read_carmen_log
 from hoverfly.io.tum import read_tum
 from hoverfly.pipelines.scanmatch import run_scanmatch
@@ -101,13 +100,9 @@ def intel_relations_error(run_dir: Path) -> str:
     )
 
 
-def preset_config(name: str) -> HoverflyConfig:
-    cfg = HoverflyConfig()
-    if name == "wide":
-        from hoverfly.scan_matching.matcher import wide_window_config, wide_window_odometry
-
-        cfg = dataclasses.replace(cfg, match=wide_window_config(cfg.match), odometry=wide_window_odometry(cfg.odometry))
-    return cfg
+def matcher_config(name: str) -> HoverflyConfig:
+    """``default``: the defaults, as ``hoverfly scanmatch`` runs without ``--preset``; else that preset."""
+    return HoverflyConfig() if name == "default" else preset_config(name)
 
 
 def _f(v: Any, fmt: str) -> str:
@@ -154,7 +149,7 @@ def main() -> None:
     presets = ["default", "wide"] if args.preset == "both" else [args.preset]
     wanted = [s for s in args.only.split(",") if s]
     for preset in presets:
-        cfg = preset_config(preset)
+        cfg = matcher_config(preset)
         rows: list[tuple[str, dict[str, Any]]] = []
         for rel in LOGS:
             path = REAL / rel
@@ -179,7 +174,7 @@ def main() -> None:
                 flush=True,
             )
             rows.append((name, m))
-        sm, od = cfg.match, cfg.odometry
+        sm, od = cfg.onboard.match, cfg.onboard.odometry
         print(
             f"\n### preset `{preset}`: window ±{sm.window_xy_m} m ±{math.degrees(sm.window_theta_rad):.0f}°, "
             f"steps {sm.step_xy_m * 100:.2g} cm / {math.degrees(sm.step_theta_rad):.2g}°, "

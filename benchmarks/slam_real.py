@@ -2,7 +2,7 @@
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
        [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam] [--pictures docs/img]
-       [--rbpf FIELD=VALUE ...] [--pose-graph | --no-pose-graph]
+       [--rbpf FIELD=VALUE ...] [--pose-graph | --no-pose-graph] [--max-scans N]
 
 Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
 :func:`hoverfly.pipelines.replay.run_replay`.  Intel is scored on Kümmerle's relations with
@@ -21,7 +21,10 @@ With several seeds (``--seeds``, applied to the logs of ``--seeds-for``, default
 ACES; the others run the first seed) a row gives the mean over seeds and, in brackets, the
 range (min-max) of the per-seed means.
 
-``--threads`` sets ``RbpfConfig.threads`` (default: the config's, min(2, CPUs)).  The real-time factor depends
+Each run's config is the ``replay`` preset (``hoverfly replay``'s) with the flags over it; the run
+folder's config.yaml repeats it (``hoverfly replay LOG --config DIR/config.yaml``).  ``--threads`` sets
+``slam.rbpf.threads`` (default: the config's, min(2, CPUs)); ``--max-scans N`` replays only the first N
+scans of each log (a quick check, not a result).  The real-time factor depends
 on what else runs on the machine: each run prints, on stderr, the 1-minute load average before it starts and
 after it ends (the run itself adds about 1, or up to 2 with two threads, to the second).
 """
@@ -40,10 +43,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hoverfly.config import build_config
 from hoverfly.eval.relations import near_pairs
 from hoverfly.eval.trajectory import relative_errors
 from hoverfly.io.tum import read_tum
 from hoverfly.mapping.rbpf import RbpfConfig
+from hoverfly.validation import ConfigError
 
 DATA = Path("/work/shared/data/real")
 LOGS = [
@@ -64,22 +69,29 @@ INTEL_OFFSET_S = 976052857.337
 NEAR_M = 1.0
 
 RUN_ONE = """
-import dataclasses, json, sys
+import json, sys
 from pathlib import Path
-from hoverfly.pipelines.replay import default_replay_config, run_replay
+from hoverfly.config import build_config
+from hoverfly.pipelines.replay import run_replay
 a = json.loads(sys.argv[1])
-cfg = dataclasses.replace(default_replay_config(a["particles"]), seed=a["seed"])
-if a["threads"] is not None:
-    cfg = dataclasses.replace(cfg, threads=a["threads"])
-if a.get("rbpf"):
-    cfg = dataclasses.replace(cfg, **a["rbpf"])
-pg = None
-if a.get("pose_graph"):
-    from hoverfly.mapping.posegraph import PoseGraphConfig
-    pg = PoseGraphConfig()
-m = run_replay(a["log"], Path(a["out"]), cfg, odometry=a["odometry"], relations_path=a["relations"],
-               time_offset_s=a["offset"], gfs_json=a["gfs_json"], quiet=True, pose_graph=pg)
+cfg = build_config("replay", overrides=a["overrides"])
+m = run_replay(a["log"], Path(a["out"]), cfg, quiet=True, seed=a["seed"], relations=a["relations"],
+               time_offset_s=a["offset"], gfs_json=a["gfs_json"], max_scans=a["max_scans"])
 """
+
+
+def config_overrides(
+    particles: int, threads: int | None, rbpf: dict[str, object], odometry: bool, pose_graph: bool
+) -> dict[str, object]:
+    """Dotted overrides of the ``replay`` preset (``hoverfly replay``'s config): ``particles``, ``threads``
+    (None: the preset's), the RbpfConfig fields ``rbpf``, the log's odometry and the pose graph on or off."""
+    over: dict[str, object] = {"slam.rbpf.particles": particles}
+    if threads is not None:
+        over["slam.rbpf.threads"] = threads
+    over.update({f"slam.rbpf.{k}": v for k, v in rbpf.items()})  # after: --rbpf wins, as it did
+    over["replay.odometry"] = odometry
+    over["replay.pose_graph"] = pose_graph
+    return over
 
 
 def near_errors(run_dir: Path) -> dict[str, float]:
@@ -106,20 +118,18 @@ def run(
     threads: int | None = None,
     rbpf: dict[str, object] | None = None,
     pose_graph: bool = False,
+    max_scans: int | None = None,
 ) -> dict[str, object]:
     log = DATA / "carmen_corrected" / f"{name}-corrected.log.gz"
     args: dict[str, object] = {
         "log": str(log),
         "out": str(out_root / f"{name}-{'odometry' if odometry else 'laser'}-s{seed}"),
-        "particles": particles,
+        "overrides": config_overrides(particles, threads, rbpf or {}, odometry, pose_graph),
         "seed": seed,
-        "odometry": odometry,
         "relations": None,
         "offset": 0.0,
         "gfs_json": None,
-        "threads": threads,
-        "rbpf": rbpf or {},
-        "pose_graph": pose_graph,
+        "max_scans": max_scans,
     }
     if name == "intel" and (DATA / "relations" / "intel.relations").exists():
         args["relations"] = str(DATA / "relations" / "intel.relations")
@@ -148,14 +158,16 @@ def main() -> None:
     ap.add_argument("--seeds-for", default="intel,aces")
     ap.add_argument("--particles", type=int, default=30)
     ap.add_argument("--modes", default="laser,odometry")
-    ap.add_argument("--threads", type=int, default=None, help="RbpfConfig.threads (default: the config's)")
+    ap.add_argument("--threads", type=int, default=None, help="slam.rbpf.threads (default: the config's)")
+    ap.add_argument("--max-scans", type=int, default=None, help="only the first N scans of each log (quick check)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-slam"))
     ap.add_argument(
         "--rbpf",
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override a top-level RbpfConfig field (YAML value), e.g. --rbpf local_map_old_scans=true; repeatable",
+        help="override a top-level RbpfConfig field (slam.rbpf.FIELD, YAML value), e.g. --rbpf local_map_old_scans=true;"
+        " repeatable",
     )
     ap.add_argument(
         "--pictures",
@@ -185,7 +197,8 @@ def main() -> None:
         return f"{fmt.format(np.mean(v))} [{fmt.format(min(v))}-{fmt.format(max(v))}]"
 
     print(
-        f"RBPF, {a.particles} particles{', pose graph' if a.pose_graph else ''}; "
+        f"RBPF, {a.particles} particles{', pose graph' if a.pose_graph else ''}"
+        f"{f', first {a.max_scans} scans of each log' if a.max_scans else ''}; "
         "relations: Intel = Kümmerle's file (both ends among the scans), "
         "others = sampled from the corrected trajectory (pairs i, i+k, k in 1,2,5,10,20,50,100); "
         f"near pairs = corrected positions <= {NEAR_M} m apart.\n"
@@ -205,7 +218,7 @@ def main() -> None:
             continue
         for mode in a.modes.split(","):
             ms = [
-                run(name, mode == "odometry", a.particles, a.out, s, a.threads, overrides, a.pose_graph)
+                run(name, mode == "odometry", a.particles, a.out, s, a.threads, overrides, a.pose_graph, a.max_scans)
                 for s in (seeds if name in multi else seeds[:1])
             ]
             m = ms[0]
@@ -238,7 +251,10 @@ def parse_overrides(items: list[str]) -> dict[str, object]:
             raise SystemExit(f"--rbpf {item!r}: expected FIELD=VALUE with FIELD one of RbpfConfig's fields")
         out[key] = yaml.safe_load(value)
     if out:
-        dataclasses.replace(RbpfConfig(), **out)  # type: ignore[arg-type]  # a bad value fails here, named
+        try:  # a bad value fails here, named
+            build_config("replay", overrides={f"slam.rbpf.{k}": v for k, v in out.items()})
+        except ConfigError as e:
+            raise SystemExit(f"--rbpf: {e}") from None
     return out
 
 

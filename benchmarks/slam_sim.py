@@ -32,12 +32,12 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import preset_config
 from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.maps import score_grid
+from hoverfly.harness import run_mission
 from hoverfly.mapping.grid import OccupancyGrid
 from hoverfly.pipelines.fly import default_model, default_pattern
-from hoverfly.runtime.mission import MissionConfig, run_mission
 from hoverfly.transform import wrap_angle
 from hoverfly.world.builtin import HALLWAYS_CORRIDOR_CENTRELINE_XY_M, builtin_world
 from hoverfly.world.occupancy import true_occupancy
@@ -60,10 +60,10 @@ def route(world_name: str) -> tuple[np.ndarray, tuple[float, float, float, float
 
 def run(world_name: str, seed: int) -> dict[str, float]:
     world = builtin_world(world_name)
-    cfg = HoverflyConfig()
+    cfg = preset_config("flight")
     wp, start = route(world_name)
     t0 = time.perf_counter()
-    m, res = run_mission(world, cfg, default_model(), start, MissionConfig(), seed, 400.0, route_xyz=wp)
+    m, res = run_mission(world, cfg, default_model(), start, seed, 400.0, route_xyz=wp)
     wall = time.perf_counter() - t0
     log = m.stack.log
     t = np.array(log.t_s)

@@ -4,6 +4,7 @@ predicts while the controller keeps its rate, and the stack's parts (attitude sm
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -13,23 +14,21 @@ import pytest
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import build_config, preset_config
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
-from hoverfly.pipelines.fly import default_model, fly_mission, run_fly
+from hoverfly.pipelines.fly import default_model, run_fly
 from hoverfly.runtime.onboard import (
     AttitudeSmoother,
     OnboardConfig,
     OnboardStack,
-    flight_ekf_config,
-    flight_matcher_config,
 )
-from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.sim.simulate import simulate_flight
+from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
 
 ROOM = builtin_world("room")
-CFG = HoverflyConfig()
+CFG = preset_config("flight")
 METRIC_KEYS = (
     "duration_s",
     "distance_m",
@@ -69,7 +68,7 @@ def test_the_cli_writes_the_run_folder(tmp_path: Path) -> None:
     text = (out / "config.yaml").read_text()
     assert "keyframe_min_inlier_fraction: 0.8" in text and "window_xy_m: 0.05" in text
     bad = CliRunner().invoke(app, ["fly", "--controller", "pid", "--out", str(tmp_path / "bad")])
-    assert bad.exit_code == 2 and "--controller 'pid': must be 'lqr' or 'proportional'" in bad.output
+    assert bad.exit_code == 2 and "onboard.controller = 'pid': must be one of ['lqr', 'proportional']" in bad.output
 
 
 class _Tap:
@@ -124,7 +123,7 @@ def test_a_correction_two_seconds_late_moves_the_present_as_re_propagation_predi
     # The matcher centres its search on its own constant-velocity prediction here, and places keyframes at
     # its matches, so that its poses do not depend on the filter: a stack that has the correction on time
     # then gets the very same measurements, and re-propagation must give it the same estimate to round-off.
-    onboard = OnboardConfig(use_ekf_prediction=False, fuse_keyframes=False)
+    onboard = dataclasses.replace(CFG.onboard, use_ekf_prediction=False, fuse_keyframes=False)
     stack, start = _stack(onboard)
     # 2.01 s: between two scans' stamps (every 25 ms from 0), so no measurement shares the correction's stamp
     # (inputs with equal stamps keep their arrival order, which differs between late and on time).
@@ -193,16 +192,17 @@ def test_the_attitude_smoother_averages_the_sample_noise_and_follows_the_gyro() 
 
 
 def test_the_flight_settings_and_their_validation() -> None:
-    mc, oc = flight_matcher_config(MatchConfig(range_max_m=20.0))
-    assert mc.range_max_m == 20.0 and mc.window_xy_m == 0.05 and oc.keyframe_min_inlier_fraction == 0.8
-    ec = flight_ekf_config(CFG.sim)
+    # The flight preset: a narrow window around the EKF's prediction, keyframes for overlap only.
+    mc, oc, ec = CFG.onboard.match, CFG.onboard.odometry, CFG.onboard.ekf
+    assert mc.window_xy_m == 0.05 and oc.keyframe_min_inlier_fraction == 0.8
     assert ec.laser_offset_body_m == CFG.sim.laser.offset_body_m and ec.pose_covariance_scale < 1.0
     assert ec.odom_bias_std_m > 0.0 and ec.odom_keyframe_std_rad > 0.0
-    with pytest.raises(ValueError, match=r"OnboardConfig.controller = 'pid': must be 'lqr' or 'proportional'"):
+    # A user file over the preset changes one value and keeps the rest.
+    over = build_config("flight", overrides={"onboard.match.range_max_m": 20.0})
+    assert over.onboard.match.range_max_m == 20.0 and over.onboard.match.window_xy_m == 0.05
+    with pytest.raises(
+        ConfigError, match=r"OnboardConfig.controller = 'pid': must be one of \['lqr', 'proportional'\]"
+    ):
         OnboardConfig(controller="pid")
-    with pytest.raises(ValueError, match=r"OnboardConfig.start_position_std_m = 0.0: must be a positive number"):
-        OnboardConfig(start_position_std_m=0.0)
-    with pytest.raises(ValueError, match=r"controller 'pid': must be 'lqr' or 'proportional'"):
-        fly_mission(ROOM, CFG, controller="pid")
-    with pytest.raises(ValueError, match=r"latency 'slow': must be 'fixed' or 'measured'"):
-        fly_mission(ROOM, CFG, latency="slow")
+    with pytest.raises(ConfigError, match=r"command line: onboard.controller = 'pid': must be one of"):
+        build_config("flight", overrides={"onboard.controller": "pid"})

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -9,21 +10,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import HoverflyConfig
+from hoverfly.config import preset_config
+from hoverfly.harness import run_mission
 from hoverfly.pipelines.explore import parse_goals, run_explore, start_pose
 from hoverfly.pipelines.fly import default_model
-from hoverfly.runtime.mission import ENDINGS, MissionConfig, SlamConfig, run_mission
+from hoverfly.runtime.mission import ENDINGS, MissionConfig
 from hoverfly.runtime.scheduler import LatencyConfig
-from hoverfly.runtime.slam import SlamWorker
+from hoverfly.runtime.slam import SlamConfig, SlamWorker
 from hoverfly.validation import ConfigError
 from hoverfly.world.builtin import builtin_world
+
+FLIGHT = preset_config("flight")
 
 
 def test_operator_goals_in_room_are_all_reached_without_collision() -> None:
     world = builtin_world("room")
     sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
     goals = np.array([[sx + 1.5, sy], [sx + 1.5, sy + 1.0]])
-    m, res = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), MissionConfig(), 0, 40.0, goals)
+    m, res = run_mission(world, FLIGHT, default_model(), (sx, sy, 1.0, syaw), 0, 40.0, goals)
     assert m.ended == "complete", m.reason
     assert res.collision is None
     final = res.positions_m[-1, :2]
@@ -37,7 +41,7 @@ def test_exploring_room_writes_a_complete_run_folder(tmp_path: Path) -> None:
     world = builtin_world("room")
     out = tmp_path / "run"
     out.mkdir()
-    m = run_explore(world, out, HoverflyConfig(), seed=2, max_duration_s=20.0, quiet=True)
+    m = run_explore(world, out, FLIGHT, seed=2, duration_s=20.0, quiet=True)
     assert m["ended"] in ENDINGS and m["collisions"] == 0
     for name in ("metrics.json", "config.yaml", "flight.log", "estimate.tum", "truth.tum", "map.pgm", "map.yaml"):
         assert (out / name).is_file(), name
@@ -75,8 +79,8 @@ def test_slam_in_a_worker_process_flies_exactly_as_inline() -> None:
     goals = np.array([[sx + 1.5, sy], [sx + 1.5, sy + 1.0]])
     runs = {}
     for run_in in ("worker", "inline"):
-        mcfg = MissionConfig(slam=SlamConfig(run_in=run_in))
-        runs[run_in] = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 0, 25.0, goals)
+        cfg = dataclasses.replace(FLIGHT, slam=dataclasses.replace(FLIGHT.slam, run_in=run_in))
+        runs[run_in] = run_mission(world, cfg, default_model(), (sx, sy, 1.0, syaw), 0, 25.0, goals)
     (mw, rw), (mi, ri) = runs["worker"], runs["inline"]
     assert isinstance(mw.slam, SlamWorker) and not isinstance(mi.slam, SlamWorker)
     assert mw.slam is not None and mi.slam is not None and len(mw.slam.scans) == len(mi.slam.scans) >= 2
@@ -102,15 +106,16 @@ def test_a_failing_slam_worker_is_reported_with_its_traceback() -> None:
 def test_windowed_plan_checks_fly_exactly_as_whole_map_checks() -> None:
     import dataclasses
 
-    from hoverfly.runtime.mission import mission_explorer_config
-
     world = builtin_world("hallways")
     sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
     runs = []
     for window in (True, False):
-        explorer = dataclasses.replace(mission_explorer_config(), window_checks=window)
-        mcfg = MissionConfig(explorer=explorer, slam=SlamConfig(enabled=False))
-        runs.append(run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 3, 40.0))
+        cfg = dataclasses.replace(
+            FLIGHT,
+            exploration=dataclasses.replace(FLIGHT.exploration, window_checks=window),
+            slam=dataclasses.replace(FLIGHT.slam, enabled=False),
+        )
+        runs.append(run_mission(world, cfg, default_model(), (sx, sy, 1.0, syaw), 3, 40.0))
     (mw, rw), (mf, rf) = runs
     assert mw.log.decisions >= 20 and len(mw.log.plans) >= 2, (mw.ended, mw.reason, mw.log.decisions)
     assert [p.waypoints_xy.tolist() for p in mw.log.plans] == [p.waypoints_xy.tolist() for p in mf.log.plans]
@@ -124,21 +129,29 @@ def test_an_operator_goal_inside_an_obstacle_is_flown_to_as_near_as_the_map_allo
     x0, y0 = (float(v) for v in shelf.min(axis=0))
     x1 = float(shelf[:, 0].max())
     goals = np.array([[sx + 1.0, sy], [(x0 + x1) / 2.0, y0 + 0.05]])  # the second lies inside the bookshelf
-    mcfg = MissionConfig(slam=SlamConfig(enabled=False), goal_snap_m=1.0)
-    m, res = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 0, 60.0, goals)
+    cfg = dataclasses.replace(
+        FLIGHT,
+        slam=dataclasses.replace(FLIGHT.slam, enabled=False),
+        mission=dataclasses.replace(FLIGHT.mission, goal_snap_m=1.0),
+    )
+    m, res = run_mission(world, cfg, default_model(), (sx, sy, 1.0, syaw), 0, 60.0, goals)
     assert res.collision is None
     assert m.ended == "complete", m.reason
     assert not m.log.skipped_goals
     # It reached the free cell nearest to the goal: within the snap radius of the goal in the wall.
-    assert np.hypot(*(res.positions_m[-1, :2] - goals[1])) < mcfg.goal_snap_m + mcfg.goal_radius_m
+    assert np.hypot(*(res.positions_m[-1, :2] - goals[1])) < cfg.mission.goal_snap_m + cfg.mission.goal_radius_m
 
 
 def test_an_unreachable_operator_goal_is_skipped_after_its_failures() -> None:
     world = builtin_world("room")
     sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
     goals = np.array([[sx + 40.0, sy], [sx + 1.0, sy]])  # the first lies far outside the room (and its map)
-    mcfg = MissionConfig(slam=SlamConfig(enabled=False), goal_skip_failures=5)
-    m, res = run_mission(world, HoverflyConfig(), default_model(), (sx, sy, 1.0, syaw), mcfg, 0, 40.0, goals)
+    cfg = dataclasses.replace(
+        FLIGHT,
+        slam=dataclasses.replace(FLIGHT.slam, enabled=False),
+        mission=dataclasses.replace(FLIGHT.mission, goal_skip_failures=5),
+    )
+    m, res = run_mission(world, cfg, default_model(), (sx, sy, 1.0, syaw), 0, 40.0, goals)
     assert m.ended == "complete", m.reason
     assert [i for i, _ in m.log.skipped_goals] == [0] and "outside the map" in m.log.skipped_goals[0][1]
     assert np.hypot(*(res.positions_m[-1, :2] - goals[1])) < 0.6

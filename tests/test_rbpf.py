@@ -10,6 +10,7 @@ import pickle
 import numpy as np
 import pytest
 
+from hoverfly.config import preset_config
 from hoverfly.mapping.posegraph import (
     PoseGraphConfig,
     consistent_loops,
@@ -29,7 +30,6 @@ from hoverfly.mapping.rbpf import (
     systematic_resample,
 )
 from hoverfly.messages import LaserScan
-from hoverfly.runtime.slam import flight_rbpf_config
 from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.likelihood import build_likelihood_table_reference, chain_starts, rasterize_reference
 from hoverfly.scan_matching.matcher import match_table
@@ -382,7 +382,7 @@ def test_laser_odometry_keeps_going_in_a_corridor() -> None:
     default is 30 m), so that the end walls leave it within the corridor."""
     segs = _corridor()
     truth = np.array([[-14.0 + 1.0 * i, 0.1, 0.0] for i in range(12)])
-    proposal = flight_rbpf_config().proposal
+    proposal = preset_config("flight").slam.rbpf.proposal
     cfg = RbpfConfig(particles=3, linear_update_m=0.0, angular_update_rad=0.0, seed=0, proposal=proposal)
     f = Rbpf(cfg, initial_pose_xyt=truth[0])
     for i, pose in enumerate(truth):

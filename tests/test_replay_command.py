@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -12,8 +13,8 @@ import yaml
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
+from hoverfly.config import HoverflyConfig
 from hoverfly.io.carmen_log import read_carmen_log
-from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.pipelines.replay import odometry_increments, run_replay
 from hoverfly.transform import se2_compose, se2_relative
@@ -69,8 +70,13 @@ def _write_log(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return truth, np.array(raw_steps)
 
 
-def _cfg() -> RbpfConfig:
-    return RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0)
+def _cfg(odometry: bool = False, pose_graph: bool = False) -> HoverflyConfig:
+    cfg = HoverflyConfig()
+    return dataclasses.replace(
+        cfg,
+        slam=dataclasses.replace(cfg.slam, rbpf=RbpfConfig(particles=4, linear_update_m=0.0, angular_update_rad=0.0)),
+        replay=dataclasses.replace(cfg.replay, odometry=odometry, pose_graph=pose_graph),
+    )
 
 
 def test_odometry_increments_of_a_corrected_log(tmp_path: Path) -> None:
@@ -88,7 +94,7 @@ def test_replay_writes_a_consistent_run_folder(tmp_path: Path, odometry: bool) -
     p = tmp_path / "syn-corrected.log"
     _write_log(p)
     out = tmp_path / "run"
-    m = run_replay(p, out, _cfg(), odometry=odometry, quiet=True)
+    m = run_replay(p, out, _cfg(odometry=odometry), quiet=True)
     for name in ("config.yaml", "metrics.json", "trajectory.tum", "reference.tum", "map.pgm", "map.yaml", "map.png"):
         assert (out / name).exists(), name
     written = json.loads((out / "metrics.json").read_text())
@@ -121,7 +127,7 @@ def test_cli_replay_with_the_pose_graph(tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["replay", str(p), "--out", str(off), "--particles", "2", "--no-pose-graph"])
     assert res.exit_code == 0, res.output
     cfg_off = yaml.safe_load((off / "config.yaml").read_text())
-    assert not (off / "trajectory_filter.tum").exists() and "pose_graph" not in cfg_off
+    assert not (off / "trajectory_filter.tum").exists()
     assert cfg_off["replay"]["pose_graph"] is False
     assert "pose_graph_wall_s" not in json.loads((off / "metrics.json").read_text())
     out = tmp_path / "r"
@@ -136,9 +142,9 @@ def test_cli_replay_with_the_pose_graph(tmp_path: Path) -> None:
     assert written["trans_error_mean_m"] < 0.1
     assert (out / "trajectory_filter.tum").exists() and (out / "map.pgm").exists()
     cfg_on = yaml.safe_load((out / "config.yaml").read_text())
-    assert cfg_on["replay"]["pose_graph"] is True and cfg_on["pose_graph"]["rounds"] == 4
-    assert cfg_on["pose_graph"]["local_edges"] is True
-    assert cfg_on["pose_graph"]["local_matcher"]["window_theta_rad"] == pytest.approx(math.radians(15.0))
+    assert cfg_on["replay"]["pose_graph"] is True and cfg_on["slam"]["pose_graph"]["rounds"] == 4
+    assert cfg_on["slam"]["pose_graph"]["local_edges"] is True
+    assert cfg_on["slam"]["pose_graph"]["local_matcher"]["window_theta_rad"] == pytest.approx(math.radians(15.0))
 
 
 def test_replay_with_a_relations_file_and_offset(tmp_path: Path) -> None:
@@ -154,7 +160,7 @@ def test_replay_with_a_relations_file_and_offset(tmp_path: Path) -> None:
         d = se2_relative(truth[i], truth[j])
         rows.append(f"{offset + 10 + 2 * i}  {offset + 10 + 2 * j} {d[0]} {d[1]} 0 0 0 {d[2]}")
     rel.write_text("\n".join(rows) + "\n")
-    m = run_replay(p, tmp_path / "run", _cfg(), relations_path=rel, time_offset_s=offset, quiet=True)
+    m = run_replay(p, tmp_path / "run", _cfg(), relations=str(rel), time_offset_s=offset, quiet=True)
     assert m["relations_kind"] == "file"
     assert m["relations_used"] == 3 and m["relations_skipped"] == 1
     assert m["trans_error_mean_m"] < 0.1
@@ -188,7 +194,7 @@ def test_ctrl_c_in_the_pose_graph_keeps_the_filter_trajectory(tmp_path: Path, mo
 
     monkeypatch.setattr("hoverfly.pipelines.replay.refine_trajectory", interrupting)
     out = tmp_path / "run"
-    m = run_replay(p, out, _cfg(), quiet=True, pose_graph=PoseGraphConfig())
+    m = run_replay(p, out, _cfg(pose_graph=True), quiet=True)
     assert m["ended"] == "interrupted" and m["scans"] == 14 and "pose_graph_wall_s" not in m
     assert (out / "map.pgm").exists() and (out / "trajectory.tum").exists()
     assert (out / "trajectory.tum").read_text() == (out / "trajectory_filter.tum").read_text()

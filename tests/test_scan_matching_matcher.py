@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hoverfly.config import HoverflyConfig, from_dict, to_dict
+from hoverfly.config import HoverflyConfig, from_dict, preset_config, to_dict
 from hoverfly.io.flightlog import read_flight_log
 from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import (
@@ -186,10 +186,12 @@ def test_config_is_validated_and_round_trips() -> None:
     ):
         with pytest.raises(ConfigError, match=msg):
             cls(**kwargs)
-    cfg = HoverflyConfig(match=wide_window_config(), odometry=wide_window_odometry())
+    # The shipped wide preset is the wide matcher; a root config round-trips through its dict.
+    cfg = preset_config("wide")
+    assert cfg.onboard.match == wide_window_config() and cfg.onboard.odometry == wide_window_odometry()
     back = from_dict(HoverflyConfig, to_dict(cfg))
-    assert back == cfg and back.match.window_theta_rad == pytest.approx(math.radians(80.0))
-    assert back.odometry.keyframe_policy == "previous"
+    assert back == cfg and back.onboard.match.window_theta_rad == pytest.approx(math.radians(80.0))
+    assert back.onboard.odometry.keyframe_policy == "previous"
 
 
 def test_laser_odometry_tracks_a_simulated_flight(tmp_path: Path) -> None:

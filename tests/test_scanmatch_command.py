@@ -99,7 +99,7 @@ def test_cli_scanmatch_smoke(tmp_path: Path) -> None:
     assert "window_theta_rad: 1.39" in cfg  # the wide preset's +-80 degrees reached the matcher
     assert json.loads((tmp_path / "wide" / "metrics.json").read_text())["failed_scans"] <= 1
     bad = CliRunner().invoke(app, ["scanmatch", str(log), "--out", str(out), "--preset", "huge"])
-    assert bad.exit_code == 2 and "--preset 'huge'" in bad.output
+    assert bad.exit_code == 2 and "preset 'huge': no such preset" in bad.output
 
 
 def test_malformed_log_fails_cleanly(tmp_path: Path) -> None:
@@ -145,5 +145,5 @@ def test_flight_logs_use_truth_and_deflected_beams(tmp_path: Path) -> None:
     assert int(log.scans[0].deflected_mask.sum()) == 4
     with pytest.raises(FileNotFoundError, match="no such log"):
         load_scan_log(tmp_path / "nope.log")
-    with pytest.raises(ValueError, match="max_scans = 0: must be >= 1"):
+    with pytest.raises(ValueError, match=r"RunConfig\.max_scans = 0: must be an integer >= 1"):
         run_scanmatch(path, tmp_path / "r", HoverflyConfig(), max_scans=0, quiet=True)

@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 
+from hoverfly.config import preset_config
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
-from hoverfly.runtime.slam import flight_rbpf_config
 from hoverfly.sim.config import LaserConfig, VehicleConfig
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
@@ -44,10 +44,10 @@ def test_a_loop_around_hallways_closes_within_ten_centimetres() -> None:
     laser = Laser(lcfg, RaycastIndex.build(world), np.random.default_rng(3))
     truth = ring_poses()
     assert np.linalg.norm(truth[-1, :2] - truth[0, :2]) < 1e-9 and len(truth) > 180
-    # The corridors are 32 m long, beyond the flight's proposal of 12 m (flight_rbpf_config): without a query
+    # The corridors are 32 m long, beyond the flight's proposal of 12 m (the flight preset): without a query
     # margin the matches favour standing still where the end walls are out of range
     # (RbpfConfig.query_range_margin_m).
-    proposal = flight_rbpf_config().proposal
+    proposal = preset_config("flight").slam.rbpf.proposal
     cfg = RbpfConfig(
         particles=8, linear_update_m=0.45, angular_update_rad=0.25, query_range_margin_m=2.0, seed=5, proposal=proposal
     )

@@ -10,3 +10,6 @@ onboard:
     window_theta_rad: 1.3962634015954636    # 80 deg
     cov_effective_points: 20.0
     max_std_xy_m: 0.3
+  odometry:
+    keyframe_policy: previous               # each scan against the one before, centred on no motion
+    prediction: zero
