@@ -35,8 +35,7 @@ from scipy.optimize import least_squares
 from hoverfly.commands.fly import FlyResult, flight_metrics, fly_mission, run_fly
 from hoverfly.config import HoverflyConfig
 from hoverfly.eval.estimation import interpolate_truth
-from hoverfly.sim.vehicle import rotation_world_body
-from hoverfly.transform import se2_compose, se2_inverse, wrap_angle
+from hoverfly.transform import rot_from_rpy, se2_compose, se2_inverse, wrap_angle
 from hoverfly.world.builtin import builtin_world
 
 COLS = [
@@ -128,9 +127,7 @@ def odometry_errors(r: FlyResult) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     truth = np.array(
         [
             [pk[0] + o[0], pk[1] + o[1], yk]
-            for pk, yk, o in (
-                (p[k], yaw[k], rotation_world_body(rp[k, 0], rp[k, 1], yaw[k]) @ off) for k in range(len(t))
-            )
+            for pk, yk, o in ((p[k], yaw[k], rot_from_rpy(rp[k, 0], rp[k, 1], yaw[k]) @ off) for k in range(len(t)))
         ]
     )
     z = np.array(log.pose_xyt)

@@ -20,13 +20,14 @@ from hoverfly.estimation.ekf import (
     Ekf,
     EkfConfig,
     EkfSnapshot,
+    HeightInput,
+    PoseInput,
     check_covariance,
     joseph_update_reference,
     propagate_reference,
 )
 from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate
-from hoverfly.sim.vehicle import rotation_world_body
-from hoverfly.transform import se2_compose, se2_inverse, se2_relative, wrap_angle
+from hoverfly.transform import rot_from_rpy, se2_compose, se2_inverse, se2_relative, wrap_angle
 from test_estimation_flight import CFG, RunResult, SyntheticFlight, make_flight, new_ekf, run, synth_poses
 
 G = CFG.vehicle.gravity_mps2
@@ -62,7 +63,7 @@ def test_accuracy_beats_the_paper_in_room(flight: SyntheticFlight, base: tuple[E
     # The flight turns through +-pi: the yaw stays right across the wrap.
     assert np.max(np.abs(flight.rpy[:, 2])) > 3.0
     assert np.max(np.abs(wrap_angle(r.yaw - flight.rpy[:, 2]))) < 0.01
-    st = ekf.stats
+    st = ekf.counters
     assert st.heights_accepted == len(flight.scans) and st.heights_rejected == 0
     assert st.poses_rejected <= 5 and st.poses_accepted + st.poses_rejected == len(flight.scans)
 
@@ -84,7 +85,7 @@ def test_biases_converge_to_the_true_imu_biases(flight: SyntheticFlight, base: t
     # b_a + (I - R(bias)^T) g e_z (see the ekf module docstring).
     br, bp = flight.attitude_bias_rad
     g_body = np.array([0.0, 0.0, G])
-    effective = flight.accel_bias[-1] + g_body - rotation_world_body(br, bp, 0.0).T @ g_body
+    effective = flight.accel_bias[-1] + g_body - rot_from_rpy(br, bp, 0.0).T @ g_body
     err_a = ekf.accel_bias_mps2 - effective
     err_g = ekf.gyro_bias_z_radps - flight.gyro_bias[-1, 2]
     sd = np.sqrt(np.diag(ekf.P))
@@ -109,7 +110,7 @@ def test_outlier_poses_are_gated(flight: SyntheticFlight) -> None:
     assert not any(r.pose_accepted[j] for j in outliers)
     good = [ok for j, ok in enumerate(r.pose_accepted) if j % every or j == 0]
     assert np.mean(good) > 0.99
-    assert ekf.stats.poses_rejected >= len(outliers)
+    assert ekf.counters.poses_rejected >= len(outliers)
     ep, ev, _ = errors(flight, r)
     assert ep.mean() < 0.007 and ev.mean() < 0.012
 
@@ -136,9 +137,9 @@ def test_a_height_over_a_desk_is_gated(flight: SyntheticFlight, base: tuple[Ekf,
     ekf, _ = base
     snap = ekf.get_state()
     t, z = ekf.stamp_s, float(ekf.x[2])
-    assert not ekf.update_height(t, z - 0.74, 0.003**2)
-    assert ekf.stats.heights_rejected == 1
-    assert ekf.last_height_mahalanobis2 > chi2.ppf(0.999, 1)
+    out = ekf.apply(HeightInput(t, z - 0.74, 0.003**2))
+    assert not out.accepted and out.mahalanobis2 > chi2.ppf(0.999, 1)
+    assert ekf.counters.heights_rejected == 1
     assert ekf.update_height(t, z + 0.002, 0.003**2)
     ekf.set_state(snap)
 
@@ -187,7 +188,7 @@ def test_the_laser_mount_offset_is_accounted_for_under_tilt() -> None:
     ekf = Ekf(EkfConfig(laser_offset_body_m=offset), ImuConfig(), np.array([1.0, 2.0, 1.0]), 0.5, 0.0)
     ekf.set_odom_anchor(np.zeros(3))
     ekf.set_attitude(AttitudeSample(0.0, 0.2, -0.1))
-    o = rotation_world_body(0.2, -0.1, 0.5) @ np.array(offset)
+    o = rot_from_rpy(0.2, -0.1, 0.5) @ np.array(offset)
     assert np.hypot(o[0], o[1]) > 0.015  # the laser sits 1.8 cm sideways of the body origin
     laser = np.array([1.0 + o[0], 2.0 + o[1], 0.5])
     assert ekf.update_pose((0.0, laser, np.diag([1e-6, 1e-6, 1e-8])))
@@ -222,9 +223,9 @@ def test_failed_matches_are_skipped_and_counted() -> None:
     ekf = Ekf(EkfConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0)
     m = ScanMatchEstimate(0.0, np.full(3, np.nan), np.zeros(3), np.full((3, 3), np.nan), 0.0, False, "too few points")
     assert not ekf.update_pose(m)
-    assert ekf.stats.poses_not_ok == 1 and ekf.odom_anchor_xyt is None
+    assert ekf.counters.poses_not_ok == 1 and ekf.odom_anchor_xyt is None
     good = dataclasses.replace(m, pose_xyt=np.zeros(3), covariance=1e-4 * np.eye(3), ok=True, failure="")
-    assert ekf.update_pose(good) and ekf.stats.poses_accepted == 1
+    assert ekf.update_pose(good) and ekf.counters.poses_accepted == 1
 
 
 def test_snapshots_restore_exactly(flight: SyntheticFlight) -> None:
@@ -280,45 +281,45 @@ def test_bad_inputs_raise_clear_errors() -> None:
     with pytest.raises(ValueError, match=r"cfg must be an EkfConfig"):
         Ekf(ImuConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0)  # type: ignore[arg-type]
     ekf = fresh()
-    with pytest.raises(ValueError, match=r"ImuSample.accel_mps2: must be finite"):
+    with pytest.raises(ValueError, match=r"ImuInput.accel_mps2: must be finite"):
         ekf.predict_imu(ImuSample(1.1, np.array([0.0, np.nan, G]), np.zeros(3)))
-    with pytest.raises(ValueError, match=r"ImuSample.gyro_radps: expected shape \(3,\), got \(2,\)"):
+    with pytest.raises(ValueError, match=r"ImuInput.gyro_radps: expected shape \(3,\), got \(2,\)"):
         ekf.predict_imu(ImuSample(1.1, np.zeros(3), np.zeros(2)))
-    with pytest.raises(ValueError, match=r"ImuSample.stamp_s = 0.9.* is before the filter time .*backwards"):
+    with pytest.raises(ValueError, match=r"ImuInput.stamp_s = 0.9.* is before the filter time .*backwards"):
         ekf.predict_imu(ImuSample(0.9, np.zeros(3), np.zeros(3)))
     with pytest.raises(ValueError, match=r"expected an ImuSample"):
         ekf.predict_imu((1.2, np.zeros(3), np.zeros(3)))  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"AttitudeSample.roll_rad: expected a finite angle"):
+    with pytest.raises(ValueError, match=r"AttitudeInput.roll_rad: expected a finite angle"):
         ekf.set_attitude(AttitudeSample(1.2, math.nan, 0.0))
-    with pytest.raises(ValueError, match=r"AttitudeSample.pitch_rad = 1.5: must be in \(-1.2, 1.2\) rad"):
+    with pytest.raises(ValueError, match=r"AttitudeInput.pitch_rad = 1.5: must be in \(-1.2, 1.2\) rad"):
         ekf.set_attitude(AttitudeSample(1.2, 0.0, 1.5))
-    with pytest.raises(ValueError, match=r"AttitudeSample.stamp_s = 0.5.* before the filter time"):
+    with pytest.raises(ValueError, match=r"AttitudeInput.stamp_s = 0.5.* before the filter time"):
         ekf.set_attitude(AttitudeSample(0.5, 0.0, 0.0))
-    with pytest.raises(ValueError, match=r"pose xyt: expected shape \(3,\), got \(2,\)"):
+    with pytest.raises(ValueError, match=r"PoseInput.pose_xyt_odom: expected shape \(3,\), got \(2,\)"):
         ekf.update_pose((1.2, np.zeros(2), np.eye(3)))
-    with pytest.raises(ValueError, match=r"pose covariance: expected shape \(3, 3\)"):
+    with pytest.raises(ValueError, match=r"PoseInput.covariance: expected shape \(3, 3\)"):
         ekf.update_pose((1.2, np.zeros(3), np.eye(2)))
-    with pytest.raises(ValueError, match=r"pose covariance: must be finite"):
+    with pytest.raises(ValueError, match=r"PoseInput.covariance: must be finite"):
         ekf.update_pose((1.2, np.zeros(3), np.full((3, 3), np.nan)))
-    with pytest.raises(ValueError, match=r"pose covariance: must be symmetric"):
+    with pytest.raises(ValueError, match=r"PoseInput.covariance: must be symmetric"):
         ekf.update_pose((1.2, np.zeros(3), np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])))
-    with pytest.raises(ValueError, match=r"pose covariance: must be positive semi-definite"):
+    with pytest.raises(ValueError, match=r"PoseInput.covariance: must be positive semi-definite"):
         ekf.update_pose((1.2, np.zeros(3), np.diag([1.0, -1e-3, 1.0])))
-    with pytest.raises(ValueError, match=r"ScanMatchEstimate.covariance: must be positive semi-definite"):
+    with pytest.raises(ValueError, match=r"PoseInput.covariance: must be positive semi-definite"):
         ekf.update_pose(ScanMatchEstimate(1.2, np.zeros(3), np.zeros(3), -np.eye(3), 1.0, True))
-    with pytest.raises(ValueError, match=r"pose stamp_s: expected a finite time"):
+    with pytest.raises(ValueError, match=r"PoseInput.stamp_s: expected a finite time"):
         ekf.update_pose((math.inf, np.zeros(3), np.eye(3)))
-    with pytest.raises(ValueError, match=r"pose stamp_s = 0.5.* before the filter time"):
+    with pytest.raises(ValueError, match=r"PoseInput.stamp_s = 0.5.* before the filter time"):
         ekf.update_pose((0.5, np.zeros(3), np.eye(3)))
     with pytest.raises(ValueError, match=r"expected a ScanMatchEstimate or"):
         ekf.update_pose([1.2, np.zeros(3), np.eye(3)])  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match=r"height_m: expected a finite height"):
+    with pytest.raises(ValueError, match=r"HeightInput.height_m: expected a finite height"):
         ekf.update_height(1.2, math.nan, 1e-4)
-    with pytest.raises(ValueError, match=r"var_m2: expected a finite variance >= 0"):
+    with pytest.raises(ValueError, match=r"HeightInput.var_m2: expected a finite variance >= 0"):
         ekf.update_height(1.2, 1.0, -1e-4)
-    with pytest.raises(ValueError, match=r"height stamp_s = 0.5.* before the filter time"):
+    with pytest.raises(ValueError, match=r"HeightInput.stamp_s = 0.5.* before the filter time"):
         ekf.update_height(0.5, 1.0, 1e-4)
-    with pytest.raises(ValueError, match=r"correction covariance: must be positive semi-definite"):
+    with pytest.raises(ValueError, match=r"CorrectionInput.covariance: must be positive semi-definite"):
         ekf.replace_pose(1.2, np.zeros(3), -np.eye(3))
     with pytest.raises(ValueError, match=r"T_world_odom_xyt: must be finite"):
         ekf.set_odom_anchor([0.0, np.nan, 0.0])
@@ -447,7 +448,7 @@ def test_a_keyframe_turns_the_odometry_frame_about_the_vehicle() -> None:
     ekf.set_odom_anchor(np.zeros(3))
     big = np.diag([1e6, 1e6, 1e6])
     assert ekf.update_pose((0.0, np.array([3.0, 1.0, 0.0]), big), new_keyframe=True)
-    assert ekf.stats.keyframes == 1
+    assert ekf.counters.keyframes == 1
     ia = list(range(I_ANCHOR.start, I_ANCHOR.stop))
     A = ekf.P[np.ix_(ia, ia)]
     # T_world_odom (+) z for the vehicle's own odometry pose z = (3, 1, 0): its world position does not move
@@ -492,7 +493,7 @@ def test_nees_stays_consistent_when_the_odometry_drifts_as_modelled(flight: Synt
     frac = float(np.mean((nees > NEES_LO) & (nees < NEES_HI)))
     print(f"drifting odometry: NEES mean {nees.mean():.2f}, in bounds {frac:.3f}")
     assert frac >= 0.9 and 4.0 < nees.mean() < 8.5
-    assert ekf.stats.keyframes == sum(kf_flags)
+    assert ekf.counters.keyframes == sum(kf_flags)
     # Without the drift model the same poses make the filter overconfident.
     plain = new_ekf(flight)
     _, _, nees_plain = errors(flight, run(flight, plain, poses))
@@ -530,7 +531,7 @@ def test_the_attitude_bias_keeps_the_height_consistent_when_tilted() -> None:
             t = 0.005 * k
             roll_t, pitch_t = 0.15 * math.sin(1.5 * t), 0.12 * math.sin(1.1 * t + 1.0)
             ekf.set_attitude(AttitudeSample(t, roll_t + bias[0], pitch_t + bias[1]))
-            R = rotation_world_body(roll_t, pitch_t, 0.0)
+            R = rot_from_rpy(roll_t, pitch_t, 0.0)
             ekf.predict_imu(ImuSample(t, R.T @ np.array([0.0, 0.0, G]), np.zeros(3)))
             if k % 5 == 0:
                 # The height the deflected beams give with the biased attitude (floor distance d = 1 / (cos cos)).
@@ -553,9 +554,9 @@ def test_the_predicted_odometry_pose_is_the_measurement_model() -> None:
     assert C.shape == (3, 3) and np.linalg.eigvalsh(C)[0] > 0.0
     # A pose measurement equal to the prediction changes nothing but the covariance.
     x = ekf.x
-    assert ekf.update_pose((0.0, z, 1e-4 * np.eye(3)))
+    out = ekf.apply(PoseInput(0.0, z, 1e-4 * np.eye(3)))
     np.testing.assert_allclose(ekf.x, x, atol=1e-12)
-    assert ekf.last_pose_mahalanobis2 == pytest.approx(0.0, abs=1e-12)
+    assert out.accepted and out.mahalanobis2 == pytest.approx(0.0, abs=1e-12)
 
 
 def test_drift_config_validation_names_the_field() -> None:
@@ -579,10 +580,10 @@ def test_a_filter_that_gates_every_pose_comes_back_to_the_matcher(recover_after:
     # The matcher is sure the laser is 0.3 m away from where the filter is sure it is.
     accepted = [ekf.update_pose((0.0, np.array([0.3, 0.0, 0.0]), 1e-6 * np.eye(3))) for _ in range(15)]
     if recover_after == 0:
-        assert not any(accepted) and ekf.stats.poses_recovered == 0
+        assert not any(accepted) and ekf.counters.poses_recovered == 0
     else:
         assert not any(accepted[:9]) and all(accepted[9:])
-        assert ekf.stats.poses_recovered == 6
+        assert ekf.counters.poses_recovered == 6
         x_before = float(ekf.x[0])
         assert x_before > 0.0  # it moved toward the matcher, a step per pose
         for _ in range(20):

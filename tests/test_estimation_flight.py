@@ -25,8 +25,8 @@ from hoverfly.estimation.height import HeightMeasurement, height_from_scan
 from hoverfly.messages import AttitudeSample, ImuSample, LaserScan
 from hoverfly.sim.autopilot import WaypointAutopilot
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser
-from hoverfly.sim.vehicle import Vehicle, VehicleState, rotation_world_body
-from hoverfly.transform import se2_compose, se2_relative, wrap_angle
+from hoverfly.sim.vehicle import Vehicle, VehicleState
+from hoverfly.transform import rot_from_rpy, se2_compose, se2_relative, wrap_angle
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.raycast import RaycastIndex
 
@@ -66,7 +66,7 @@ class SyntheticFlight:
 
 def laser_planar_pose(state: VehicleState, offset_body_m: tuple[float, float, float]) -> FloatArray:
     """The laser's (x, y, yaw) in the world: the body pose moved by the rotated mount offset."""
-    R = rotation_world_body(*(float(a) for a in state.rpy_rad))
+    R = rot_from_rpy(*(float(a) for a in state.rpy_rad))
     o = R @ np.asarray(offset_body_m)
     return np.array([state.position_m[0] + o[0], state.position_m[1] + o[1], state.rpy_rad[2]])
 

@@ -12,7 +12,8 @@ from hoverfly.config import ConfigError, LaserConfig, RaycastConfig
 from hoverfly.estimation.height import HeightConfig, beam_heights_m, height_from_scan
 from hoverfly.messages import LaserScan
 from hoverfly.sim.sensors import Laser
-from hoverfly.sim.vehicle import VehicleState, rotation_world_body
+from hoverfly.sim.vehicle import VehicleState
+from hoverfly.transform import rot_from_rpy
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import RaycastIndex
@@ -27,7 +28,7 @@ def analytic_scan(
     """A scan whose deflected beams hit horizontal surfaces at z = surface_z_m[i] (default the floor, 0)
     from a body at height_m with roll/pitch; planar beams read +inf."""
     n = cfg.beams
-    R = rotation_world_body(roll, pitch, 0.7)
+    R = rot_from_rpy(roll, pitch, 0.7)
     ang = cfg.angle_min_rad + cfg.angle_increment_rad * np.arange(ND)
     off = np.asarray(cfg.offset_body_m)
     m_body = off + cfg.mirror_distance_m * np.column_stack([np.cos(ang), np.sin(ang), np.zeros(ND)])

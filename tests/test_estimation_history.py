@@ -16,8 +16,7 @@ from hoverfly.io.flightlog import read_flight_log
 from hoverfly.messages import AttitudeSample, ImuSample
 from hoverfly.sim.autopilot import WaypointAutopilot
 from hoverfly.sim.simulate import WaypointPilot, simulate_flight
-from hoverfly.sim.vehicle import rotation_world_body
-from hoverfly.transform import se2_compose, se2_relative
+from hoverfly.transform import rot_from_rpy, se2_compose, se2_relative
 from hoverfly.world.builtin import builtin_world
 from test_estimation_flight import (
     CFG,
@@ -78,7 +77,7 @@ def test_a_correction_two_seconds_late_equals_having_it_on_time(flight: Syntheti
     assert done[0].accepted and done[0].replayed_inputs == 0
     np.testing.assert_allclose(late.ekf.x, on_time.ekf.x, rtol=0.0, atol=1e-12)
     np.testing.assert_allclose(late.ekf.P, on_time.ekf.P, rtol=0.0, atol=1e-15)
-    assert late.ekf.stats == on_time.ekf.stats
+    assert late.ekf.counters == on_time.ekf.counters
     np.testing.assert_allclose(res.delta_xyt, done[0].delta_xyt, atol=1e-12)
     # The present estimate moved, by about the rigid motion the correction applied at tc.
     shift = pose3(late.ekf) - before
@@ -200,13 +199,13 @@ def test_bad_calls_raise(flight: SyntheticFlight) -> None:
     est.imu(ImuSample(0.01, np.array([0.0, 0.0, 9.81]), np.zeros(3)))
     with pytest.raises(ValueError, match=r"IMU samples drive the filter's clock and must come in time order"):
         est.imu(ImuSample(0.005, np.array([0.0, 0.0, 9.81]), np.zeros(3)))
-    with pytest.raises(ValueError, match=r"correction pose_xyt: must be finite"):
+    with pytest.raises(ValueError, match=r"CorrectionInput.pose_xyt_world: must be finite"):
         est.correction(0.0, np.array([0.0, math.nan, 0.0]), CORR_COV)
-    with pytest.raises(ValueError, match=r"correction covariance: must be symmetric"):
+    with pytest.raises(ValueError, match=r"CorrectionInput.covariance: must be symmetric"):
         est.correction(0.0, np.zeros(3), np.triu(np.ones((3, 3))))
-    with pytest.raises(ValueError, match=r"correction stamp_s: expected a finite time"):
+    with pytest.raises(ValueError, match=r"CorrectionInput.stamp_s: expected a finite time"):
         est.correction(math.nan, np.zeros(3), CORR_COV)
-    with pytest.raises(ValueError, match=r"pose covariance: must be positive semi-definite"):
+    with pytest.raises(ValueError, match=r"PoseInput.covariance: must be positive semi-definite"):
         est.pose((0.0, np.zeros(3), -np.eye(3)))
     with pytest.raises(ValueError, match=r"Estimator: ekf must be an Ekf"):
         Estimator("ekf")  # type: ignore[arg-type]
@@ -232,7 +231,7 @@ def test_estimator_on_a_simulated_flight_log_with_scans_arriving_after_their_swe
     laser_w = []
     for sc, body in zip(log.scans, log.scan_true_pose, strict=True):
         roll, pitch = (float(np.interp(sc.stamp_s, tt, truth[:, k])) for k in (6, 7))
-        o = rotation_world_body(roll, pitch, float(body[2])) @ np.array(CFG.laser.offset_body_m)
+        o = rot_from_rpy(roll, pitch, float(body[2])) @ np.array(CFG.laser.offset_body_m)
         laser_w.append(np.array([body[0] + o[0], body[1] + o[1], body[2]]))
     arrivals: list[tuple[float, int, object]] = [(s.stamp_s, 0, s) for s in log.imu]
     arrivals += [(a.stamp_s, 1, a) for a in log.attitude]
@@ -269,7 +268,7 @@ def test_estimator_on_a_simulated_flight_log_with_scans_arriving_after_their_swe
     assert len(p_err) > 1000
     assert est.late_inputs >= 2 * (len(log.scans) - 1)
     assert p_err.mean() < 0.015 and v_err.mean() < 0.02 and v_err.std() < 0.025
-    st = est.ekf.stats
+    st = est.ekf.counters
     assert st.heights_rejected <= 2 and st.poses_rejected <= 3
 
 

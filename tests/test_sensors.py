@@ -11,7 +11,8 @@ from scipy.linalg import expm
 
 from hoverfly.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig, VehicleConfig
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser, Mocap, rotation_log
-from hoverfly.sim.vehicle import VehicleState, rotation_world_body
+from hoverfly.sim.vehicle import VehicleState
+from hoverfly.transform import rot_from_rpy
 from hoverfly.world.model import Prism, World
 from hoverfly.world.raycast import RaycastIndex
 
@@ -137,7 +138,7 @@ def test_deflected_beams_measure_height(open_index: RaycastIndex, h: float, roll
     else:
         # Tilted: the down leg is slanted, so longer than the height; the mirror point moves with the roll.
         assert np.all(d > EXACT.mirror_distance_m + h + oz)
-        R = rotation_world_body(roll, 0.0, 1.0)
+        R = rot_from_rpy(roll, 0.0, 1.0)
         a = EXACT.angle_min_rad + EXACT.angle_increment_rad * np.arange(20)
         mirror_body = np.array(EXACT.offset_body_m) + EXACT.mirror_distance_m * np.column_stack(
             [np.cos(a), np.sin(a), np.zeros(20)]

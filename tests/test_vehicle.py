@@ -15,8 +15,8 @@ from hoverfly.sim.vehicle import (
     VehicleState,
     body_rates_to_euler_rates,
     euler_rates_to_body_rates,
-    rotation_world_body,
 )
+from hoverfly.transform import rot_from_rpy
 
 CALM = VehicleConfig(disturbance_accel_std_mps2=0.0)
 CALM_NO_DRAG = dataclasses.replace(CALM, drag_per_s=0.0)
@@ -45,7 +45,7 @@ def first_time(states: list[VehicleState], values: np.ndarray, level: float) -> 
 def test_rotation_is_zyx_and_orthonormal() -> None:
     rng = np.random.default_rng(3)
     for roll, pitch, yaw in rng.uniform(-1.5, 1.5, size=(20, 3)):
-        R = rotation_world_body(roll, pitch, yaw)
+        R = rot_from_rpy(roll, pitch, yaw)
         assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0)
         rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
@@ -53,8 +53,8 @@ def test_rotation_is_zyx_and_orthonormal() -> None:
         rx = np.array([[1, 0, 0], [0, math.cos(roll), -math.sin(roll)], [0, math.sin(roll), math.cos(roll)]])
         assert np.allclose(R, rz @ ry @ rx, atol=1e-12)
     # Positive pitch tips the thrust axis (body z) forward, positive roll tips it to -y.
-    assert rotation_world_body(0.0, 0.2, 0.0)[0, 2] > 0
-    assert rotation_world_body(0.2, 0.0, 0.0)[1, 2] < 0
+    assert rot_from_rpy(0.0, 0.2, 0.0)[0, 2] > 0
+    assert rot_from_rpy(0.2, 0.0, 0.0)[1, 2] < 0
 
 
 def test_euler_and_body_rates_round_trip() -> None:

@@ -7,6 +7,7 @@ quaternions are (qx, qy, qz, qw) as in the TUM trajectory format.
 from __future__ import annotations
 
 import math
+from typing import overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -14,8 +15,20 @@ from numpy.typing import ArrayLike, NDArray
 FloatArray = NDArray[np.float64]
 
 
-def wrap_angle(a: ArrayLike) -> FloatArray:
-    """Wrap angles (rad) to [-pi, pi)."""
+@overload
+def wrap_angle(a: float) -> float: ...
+
+
+@overload
+def wrap_angle(a: ArrayLike) -> FloatArray: ...
+
+
+def wrap_angle(a: ArrayLike) -> float | FloatArray:
+    """Wrap angles (rad) to [-pi, pi): a float (numpy float scalars included) gives a float, anything else
+    an array of its shape.  Both paths give the same bits (float ``%`` and numpy's remainder agree)."""
+    if isinstance(a, float):
+        # A plain-float path: a per-scan or per-sample scalar pays numpy's call overhead otherwise.
+        return (a + math.pi) % (2.0 * math.pi) - math.pi
     return np.asarray((np.asarray(a, dtype=np.float64) + np.pi) % (2.0 * np.pi) - np.pi)
 
 
@@ -28,9 +41,7 @@ def se2_compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
         ax, ay, at = a.tolist()
         bx, by, bt = b.tolist()
         ca, sa = math.cos(at), math.sin(at)
-        return np.array(
-            [ax + ca * bx - sa * by, ay + sa * bx + ca * by, (at + bt + math.pi) % (2.0 * math.pi) - math.pi]
-        )
+        return np.array([ax + ca * bx - sa * by, ay + sa * bx + ca * by, wrap_angle(at + bt)])
     c = np.cos(a[..., 2])
     s = np.sin(a[..., 2])
     x = a[..., 0] + c * b[..., 0] - s * b[..., 1]
@@ -41,6 +52,10 @@ def se2_compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
 def se2_inverse(a: ArrayLike) -> FloatArray:
     """Inverse of poses (..., 3): se2_compose(a, se2_inverse(a)) is the identity."""
     a = np.asarray(a, dtype=np.float64)
+    if a.shape == (3,):
+        ax, ay, at = a.tolist()
+        ca, sa = math.cos(at), math.sin(at)
+        return np.array([-ca * ax - sa * ay, sa * ax - ca * ay, wrap_angle(-at)])
     c = np.cos(a[..., 2])
     s = np.sin(a[..., 2])
     x = -c * a[..., 0] - s * a[..., 1]
@@ -57,7 +72,7 @@ def se2_relative(a: ArrayLike, b: ArrayLike) -> FloatArray:
         bx, by, bt = b.tolist()
         ca, sa = math.cos(at), math.sin(at)
         dx, dy = bx - ax, by - ay
-        return np.array([ca * dx + sa * dy, -sa * dx + ca * dy, (bt - at + math.pi) % (2.0 * math.pi) - math.pi])
+        return np.array([ca * dx + sa * dy, -sa * dx + ca * dy, wrap_angle(bt - at)])
     return se2_compose(se2_inverse(a), b)
 
 
@@ -68,24 +83,19 @@ def se2_transform_points(pose: ArrayLike, points: ArrayLike) -> FloatArray:
     return np.asarray(np.asarray(points, dtype=np.float64) @ np.array([[c, s], [-s, c]]) + p[:2])
 
 
-def rot_x(a: float) -> FloatArray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> FloatArray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_z(a: float) -> FloatArray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def rot_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
-    """R_world_body (3, 3) from roll, pitch, yaw (rad), Z-Y-X order."""
-    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+    """R_world_body (3, 3) = Rz(yaw) @ Ry(pitch) @ Rx(roll) from roll, pitch, yaw (rad); its columns are the
+    body axes in the world."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def rpy_from_rot(R: ArrayLike) -> FloatArray:

@@ -85,6 +85,7 @@ last IMU sample.  Late inputs are the business of :class:`hoverfly.estimation.hi
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,6 +95,7 @@ from scipy.stats import chi2
 from hoverfly.config import ConfigError, ImuConfig
 from hoverfly.estimation import _kernels
 from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate, StateEstimate
+from hoverfly.transform import rot_from_rpy, se2_compose, se2_inverse, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -116,48 +118,6 @@ STAMP_TOLERANCE_S = 1e-9
 VARIANCE_FLOOR = 1e-12
 """Variance (m^2, rad^2) kept on states that are known exactly (an unset anchor, the odometry bias at its
 origin), so that P stays positive definite: 1 micrometre, 1 microradian."""
-
-_COUNTERS = (
-    "imu_samples",
-    "attitude_samples",
-    "poses_accepted",
-    "poses_rejected",
-    "poses_not_ok",
-    "heights_accepted",
-    "heights_rejected",
-    "pose_replacements",
-    "keyframes",
-    "poses_recovered",
-    "pose_gated_run",
-)
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _rotation(roll: float, pitch: float, yaw: float) -> FloatArray:
-    """R_world_body = Rz(yaw) Ry(pitch) Rx(roll) (3, 3)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def _se2_compose(a: FloatArray, b: FloatArray) -> FloatArray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], _wrap(a[2] + b[2])])
-
-
-def _se2_inverse(a: FloatArray) -> FloatArray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([-c * a[0] - s * a[1], s * a[0] - c * a[1], _wrap(-a[2])])
 
 
 def _check_number(cls: str, name: str, v: float, lo: float, hi: float, lo_open: bool = False) -> None:
@@ -264,26 +224,38 @@ class EkfConfig:
         _check_number(n, "pose_covariance_scale", self.pose_covariance_scale, 0.0, 1000.0, lo_open=True)
 
 
-@dataclass(frozen=True)
-class EkfStats:
-    """Counts of what the filter did with its inputs."""
+@dataclass(slots=True)
+class EkfCounters:
+    """What the filter did with its inputs since it started (each snapshot keeps a copy).
 
-    imu_samples: int
-    attitude_samples: int
-    poses_accepted: int
-    poses_rejected: int
-    poses_not_ok: int
-    heights_accepted: int
-    heights_rejected: int
-    pose_replacements: int
-    keyframes: int
-    poses_recovered: int
-    pose_gated_run: int
+    ``poses_accepted`` includes the pose that anchored the odometry frame and the poses taken with
+    inflated noise, which ``poses_recovered`` counts again; ``poses_not_ok`` counts failed matches.
+    """
+
+    imu_samples: int = 0
+    attitude_samples: int = 0
+    poses_accepted: int = 0
+    poses_rejected: int = 0
+    poses_not_ok: int = 0
+    heights_accepted: int = 0
+    heights_rejected: int = 0
+    pose_replacements: int = 0
+    keyframes: int = 0
+    poses_recovered: int = 0
+
+    def copy(self) -> EkfCounters:
+        return EkfCounters(*_COUNTER_VALUES(self))
+
+
+_COUNTER_VALUES = operator.attrgetter(*EkfCounters.__slots__)
 
 
 @dataclass(frozen=True)
 class EkfSnapshot:
-    """Everything :class:`Ekf` needs to resume from a past moment (arrays are private copies)."""
+    """Everything :class:`Ekf` needs to resume from a past moment (arrays are private copies).
+
+    ``gated_run``: scan-matcher poses gated in a row (the recovery of ``EkfConfig.gate_recover_after``).
+    """
 
     stamp_s: float
     x: FloatArray
@@ -294,7 +266,8 @@ class EkfSnapshot:
     imu_gyro_radps: FloatArray | None
     anchored: bool
     last_odom_xyt: FloatArray | None
-    counters: tuple[int, ...]
+    gated_run: int
+    counters: EkfCounters
 
 
 def propagate_reference(
@@ -322,7 +295,7 @@ def propagate_reference(
         dyaw = 0.0
         a = np.zeros(3)
         B = np.zeros((3, 5))
-        B[:, 1:4] = -_rotation(roll, pitch, yaw)
+        B[:, 1:4] = -rot_from_rpy(roll, pitch, yaw)
         f_yaw_bg = 0.0
     else:
         wp, wq, wr = float(w_meas[0]), float(w_meas[1]), float(w_meas[2]) - float(x[I_BGZ])
@@ -330,7 +303,7 @@ def propagate_reference(
         droll = (wp + qs_rc * math.tan(pitch)) * dt
         dpitch = (wq * cr - wr * sr) * dt
         dyaw = qs_rc / cp * dt
-        R = _rotation(roll + 0.5 * droll, pitch + 0.5 * dpitch, yaw + 0.5 * dyaw)
+        R = rot_from_rpy(roll + 0.5 * droll, pitch + 0.5 * dpitch, yaw + 0.5 * dyaw)
         Rf = R @ (f_meas - x[I_BA])
         a = Rf - (0.0, 0.0, gravity_mps2)
         # Columns yaw, b_a (3), b_gz of d a / d x: d a / d yaw = e_z x (R f); the midpoint yaw moves with b_gz.
@@ -349,7 +322,7 @@ def propagate_reference(
     F[I_YAW, I_BGZ] = f_yaw_bg
     x[I_P] += x[I_V] * dt + a * h2
     x[I_V] += a * dt
-    x[I_YAW] = _wrap(yaw + dyaw)
+    x[I_YAW] = wrap_angle(yaw + dyaw)
     Q = np.zeros((n, n))
     for i in range(3):
         Q[i, i] = q[i] * h2 * h2 / dt
@@ -436,80 +409,166 @@ def _ldl_positive(c: list[list[float]], tol: float) -> bool:
     return bool(g + tol - l31 * d - l32 * l32 * d2 > 0.0)
 
 
-def check_imu(s: ImuSample) -> tuple[float, FloatArray, FloatArray]:
-    """(stamp_s, accel (3,), gyro (3,)) of a valid ImuSample, else ValueError."""
-    if not isinstance(s, ImuSample):
-        raise ValueError(f"predict_imu: expected an ImuSample, got {type(s).__name__}")
-    return (
-        _stamp(s.stamp_s, "ImuSample.stamp_s"),
-        _vec(s.accel_mps2, (3,), "ImuSample.accel_mps2"),
-        _vec(s.gyro_radps, (3,), "ImuSample.gyro_radps"),
-    )
+# ------------------------------------------------------------------ the filter's inputs
+#
+# Each input is a frozen record checked when it is built (a ValueError names the field), so the filter and the
+# history's re-runs take it as it is.
 
 
-def check_attitude(a: AttitudeSample) -> tuple[float, float, float]:
-    """(stamp_s, roll, pitch) of a valid AttitudeSample (|angles| < 1.2 rad), else ValueError."""
-    if not isinstance(a, AttitudeSample):
-        raise ValueError(f"set_attitude: expected an AttitudeSample, got {type(a).__name__}")
-    t = _stamp(a.stamp_s, "AttitudeSample.stamp_s")
-    for name in ("roll_rad", "pitch_rad"):
-        v = getattr(a, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
-            raise ValueError(f"AttitudeSample.{name}: expected a finite angle, got {v!r}")
-        if abs(float(v)) >= 1.2:
-            raise ValueError(f"AttitudeSample.{name} = {v}: must be in (-1.2, 1.2) rad")
-    return t, float(a.roll_rad), float(a.pitch_rad)
+def _set(record: object, name: str, value: object) -> None:
+    object.__setattr__(record, name, value)
 
 
-PoseInput = ScanMatchEstimate | tuple[float, ArrayLike, ArrayLike]
+def _angle(v: float, what: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v):
+        raise ValueError(f"{what}: expected a finite angle, got {v!r}")
+    if abs(float(v)) >= 1.2:
+        raise ValueError(f"{what} = {v}: must be in (-1.2, 1.2) rad")
+    return float(v)
 
 
-def check_pose(m: PoseInput) -> tuple[float, FloatArray, FloatArray, bool]:
-    """(stamp_s, xyt (3,), cov (3, 3), ok) of a ScanMatchEstimate or (stamp_s, xyt, cov), else ValueError."""
-    if isinstance(m, ScanMatchEstimate):
-        t = _stamp(m.stamp_s, "ScanMatchEstimate.stamp_s")
-        if not m.ok:
-            return t, np.zeros(3), np.zeros((3, 3)), False
-        return (
-            t,
-            _vec(m.pose_xyt, (3,), "ScanMatchEstimate.pose_xyt"),
-            check_covariance(m.covariance, 3, "ScanMatchEstimate.covariance"),
-            True,
-        )
-    if not isinstance(m, tuple) or len(m) != 3:
-        raise ValueError(f"update_pose: expected a ScanMatchEstimate or (stamp_s, xyt, cov), got {m!r}")
-    return (
-        _stamp(m[0], "pose stamp_s"),
-        _vec(m[1], (3,), "pose xyt"),
-        check_covariance(m[2], 3, "pose covariance"),
-        True,
-    )
+@dataclass(frozen=True, slots=True)
+class ImuInput:
+    """An IMU sample: specific force ``accel_mps2`` (3,) m/s^2 and rates ``gyro_radps`` (3,) rad/s, body frame
+    (FLU), at ``stamp_s`` s.  The filter predicts to its stamp holding it over the interval before it."""
+
+    stamp_s: float
+    accel_mps2: FloatArray
+    gyro_radps: FloatArray
+
+    def __post_init__(self) -> None:
+        _set(self, "stamp_s", _stamp(self.stamp_s, "ImuInput.stamp_s"))
+        _set(self, "accel_mps2", _vec(self.accel_mps2, (3,), "ImuInput.accel_mps2"))
+        _set(self, "gyro_radps", _vec(self.gyro_radps, (3,), "ImuInput.gyro_radps"))
+
+    @classmethod
+    def from_sample(cls, s: ImuSample) -> ImuInput:
+        if not isinstance(s, ImuSample):
+            raise ValueError(f"ImuInput.from_sample: expected an ImuSample, got {type(s).__name__}")
+        return cls(s.stamp_s, s.accel_mps2, s.gyro_radps)
 
 
-def check_correction(stamp_s: float, pose_xyt: ArrayLike, cov: ArrayLike) -> tuple[float, FloatArray, FloatArray]:
-    """(stamp_s, pose_xyt (3,), cov (3, 3)) of a valid correction, else ValueError."""
-    return (
-        _stamp(stamp_s, "correction stamp_s"),
-        _vec(pose_xyt, (3,), "correction pose_xyt"),
-        check_covariance(cov, 3, "correction covariance"),
-    )
+@dataclass(frozen=True, slots=True)
+class AttitudeInput:
+    """The onboard attitude estimate's roll and pitch (rad, |angle| < 1.2) at ``stamp_s`` s."""
+
+    stamp_s: float
+    roll_rad: float
+    pitch_rad: float
+
+    def __post_init__(self) -> None:
+        _set(self, "stamp_s", _stamp(self.stamp_s, "AttitudeInput.stamp_s"))
+        _set(self, "roll_rad", _angle(self.roll_rad, "AttitudeInput.roll_rad"))
+        _set(self, "pitch_rad", _angle(self.pitch_rad, "AttitudeInput.pitch_rad"))
+
+    @classmethod
+    def from_sample(cls, a: AttitudeSample) -> AttitudeInput:
+        if not isinstance(a, AttitudeSample):
+            raise ValueError(f"AttitudeInput.from_sample: expected an AttitudeSample, got {type(a).__name__}")
+        return cls(a.stamp_s, a.roll_rad, a.pitch_rad)
 
 
-def check_height(stamp_s: float, height_m: float, var_m2: float) -> tuple[float, float, float]:
-    """(stamp_s, height_m, var_m2) of a valid height measurement, else ValueError."""
-    t = _stamp(stamp_s, "height stamp_s")
-    if isinstance(height_m, bool) or not isinstance(height_m, (int, float, np.floating)) or not math.isfinite(height_m):
-        raise ValueError(f"height_m: expected a finite height in metres, got {height_m!r}")
-    if (
-        isinstance(var_m2, bool)
-        or not isinstance(var_m2, (int, float, np.floating))
-        or not (math.isfinite(var_m2) and var_m2 >= 0.0)
-    ):
-        raise ValueError(f"var_m2: expected a finite variance >= 0 m^2, got {var_m2!r}")
-    return t, float(height_m), float(var_m2)
+PoseLike = ScanMatchEstimate | tuple[float, ArrayLike, ArrayLike]
+"""A scan-matcher pose as the runtime has it: a :class:`ScanMatchEstimate` or (stamp_s, pose_xyt, covariance)."""
+
+
+@dataclass(frozen=True, slots=True)
+class PoseInput:
+    """A scan-matcher pose of the laser, ``pose_xyt_odom`` (3,) (x m, y m, yaw rad) in the matcher's odometry
+    frame, with its ``covariance`` (3, 3), at ``stamp_s`` s.
+
+    ``ok`` False: a failed match, counted and otherwise ignored (pose and covariance are then zeros).
+    ``new_keyframe``: the matcher took a keyframe since its previous pose (the anchor's random walk steps).
+    """
+
+    stamp_s: float
+    pose_xyt_odom: FloatArray
+    covariance: FloatArray
+    ok: bool = True
+    new_keyframe: bool = False
+
+    def __post_init__(self) -> None:
+        _set(self, "stamp_s", _stamp(self.stamp_s, "PoseInput.stamp_s"))
+        _set(self, "ok", bool(self.ok))
+        _set(self, "new_keyframe", bool(self.new_keyframe))
+        if not self.ok:
+            _set(self, "pose_xyt_odom", np.zeros(3))
+            _set(self, "covariance", np.zeros((3, 3)))
+            return
+        _set(self, "pose_xyt_odom", _vec(self.pose_xyt_odom, (3,), "PoseInput.pose_xyt_odom"))
+        _set(self, "covariance", check_covariance(self.covariance, 3, "PoseInput.covariance"))
+
+    @classmethod
+    def from_match(cls, m: PoseLike, new_keyframe: bool = False) -> PoseInput:
+        if isinstance(m, ScanMatchEstimate):
+            return cls(m.stamp_s, m.pose_xyt, m.covariance, m.ok, new_keyframe)
+        if not isinstance(m, tuple) or len(m) != 3:
+            raise ValueError(f"PoseInput.from_match: expected a ScanMatchEstimate or (stamp_s, xyt, cov), got {m!r}")
+        xyt = _vec(m[1], (3,), "PoseInput.pose_xyt_odom")
+        return cls(m[0], xyt, check_covariance(m[2], 3, "PoseInput.covariance"), True, new_keyframe)
+
+
+@dataclass(frozen=True, slots=True)
+class HeightInput:
+    """The body origin's height above the floor, ``height_m`` m with variance ``var_m2`` m^2, at ``stamp_s`` s
+    (:func:`hoverfly.estimation.height.height_from_scan`)."""
+
+    stamp_s: float
+    height_m: float
+    var_m2: float
+
+    def __post_init__(self) -> None:
+        _set(self, "stamp_s", _stamp(self.stamp_s, "HeightInput.stamp_s"))
+        h, v = self.height_m, self.var_m2
+        if isinstance(h, bool) or not isinstance(h, (int, float, np.floating)) or not math.isfinite(h):
+            raise ValueError(f"HeightInput.height_m: expected a finite height in metres, got {h!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"HeightInput.var_m2: expected a finite variance >= 0 m^2, got {v!r}")
+        _set(self, "height_m", float(h))
+        _set(self, "var_m2", float(v))
+
+
+@dataclass(frozen=True, slots=True)
+class CorrectionInput:
+    """A late global correction (SLAM) of the laser pose, ``pose_xyt_world`` (3,) (x m, y m, yaw rad) with its
+    ``covariance`` (3, 3), for the moment ``stamp_s`` s (paper §5.3; :meth:`Ekf.apply` replaces the pose)."""
+
+    stamp_s: float
+    pose_xyt_world: FloatArray
+    covariance: FloatArray
+
+    def __post_init__(self) -> None:
+        _set(self, "stamp_s", _stamp(self.stamp_s, "CorrectionInput.stamp_s"))
+        _set(self, "pose_xyt_world", _vec(self.pose_xyt_world, (3,), "CorrectionInput.pose_xyt_world"))
+        _set(self, "covariance", check_covariance(self.covariance, 3, "CorrectionInput.covariance"))
+
+
+EkfInput = ImuInput | AttitudeInput | PoseInput | HeightInput | CorrectionInput
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """What :meth:`Ekf.apply` did with one input.
+
+    ``accepted``: a pose or height passed its gate (or a first pose anchored the odometry frame); always True
+    for IMU and attitude samples and corrections.  ``mahalanobis2``: the squared Mahalanobis distance of a
+    pose's or height's innovation (nan otherwise).  ``delta_xyt`` (3,): a correction's rigid world motion, the
+    correction composed with the inverse of the laser pose it replaced (None otherwise).
+    """
+
+    accepted: bool
+    mahalanobis2: float = math.nan
+    delta_xyt: FloatArray | None = None
+
+
+_TAKEN = Outcome(True)
+_SKIPPED = Outcome(False)
 
 
 # ------------------------------------------------------------------ the filter
+
+
+_INPUT_TYPES = (ImuInput, AttitudeInput, PoseInput, HeightInput, CorrectionInput)
 
 
 class Ekf:
@@ -536,7 +595,7 @@ class Ekf:
         self._offset_t = tuple(float(v) for v in cfg.laser_offset_body_m)
         self._x = np.zeros(N_STATE)
         self._x[I_P] = p0
-        self._x[I_YAW] = _wrap(yaw0)
+        self._x[I_YAW] = wrap_angle(yaw0)
         ba_xy = math.hypot(imu_cfg.accel_bias_initial_std_mps2, self._g * cfg.attitude_bias_std_rad)
         var = np.array(
             [cfg.initial_position_std_m**2] * 3
@@ -557,7 +616,8 @@ class Ekf:
         self._imu_w: FloatArray | None = None
         self._anchored = False
         self._last_odom: FloatArray | None = None
-        self._counts = [0] * len(_COUNTERS)
+        self._gated_run = 0
+        self._counters = EkfCounters()
         # Process-noise densities (variance per second) of the acceleration in x, y (with the tilt noise) and z.
         q_imu = imu_cfg.accel_noise_density_mps2_per_sqrt_hz**2
         q_acc = q_imu + cfg.accel_unmodelled_density_mps2_per_sqrt_hz**2
@@ -579,11 +639,8 @@ class Ekf:
         p = cfg.gate_probability
         self._gate3 = math.inf if p >= 1.0 else float(chi2.ppf(p, 3))
         self._gate1 = math.inf if p >= 1.0 else float(chi2.ppf(p, 1))
-        self._eye = np.eye(N_STATE)
         self._H_height = np.zeros((1, N_STATE))
         self._H_height[0, 2] = 1.0
-        self.last_pose_mahalanobis2 = math.nan
-        self.last_height_mahalanobis2 = math.nan
 
     # -------------------------------------------------------------- accessors
 
@@ -628,20 +685,16 @@ class Ekf:
         return self._x[I_ATT_BIAS].copy()
 
     @property
-    def odom_bias_xyt(self) -> FloatArray:
-        """The odometry bias b_odom (x m, y m, theta rad), world frame."""
-        return self._x[I_ODOM_BIAS].copy()
-
-    @property
-    def stats(self) -> EkfStats:
-        return EkfStats(**dict(zip(_COUNTERS, self._counts, strict=True)))
+    def counters(self) -> EkfCounters:
+        """What the filter did with its inputs so far (a copy)."""
+        return self._counters.copy()
 
     def set_odom_anchor(self, T_world_odom_xyt: ArrayLike, cov: ArrayLike | None = None) -> None:
         """Set T_world_odom, the scan matcher's odometry frame (its first scan) in the world, with its
         covariance (3, 3) (default: known exactly) and no correlation with the rest of the state."""
         a = _vec(T_world_odom_xyt, (3,), "T_world_odom_xyt")
         C = np.zeros((3, 3)) if cov is None else check_covariance(cov, 3, "odom anchor covariance")
-        a[2] = _wrap(float(a[2]))
+        a[2] = wrap_angle(float(a[2]))
         self._x[I_ANCHOR] = a
         P = self._P
         P[I_ANCHOR, :] = 0.0
@@ -660,7 +713,8 @@ class Ekf:
             imu_gyro_radps=self._imu_w,
             anchored=self._anchored,
             last_odom_xyt=self._last_odom,
-            counters=tuple(self._counts),
+            gated_run=self._gated_run,
+            counters=self._counters.copy(),
         )
 
     def set_state(self, s: EkfSnapshot) -> None:
@@ -679,33 +733,100 @@ class Ekf:
         self._imu_f, self._imu_w = s.imu_accel_mps2, s.imu_gyro_radps
         self._anchored = s.anchored
         self._last_odom = s.last_odom_xyt
-        self._counts = list(s.counters)
+        self._gated_run = s.gated_run
+        self._counters = s.counters.copy()
+
+    # -------------------------------------------------------------- the one input path
+
+    def apply(self, m: EkfInput) -> Outcome:
+        """Take one input at its stamp, which must not be before the filter's clock (a ``ValueError``
+        otherwise; late inputs go through :class:`hoverfly.estimation.history.Estimator`).
+
+        An IMU sample predicts to its stamp with it held over the interval; every other input first
+        predicts there with the last IMU sample held.  Poses and heights go through the one gated
+        Joseph-form update (:meth:`_fuse`); every input is counted here (:attr:`counters`).
+        """
+        if not isinstance(m, _INPUT_TYPES):
+            raise ValueError(
+                f"Ekf.apply: expected an ImuInput, AttitudeInput, PoseInput, HeightInput or "
+                f"CorrectionInput, got {type(m).__name__}"
+            )
+        t = m.stamp_s
+        if t < self._stamp - STAMP_TOLERANCE_S:
+            hint = "" if isinstance(m, ImuInput) else " (late measurements go through estimation.history.Estimator)"
+            raise ValueError(
+                f"{type(m).__name__}.stamp_s = {t:.9f} s is before the filter time {self._stamp:.9f} s: "
+                f"time must not go backwards{hint}"
+            )
+        c = self._counters
+        if isinstance(m, ImuInput):
+            self._predict_imu(m)
+            c.imu_samples += 1
+            return _TAKEN
+        self._advance_to(t)
+        if isinstance(m, AttitudeInput):
+            self._roll, self._pitch = m.roll_rad, m.pitch_rad
+            c.attitude_samples += 1
+            return _TAKEN
+        if isinstance(m, PoseInput):
+            if not m.ok:
+                c.poses_not_ok += 1
+                return _SKIPPED
+            out = self._update_pose(m)
+            if out.accepted:
+                c.poses_accepted += 1
+            else:
+                c.poses_rejected += 1
+            return out
+        if isinstance(m, HeightInput):
+            out = self._update_height(m)
+            if out.accepted:
+                c.heights_accepted += 1
+            else:
+                c.heights_rejected += 1
+            return out
+        delta = self._replace_pose(m)
+        c.pose_replacements += 1
+        return Outcome(True, delta_xyt=delta)
+
+    # Conveniences for callers that hold messages rather than input records: each builds the record (which
+    # checks it) and applies it.
+
+    def predict_imu(self, s: ImuSample) -> None:
+        """Propagate to ``s.stamp_s`` with ``s`` held over the interval since the filter time (backward hold)."""
+        self.apply(ImuInput.from_sample(s))
+
+    def set_attitude(self, a: AttitudeSample) -> None:
+        """Take the onboard roll and pitch at ``a.stamp_s`` (predicting there first)."""
+        self.apply(AttitudeInput.from_sample(a))
+
+    def update_pose(self, m: PoseLike, new_keyframe: bool = False) -> bool:
+        """Fuse a scan-matcher pose of the laser in the odometry frame (:class:`PoseInput`); True if accepted.
+        The first pose sets the odometry anchor if none is set (True, without an update)."""
+        return self.apply(PoseInput.from_match(m, new_keyframe)).accepted
+
+    def update_height(self, stamp_s: float, height_m: float, var_m2: float) -> bool:
+        """Fuse a height of the body origin above the floor (m, variance m^2); True if accepted."""
+        return self.apply(HeightInput(stamp_s, height_m, var_m2)).accepted
+
+    def replace_pose(self, stamp_s: float, pose_xyt: ArrayLike, cov: ArrayLike) -> FloatArray:
+        """Replace the pose at ``stamp_s`` by a correction of the laser pose (3,) world with covariance (3, 3)
+        (:class:`CorrectionInput`, :meth:`_replace_pose`); returns its delta_xyt (3,) (:class:`Outcome`)."""
+        delta = self.apply(CorrectionInput(stamp_s, np.asarray(pose_xyt), np.asarray(cov))).delta_xyt
+        assert delta is not None
+        return delta
 
     # -------------------------------------------------------------- prediction
 
-    def _advance_to(self, t: float, what: str) -> None:
-        """Predict to time t with the last IMU sample held (nothing to do if t is the current time)."""
-        if t < self._stamp - STAMP_TOLERANCE_S:
-            raise ValueError(
-                f"{what} = {t:.9f} s is before the filter time {self._stamp:.9f} s: time must not go backwards "
-                "(late measurements go through estimation.history.Estimator)"
-            )
+    def _advance_to(self, t: float) -> None:
+        """Predict to time t (not before the clock) with the last IMU sample held."""
         dt = t - self._stamp
         if dt > 0.0:
             self._propagate(dt, self._imu_f, self._imu_w)
             self._stamp = t
 
-    def predict_imu(self, s: ImuSample) -> None:
-        """Propagate to ``s.stamp_s`` with ``s`` held over the interval since the filter time (backward hold)."""
-        self.predict_imu_checked(*check_imu(s))
-
-    def predict_imu_checked(self, t: float, f: FloatArray, w: FloatArray) -> None:
-        """:meth:`predict_imu` with the sample already checked by :func:`check_imu` (stamp, accel, gyro)."""
-        if t < self._stamp - STAMP_TOLERANCE_S:
-            raise ValueError(
-                f"ImuSample.stamp_s = {t:.9f} s is before the filter time {self._stamp:.9f} s: "
-                "time must not go backwards"
-            )
+    def _predict_imu(self, m: ImuInput) -> None:
+        t, f, w = m.stamp_s, m.accel_mps2, m.gyro_radps
         dt = t - self._stamp
         if dt > 0.0:
             # The gyro samples the rate at its stamp: integrate the mean of this and the last sample (a
@@ -714,7 +835,6 @@ class Ekf:
             self._propagate(dt, f, w_mid)
             self._stamp = t
         self._imu_f, self._imu_w = f, w
-        self._counts[0] += 1
 
     def _propagate(self, dt: float, f_meas: FloatArray | None, w_meas: FloatArray | None) -> None:
         has = f_meas is not None and w_meas is not None
@@ -724,17 +844,7 @@ class Ekf:
             self._x, self._P, self._roll, self._pitch, dt, f, w, has, self._g, self._q
         )
 
-    # -------------------------------------------------------------- inputs and updates
-
-    def set_attitude(self, a: AttitudeSample) -> None:
-        """Take the onboard roll and pitch at ``a.stamp_s`` (predicting there first)."""
-        self.set_attitude_checked(*check_attitude(a))
-
-    def set_attitude_checked(self, t: float, roll: float, pitch: float) -> None:
-        """:meth:`set_attitude` with the sample already checked by :func:`check_attitude`."""
-        self._advance_to(t, "AttitudeSample.stamp_s")
-        self._roll, self._pitch = roll, pitch
-        self._counts[1] += 1
+    # -------------------------------------------------------------- measurement models and updates
 
     def _laser_pose(self) -> tuple[FloatArray, FloatArray]:
         """Predicted laser pose (3,) world and its Jacobian (3, 19)."""
@@ -758,14 +868,15 @@ class Ekf:
         by = cr * oy - sr * oz
         return cy * bx - sy * by, sy * bx + cy * by
 
-    def _update(self, y: FloatArray, H: FloatArray, Rm: FloatArray, gate: float) -> tuple[bool, float]:
-        """Gated Joseph-form update with innovation y (m,), Jacobian H (m, 19), noise Rm (m, m)
-        (the kernel :func:`_kernels.joseph_update`; :func:`joseph_update_reference` is its reference)."""
+    def _fuse(self, y: FloatArray, H: FloatArray, Rm: FloatArray, gate: float) -> tuple[bool, float]:
+        """The gated Joseph-form update every measurement goes through, with innovation y (m,), Jacobian
+        H (m, 19), noise Rm (m, m): (applied, squared Mahalanobis distance).  The kernel is
+        :func:`_kernels.joseph_update`; :func:`joseph_update_reference` is its reference."""
         ok, d2 = _kernels.joseph_update(self._x, self._P, y, H, Rm, gate)
         if ok:
             x = self._x
-            x[I_YAW] = _wrap(float(x[I_YAW]))
-            x[I_ANCHOR.start + 2] = _wrap(float(x[I_ANCHOR.start + 2]))
+            x[I_YAW] = wrap_angle(float(x[I_YAW]))
+            x[I_ANCHOR.start + 2] = wrap_angle(float(x[I_ANCHOR.start + 2]))
         return ok, float(d2)
 
     def _anchor_from(self, M: FloatArray, anchor: FloatArray) -> None:
@@ -777,7 +888,7 @@ class Ekf:
         P[:, I_ANCHOR] = MP.T
         P[I_ANCHOR, I_ANCHOR] = MP @ M.T + VARIANCE_FLOOR * np.eye(3)
         self._P = 0.5 * (P + P.T)
-        anchor[2] = _wrap(float(anchor[2]))
+        anchor[2] = wrap_angle(float(anchor[2]))
         self._x[I_ANCHOR] = anchor
         self._anchored = True
 
@@ -794,7 +905,9 @@ class Ekf:
         last = self._last_odom
         if last is None or (cfg.odom_bias_std_m == 0.0 and cfg.odom_bias_std_rad == 0.0):
             return
-        s = math.hypot(z[0] - last[0], z[1] - last[1]) + cfg.odom_bias_turn_m_per_rad * abs(_wrap(z[2] - last[2]))
+        s = math.hypot(z[0] - last[0], z[1] - last[1]) + cfg.odom_bias_turn_m_per_rad * abs(
+            wrap_angle(float(z[2] - last[2]))
+        )
         if not s > 0.0:
             return
         phi_xy = math.exp(-s / cfg.odom_bias_length_m) if cfg.odom_bias_std_m > 0.0 else 1.0
@@ -820,7 +933,7 @@ class Ekf:
         g = np.array([h[1] - a[1], a[0] - h[0], 1.0])
         Q = cfg.odom_keyframe_std_m**2 * np.diag([1.0, 1.0, 0.0]) + cfg.odom_keyframe_std_rad**2 * np.outer(g, g)
         self._P[I_ANCHOR, I_ANCHOR] += Q
-        self._counts[8] += 1
+        self._counters.keyframes += 1
 
     def _odom_measurement(self, laser: tuple[FloatArray, FloatArray] | None = None) -> tuple[FloatArray, FloatArray]:
         """The predicted scan-matcher pose z_hat (3,) in the odometry frame and its Jacobian (3, 19), from
@@ -853,111 +966,79 @@ class Ekf:
         if not self._anchored:
             return None
         zhat, H = self._odom_measurement()
-        zhat[2] = _wrap(float(zhat[2]))
+        zhat[2] = wrap_angle(float(zhat[2]))
         return zhat, H @ self._P @ H.T
 
-    def update_pose(self, m: PoseInput, new_keyframe: bool = False) -> bool:
-        """Fuse a scan-matcher pose of the laser in the odometry frame; True if accepted.
-
-        ``m`` is a :class:`ScanMatchEstimate` (``ok`` False: ignored, counted) or
-        (stamp_s, pose_xyt (3,) odom, covariance (3, 3)).  ``new_keyframe``: the matcher took a
-        keyframe since its previous pose (the anchor's random walk steps).  The first pose sets
-        the odometry anchor if none is set (returns True without an update).
-        """
-        return self.update_pose_checked(*check_pose(m), new_keyframe)
-
-    def update_pose_checked(
-        self, t: float, z_odom: FloatArray, C_odom: FloatArray, ok: bool, new_keyframe: bool = False
-    ) -> bool:
-        """:meth:`update_pose` with the measurement already checked by :func:`check_pose`."""
-        self._advance_to(t, "pose stamp_s")
-        if not ok:
-            self._counts[4] += 1
-            return False
+    def _update_pose(self, m: PoseInput) -> Outcome:
+        """A matched pose (``m.ok``): the anchor if none is set yet, else the gated update, with the recovery
+        of ``EkfConfig.gate_recover_after``."""
+        z_odom = m.pose_xyt_odom
         h, Hh = self._laser_pose()
         if not self._anchored:
-            u = _se2_inverse(z_odom)
-            self._anchor_from(self._compose_jacobian(h, u) @ Hh, _se2_compose(h, u))
+            u = se2_inverse(z_odom)
+            self._anchor_from(self._compose_jacobian(h, u) @ Hh, se2_compose(h, u))
             self._last_odom = z_odom
-            self._counts[2] += 1
-            return True
+            return _TAKEN
         self._odometry_moved(z_odom)
-        if new_keyframe:
+        if m.new_keyframe:
             self._keyframe_added(h)
         self._last_odom = z_odom
         zhat, H = self._odom_measurement((h, Hh))
         y = z_odom - zhat
-        y[2] = _wrap(float(y[2]))
-        R = C_odom * self.cfg.pose_covariance_scale
-        ok_, d2 = self._update(y, H, R, self._gate3)
-        self.last_pose_mahalanobis2 = d2
+        y[2] = wrap_angle(float(y[2]))
+        R = m.covariance * self.cfg.pose_covariance_scale
+        ok, d2 = self._fuse(y, H, R, self._gate3)
         n = self.cfg.gate_recover_after
         recovered = False
-        if not ok_ and n and self._counts[10] + 1 >= n and math.isfinite(d2):
-            # Recovery: after n poses in a row were gated, the filter, not every match, is likely wrong
-            # (it claimed more than it knew, e.g. in a lobby where matches are noisier than their
-            # covariance says): the pose is taken with its noise inflated just enough to pass the
-            # gate, a small step toward the matcher each scan, until a pose passes as it is.
+        if not ok and n and self._gated_run + 1 >= n and math.isfinite(d2):
+            # After n poses in a row were gated the filter, not every match, is likely wrong (it claimed more
+            # than it knew): take the pose with its noise inflated just enough to pass the gate, a small step
+            # toward the matcher each scan, until a pose passes as it is.
             scale = 1.05 * d2 / self._gate3
             for _ in range(8):
-                ok_, _ = self._update(y, H, R * scale, self._gate3)
-                if ok_:
-                    self._counts[9] += 1
+                ok, _ = self._fuse(y, H, R * scale, self._gate3)
+                if ok:
+                    self._counters.poses_recovered += 1
                     recovered = True
                     break
                 scale *= 4.0
-        self._counts[2 if ok_ else 3] += 1
-        # Recovery goes on (every pose taken, inflated) until a pose passes the gate as it is.
-        self._counts[10] = self._counts[10] + 1 if (recovered or not ok_) else 0
-        return ok_
+        self._gated_run = self._gated_run + 1 if (recovered or not ok) else 0
+        return Outcome(ok, d2)
 
-    def update_height(self, stamp_s: float, height_m: float, var_m2: float) -> bool:
-        """Fuse a height of the body origin above the floor (m, variance m^2); True if accepted."""
-        return self.update_height_checked(*check_height(stamp_s, height_m, var_m2))
-
-    def update_height_checked(self, t: float, height_m: float, var_m2: float) -> bool:
-        """:meth:`update_height` with the arguments already checked by :func:`check_height`."""
-        self._advance_to(t, "height stamp_s")
+    def _update_height(self, m: HeightInput) -> Outcome:
         x = self._x
         cr, sr = math.cos(self._roll), math.sin(self._roll)
         cp, sp = math.cos(self._pitch), math.sin(self._pitch)
-        d = max(height_m, 0.0) / max(cr * cp, 0.1)  # the beams' floor distance
+        d = max(m.height_m, 0.0) / max(cr * cp, 0.1)  # the beams' floor distance
         H = self._H_height
         H[0, I_ATT_BIAS] = (-d * sr * cp, -d * cr * sp)
         pred = float(x[2]) - self.cfg.floor_z_m + float(H[0, I_ATT_BIAS] @ x[I_ATT_BIAS])
-        y = np.array([height_m - pred])
-        ok, d2 = self._update(y, H, np.array([[var_m2]]), self._gate1)
-        self.last_height_mahalanobis2 = d2
-        self._counts[5 if ok else 6] += 1
-        return ok
+        y = np.array([m.height_m - pred])
+        ok, d2 = self._fuse(y, H, np.array([[m.var_m2]]), self._gate1)
+        return Outcome(ok, d2)
 
-    def replace_pose(self, stamp_s: float, pose_xyt: ArrayLike, cov: ArrayLike) -> FloatArray:
-        """Replace the (x, y, yaw) estimate at ``stamp_s`` by a correction of the laser pose in the world.
+    def _replace_pose(self, m: CorrectionInput) -> FloatArray:
+        """Replace the (x, y, yaw) estimate by a correction of the laser pose in the world.
 
-        Predicts to ``stamp_s``, sets the body x, y, yaw so the laser sits at ``pose_xyt``
-        (3,) world and their covariance block to ``cov`` (3, 3) (carried to the body, no
-        cross-covariance with the other states), rotates the velocity with the yaw change,
-        and re-anchors the odometry frame at the corrected pose: the anchor becomes the one
-        under which the odometry pose the filter predicted at ``stamp_s`` lands on the
-        correction (a rigid motion of the old anchor, about delta below), with the
-        covariance that follows from the corrected pose.  Returns delta_xyt (3,): the
-        correction composed with the inverse of the old laser pose.
+        Sets the body x, y, yaw so the laser sits at ``m.pose_xyt_world`` and their covariance
+        block to ``m.covariance`` (carried to the body, no cross-covariance with the other
+        states), rotates the velocity with the yaw change, and re-anchors the odometry frame at
+        the corrected pose: the anchor becomes the one under which the odometry pose the filter
+        predicted now lands on the correction (a rigid motion of the old anchor, about delta
+        below), with the covariance that follows from the corrected pose.  Returns delta_xyt
+        (3,): the correction composed with the inverse of the old laser pose.
         """
-        return self.replace_pose_checked(*check_correction(stamp_s, pose_xyt, cov))
-
-    def replace_pose_checked(self, t: float, z: FloatArray, C: FloatArray) -> FloatArray:
-        """:meth:`replace_pose` with the arguments already checked by :func:`check_correction`."""
-        self._advance_to(t, "correction stamp_s")
+        z, C = m.pose_xyt_world, m.covariance
         h_old, _ = self._laser_pose()
-        delta = _se2_compose(z, _se2_inverse(h_old))
+        delta = se2_compose(z, se2_inverse(h_old))
         x = self._x
         b = x[I_ODOM_BIAS].copy()
         zhat_inv = None
         if self._anchored:
             # The odometry pose the filter predicts now: it stays where the re-anchored frame puts it.
-            zhat_inv = _se2_inverse(_se2_compose(_se2_inverse(x[I_ANCHOR]), h_old + b))
-        o = _rotation(self._roll, self._pitch, float(z[2])) @ self._offset
-        x[0], x[1], x[I_YAW] = z[0] - o[0], z[1] - o[1], _wrap(float(z[2]))
+            zhat_inv = se2_inverse(se2_compose(se2_inverse(x[I_ANCHOR]), h_old + b))
+        o = rot_from_rpy(self._roll, self._pitch, float(z[2])) @ self._offset
+        x[0], x[1], x[I_YAW] = z[0] - o[0], z[1] - o[1], wrap_angle(float(z[2]))
         c, s = math.cos(delta[2]), math.sin(delta[2])
         T = np.eye(N_STATE)
         T[3:5, 3:5] = [[c, -s], [s, c]]
@@ -982,8 +1063,7 @@ class Ekf:
             Jw = self._compose_jacobian(w, zhat_inv)
             M = Jw @ H_new
             M[:, I_ODOM_BIAS] = Jw
-            self._anchor_from(M, _se2_compose(w, zhat_inv))
-        self._counts[7] += 1
+            self._anchor_from(M, se2_compose(w, zhat_inv))
         return delta
 
     # -------------------------------------------------------------- output
@@ -996,7 +1076,7 @@ class Ekf:
         """Bias-corrected world acceleration (3,) m/s^2 of the last IMU sample (zero before any)."""
         if self._imu_f is None:
             return np.zeros(3)
-        R = _rotation(self._roll, self._pitch, float(self._x[I_YAW]))
+        R = rot_from_rpy(self._roll, self._pitch, float(self._x[I_YAW]))
         a = R @ (self._imu_f - self._x[I_BA])
         a[2] -= self._g
         return np.asarray(a)

@@ -35,7 +35,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,22 +44,23 @@ from hoverfly.config import ConfigError
 from hoverfly.estimation.ekf import (
     I_YAW,
     STAMP_TOLERANCE_S,
+    AttitudeInput,
+    CorrectionInput,
     Ekf,
+    EkfInput,
     EkfSnapshot,
+    HeightInput,
+    ImuInput,
+    Outcome,
     PoseInput,
-    check_attitude,
-    check_correction,
-    check_height,
-    check_imu,
-    check_pose,
+    PoseLike,
 )
 from hoverfly.messages import AttitudeSample, ImuSample, StateEstimate
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")
 
-IMU, ATTITUDE, POSE, HEIGHT, CORRECTION = range(5)
-_KIND_NAMES = ("imu", "attitude", "pose", "height", "correction")
 _PRUNE_CHUNK = 256
 
 
@@ -73,19 +74,6 @@ class HistoryConfig:
         v = self.horizon_s
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not 0.0 < v <= 600.0:
             raise ConfigError(f"{type(self).__name__}.horizon_s = {v!r}: must be a number in (0, 600] seconds")
-
-
-@dataclass(frozen=True)
-class Record:
-    """One input the filter processed: ``kind`` (IMU ... CORRECTION), its stamp (s) and its arguments."""
-
-    kind: int
-    stamp_s: float
-    args: tuple[Any, ...]
-
-    @property
-    def kind_name(self) -> str:
-        return _KIND_NAMES[self.kind]
 
 
 @dataclass(frozen=True)
@@ -116,7 +104,7 @@ class StateHistory:
     def __init__(self, cfg: HistoryConfig, initial: EkfSnapshot) -> None:
         self.cfg = cfg
         self._stamps: list[float] = [initial.stamp_s]
-        self._records: list[Record | None] = [None]
+        self._records: list[EkfInput | None] = [None]
         self._snaps: list[EkfSnapshot] = [initial]
 
     def __len__(self) -> int:
@@ -131,7 +119,7 @@ class StateHistory:
     def newest_stamp_s(self) -> float:
         return self._stamps[-1]
 
-    def append(self, record: Record, snap: EkfSnapshot) -> None:
+    def append(self, record: EkfInput, snap: EkfSnapshot) -> None:
         self._stamps.append(record.stamp_s)
         self._records.append(record)
         self._snaps.append(snap)
@@ -143,12 +131,12 @@ class StateHistory:
     def snapshot(self, i: int) -> EkfSnapshot:
         return self._snaps[i]
 
-    def records_from(self, i: int) -> list[Record]:
+    def records_from(self, i: int) -> list[EkfInput]:
         out = self._records[i:]
         assert all(r is not None for r in out), "the base entry is not replayable"
         return [r for r in out if r is not None]
 
-    def splice(self, i: int, records: list[Record], snaps: list[EkfSnapshot]) -> None:
+    def splice(self, i: int, records: list[EkfInput], snaps: list[EkfSnapshot]) -> None:
         """Replace entries i.. by ``records`` with their ``snaps`` (the re-run)."""
         self._stamps[i:] = [r.stamp_s for r in records]
         self._records[i:] = list(records)
@@ -161,20 +149,6 @@ class StateHistory:
             del self._stamps[:j]
             del self._records[:j]
             del self._snaps[:j]
-
-
-def _apply(ekf: Ekf, r: Record) -> Any:
-    """Run one record on the filter (its arguments were checked when it arrived)."""
-    k = r.kind
-    if k == IMU:
-        return ekf.predict_imu_checked(*r.args)
-    if k == ATTITUDE:
-        return ekf.set_attitude_checked(*r.args)
-    if k == POSE:
-        return ekf.update_pose_checked(*r.args)
-    if k == HEIGHT:
-        return ekf.update_height_checked(*r.args)
-    return ekf.replace_pose_checked(*r.args)
 
 
 def _pose_now(ekf: Ekf) -> FloatArray:
@@ -209,35 +183,35 @@ class Estimator:
     def stamp_s(self) -> float:
         return self.ekf.stamp_s
 
-    def _run(self, record: Record) -> tuple[Any, int]:
+    def _run(self, record: EkfInput) -> tuple[Outcome, int]:
         """Apply ``record`` now or at its stamp in the past; (its result, inputs re-run)."""
         outs, n = self._run_many([record])
         return outs[0], n
 
-    def _run_many(self, records: list[Record]) -> tuple[list[Any], int]:
+    def _run_many(self, records: list[EkfInput]) -> tuple[list[Outcome], int]:
         """Apply ``records`` at their stamps with at most one re-run of the later inputs; (their results in
         the given order, inputs re-run).  A record goes after every stored record stamped at or before it."""
         ekf = self.ekf
         h = self.history
         if len(records) == 1 and records[0].stamp_s >= ekf.stamp_s - STAMP_TOLERANCE_S:
             # The common case (every IMU sample): no re-run.
-            out = _apply(ekf, records[0])
+            out = ekf.apply(records[0])
             h.append(records[0], ekf.get_state())
             h.prune(ekf.stamp_s)
             return [out], 0
         order = sorted(range(len(records)), key=lambda k: records[k].stamp_s)
         recs = [records[k] for k in order]
-        outs: list[Any] = [None] * len(records)
+        outs: dict[int, Outcome] = {}
         if recs[0].stamp_s >= ekf.stamp_s - STAMP_TOLERANCE_S:
             for k, r in zip(order, recs, strict=True):
-                outs[k] = _apply(ekf, r)
+                outs[k] = ekf.apply(r)
                 h.append(r, ekf.get_state())
             h.prune(ekf.stamp_s)
-            return outs, 0
+            return [outs[k] for k in range(len(records))], 0
         t0 = time.perf_counter()
         i = h.insertion_index(recs[0].stamp_s)
         later = h.records_from(i)
-        merged: list[Record] = []
+        merged: list[EkfInput] = []
         slot: list[int] = []  # index into ``records`` of each merged entry, -1 for a stored one
         j = 0
         for k, r in zip(order, recs, strict=True):
@@ -254,7 +228,7 @@ class Estimator:
         snaps = []
         try:
             for r, k in zip(merged, slot, strict=True):
-                out = _apply(ekf, r)
+                out = ekf.apply(r)
                 snaps.append(ekf.get_state())
                 if k >= 0:
                     outs[k] = out
@@ -266,7 +240,7 @@ class Estimator:
         self.late_inputs += len(records)
         self.replayed_inputs += len(later)
         self.last_replay_s = time.perf_counter() - t0
-        return outs, len(later)
+        return [outs[k] for k in range(len(records))], len(later)
 
     def _late_reason(self, stamp_s: float) -> str:
         """Why an input at ``stamp_s`` cannot be applied ('' if it can)."""
@@ -284,14 +258,13 @@ class Estimator:
 
     def imu(self, s: ImuSample) -> None:
         """Predict with an IMU sample; samples must come in time order."""
-        args = check_imu(s)
-        t = args[0]
-        if t < self.ekf.stamp_s - STAMP_TOLERANCE_S:
+        m = ImuInput.from_sample(s)
+        if m.stamp_s < self.ekf.stamp_s - STAMP_TOLERANCE_S:
             raise ValueError(
-                f"ImuSample.stamp_s = {t:.9f} s is before the filter time {self.ekf.stamp_s:.9f} s: "
+                f"ImuSample.stamp_s = {m.stamp_s:.9f} s is before the filter time {self.ekf.stamp_s:.9f} s: "
                 "IMU samples drive the filter's clock and must come in time order"
             )
-        self._run(Record(IMU, t, args))
+        self._run(m)
 
     def _late_ok(self, stamp_s: float) -> bool:
         if stamp_s >= self.ekf.stamp_s - STAMP_TOLERANCE_S or not self._late_reason(stamp_s):
@@ -301,58 +274,61 @@ class Estimator:
 
     def attitude(self, a: AttitudeSample) -> bool:
         """Take an onboard attitude sample; False if refused as too old."""
-        args = check_attitude(a)
-        if not self._late_ok(args[0]):
+        m = AttitudeInput.from_sample(a)
+        if not self._late_ok(m.stamp_s):
             return False
-        self._run(Record(ATTITUDE, args[0], args))
+        self._run(m)
         return True
 
-    def pose(self, m: PoseInput, new_keyframe: bool = False) -> bool:
-        """Fuse a scan-matcher pose (see :meth:`Ekf.update_pose`); True if accepted."""
-        args = (*check_pose(m), bool(new_keyframe))
-        if not self._late_ok(args[0]):
+    def pose(self, m: PoseLike, new_keyframe: bool = False) -> bool:
+        """Fuse a scan-matcher pose (see :class:`PoseInput`); True if accepted."""
+        p = PoseInput.from_match(m, new_keyframe)
+        if not self._late_ok(p.stamp_s):
             return False
-        out, _ = self._run(Record(POSE, args[0], args))
-        return bool(out)
+        return self._run(p)[0].accepted
 
     def scan(
         self,
-        pose: PoseInput | None,
+        pose: PoseLike | None,
         height: tuple[float, float, float] | None,
         new_keyframe: bool = False,
     ) -> tuple[bool, bool]:
         """A scan's results together: its scan-matcher pose (as :meth:`pose`) and its laser height
         (stamp_s, height_m, var_m2) (as :meth:`height`), either may be None, inserted at their stamps
         with one re-run of the later inputs instead of one each; (pose accepted, height accepted)."""
-        records: list[Record] = []
+        records: list[EkfInput] = []
         if pose is not None:
-            pa = (*check_pose(pose), bool(new_keyframe))
-            if self._late_ok(pa[0]):
-                records.append(Record(POSE, pa[0], pa))
+            p = PoseInput.from_match(pose, new_keyframe)
+            if self._late_ok(p.stamp_s):
+                records.append(p)
         if height is not None:
-            ha = check_height(*height)
-            if self._late_ok(ha[0]):
-                records.append(Record(HEIGHT, ha[0], ha))
+            hm = HeightInput(*height)
+            if self._late_ok(hm.stamp_s):
+                records.append(hm)
         if not records:
             return False, False
         outs, _ = self._run_many(records)
-        got = {r.kind: bool(o) for r, o in zip(records, outs, strict=True)}
-        return got.get(POSE, False), got.get(HEIGHT, False)
+        pose_ok = height_ok = False
+        for r, o in zip(records, outs, strict=True):
+            if isinstance(r, PoseInput):
+                pose_ok = o.accepted
+            else:
+                height_ok = o.accepted
+        return pose_ok, height_ok
 
     def height(self, stamp_s: float, height_m: float, var_m2: float) -> bool:
-        """Fuse a laser height (see :meth:`Ekf.update_height`); True if accepted."""
-        args = check_height(stamp_s, height_m, var_m2)
-        if not self._late_ok(args[0]):
+        """Fuse a laser height (see :class:`HeightInput`); True if accepted."""
+        m = HeightInput(stamp_s, height_m, var_m2)
+        if not self._late_ok(m.stamp_s):
             return False
-        out, _ = self._run(Record(HEIGHT, args[0], args))
-        return bool(out)
+        return self._run(m)[0].accepted
 
     def correction(self, stamp_s: float, pose_xyt: ArrayLike, cov: ArrayLike) -> CorrectionResult:
         """Replace the pose at ``stamp_s`` (past or now) by a SLAM correction of the laser pose (3,)
         world with covariance (3, 3), and re-run everything after it (paper §5.3)."""
         t0 = time.perf_counter()
-        args = check_correction(stamp_s, pose_xyt, cov)
-        t = args[0]
+        m = CorrectionInput(stamp_s, np.asarray(pose_xyt), np.asarray(cov))
+        t = m.stamp_s
         now = self.ekf.stamp_s
         if t > now + STAMP_TOLERANCE_S:
             return CorrectionResult(
@@ -362,10 +338,11 @@ class Estimator:
         if reason:
             return CorrectionResult(False, reason, t, compute_s=time.perf_counter() - t0)
         before = _pose_now(self.ekf)
-        delta, n = self._run(Record(CORRECTION, t, args))
+        out, n = self._run(m)
         shift = _pose_now(self.ekf) - before
-        shift[2] = (shift[2] + math.pi) % (2.0 * math.pi) - math.pi
-        return CorrectionResult(True, "", t, n, time.perf_counter() - t0, shift, np.asarray(delta))
+        shift[2] = wrap_angle(float(shift[2]))
+        assert out.delta_xyt is not None
+        return CorrectionResult(True, "", t, n, time.perf_counter() - t0, shift, out.delta_xyt)
 
     # Paper wording: the history "applies" a correction.
     apply_correction = correction

@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from hoverfly.config import VehicleConfig
 from hoverfly.messages import Command
+from hoverfly.transform import rot_from_rpy, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -61,20 +62,6 @@ _Z_DISTURBANCE_RATIO = 0.3
 
 _NOISE_BLOCK = 4096
 """Disturbance normals drawn per generator call (steps per refill)."""
-
-
-def rotation_world_body(roll_rad: float, pitch_rad: float, yaw_rad: float) -> FloatArray:
-    """R_world_body (3, 3) = Rz(yaw) @ Ry(pitch) @ Rx(roll); columns are the body axes in the world."""
-    cr, sr = math.cos(roll_rad), math.sin(roll_rad)
-    cp, sp = math.cos(pitch_rad), math.sin(pitch_rad)
-    cy, sy = math.cos(yaw_rad), math.sin(yaw_rad)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
 
 
 def euler_rates_to_body_rates(
@@ -102,11 +89,6 @@ def body_rates_to_euler_rates(
         q * cr - r * sr,
         (q * sr + r * cr) / cp,
     )
-
-
-def _wrap(a: float) -> float:
-    """Angle wrapped to [-pi, pi)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)
@@ -161,7 +143,7 @@ class VehicleState:
 
     def rotation_world_body(self) -> FloatArray:
         """R_world_body (3, 3) of this state."""
-        return rotation_world_body(float(self.rpy_rad[0]), float(self.rpy_rad[1]), float(self.rpy_rad[2]))
+        return rot_from_rpy(float(self.rpy_rad[0]), float(self.rpy_rad[1]), float(self.rpy_rad[2]))
 
 
 def _check_command(c: Command) -> tuple[float, float, float, float]:
@@ -217,7 +199,7 @@ class Vehicle:
         p, v, rpy, om = s.position_m, s.velocity_mps, s.rpy_rad, s.omega_body_radps
         self._px, self._py, self._pz = float(p[0]), float(p[1]), float(p[2])
         self._vx, self._vy, self._vz = float(v[0]), float(v[1]), float(v[2])
-        self._roll, self._pitch, self._yaw = float(rpy[0]), float(rpy[1]), _wrap(float(rpy[2]))
+        self._roll, self._pitch, self._yaw = float(rpy[0]), float(rpy[1]), wrap_angle(float(rpy[2]))
         self._roll_rate, self._pitch_rate, self._yaw_rate = body_rates_to_euler_rates(
             self._roll, self._pitch, float(om[0]), float(om[1]), float(om[2])
         )
@@ -287,7 +269,7 @@ class Vehicle:
         # Yaw rate lag, and its exact integral for the yaw angle.
         ay = self._a_yaw
         e = self._yaw_rate - u_yaw
-        self._yaw = _wrap(self._yaw + u_yaw * dt + e * cfg.yaw_rate_time_constant_s * (1.0 - ay))
+        self._yaw = wrap_angle(self._yaw + u_yaw * dt + e * cfg.yaw_rate_time_constant_s * (1.0 - ay))
         self._yaw_rate = u_yaw + ay * e
 
         self._thrust_n = u_thr + self._a_thr * (self._thrust_n - u_thr)
