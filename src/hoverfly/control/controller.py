@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from hoverfly.control.lqr import AxisGains, LqrConfig, LqrGains, design_lqr
 from hoverfly.control.model import LinearModel
 from hoverfly.messages import Command, Setpoint, StateEstimate
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -41,10 +42,6 @@ class Controller(Protocol):
     """Anything that turns a state estimate and a setpoint into a command."""
 
     def command(self, estimate: StateEstimate, setpoint: Setpoint) -> Command: ...
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class PositionController:
@@ -117,7 +114,7 @@ class PositionController:
         thrust = min(max(thrust, self._thr[0]), self._thr[1])
 
         ykp, ykd = self._y
-        yaw_rate = ykp * _wrap(setpoint.yaw_rad - yaw) - ykd * estimate.yaw_rate_radps - self._b_y / self._k_y
+        yaw_rate = ykp * wrap_angle(setpoint.yaw_rad - yaw) - ykd * estimate.yaw_rate_radps - self._b_y / self._k_y
         yaw_rate = min(max(yaw_rate, -self._yr), self._yr)
 
         if htau > 0 or ztau > 0:

@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.messages import Setpoint
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -80,7 +81,7 @@ class PathReference:
         if math.isfinite(c.lateral_accel_max_mps2) and len(w) >= 3:
             d = np.diff(w[:, :2], axis=0)
             h = np.arctan2(d[:, 1], d[:, 0])
-            turn = np.abs((np.diff(h) + np.pi) % (2.0 * np.pi) - np.pi)
+            turn = np.abs(wrap_angle(np.diff(h)))
             lengths = np.hypot(d[:, 0], d[:, 1])
             mean_len = np.maximum(0.5 * (lengths[:-1] + lengths[1:]), 1e-6)
             with np.errstate(divide="ignore"):

@@ -43,6 +43,7 @@ from scipy.signal import lfilter, lfilter_zi, savgol_coeffs, ss2tf
 from hoverfly.config import ConfigError, VehicleConfig
 from hoverfly.control.model import AXES, AxisModel, LinearModel
 from hoverfly.messages import Command
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -235,7 +236,7 @@ class ExcitationPilot:
         pitch = (cy * ax + sy * ay) / g + exc[0]
         roll = -(-sy * ax + cy * ay) / g + exc[1]
         thrust = self.vehicle.hover_thrust * (1.0 + az / g) + exc[2]
-        yaw_err = (self.hold_yaw_rad - yaw + math.pi) % (2.0 * math.pi) - math.pi
+        yaw_err = wrap_angle(float(self.hold_yaw_rad - yaw))
         yaw_rate = c.hold_yaw_gain_per_s * yaw_err + exc[3]
         u = np.array([pitch, roll, min(max(thrust, 0.0), 1.0), yaw_rate])
         self._t.append(t)

@@ -44,6 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -358,7 +359,7 @@ def _time(pts: FloatArray, cfg: PlannerConfig) -> tuple[FloatArray, FloatArray]:
     if k > 2:
         h0 = np.arctan2(d[:-1, 1], d[:-1, 0])
         h1 = np.arctan2(d[1:, 1], d[1:, 0])
-        turn = np.abs((h1 - h0 + math.pi) % (2 * math.pi) - math.pi)
+        turn = np.abs(wrap_angle(h1 - h0))
         arc = np.maximum(0.5 * (ds[:-1] + ds[1:]), 1e-9)
         kappa = turn / arc
         with np.errstate(divide="ignore"):

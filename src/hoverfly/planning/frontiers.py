@@ -67,6 +67,7 @@ from scipy import ndimage
 from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, GridView, obstacle_distance_m
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -399,7 +400,7 @@ def sample_candidates(
         pick = pick[np.sort(rng.choice(pick.shape[0], size=n, replace=False))]
     xy = view.centre_of(pick)
     yaw = unknown_side_yaw(region, view, xy) + rng.normal(0.0, cfg.yaw_spread_rad, xy.shape[0])
-    yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+    yaw = wrap_angle(yaw)
     return np.column_stack([xy, yaw])
 
 

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.messages import Command
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -150,6 +151,6 @@ class WaypointAutopilot:
         pitch = math.atan2(ax_b, self._g)
         roll = -math.atan2(ay_b, self._g)
         thrust = self._hover * (1.0 + az / self._g) / max(0.5, math.cos(pitch) * math.cos(roll))
-        err = (sp.yaw_rad - yaw_rad + math.pi) % (2 * math.pi) - math.pi
+        err = wrap_angle(float(sp.yaw_rad - yaw_rad))
         yaw_rate = c.yaw_gain_per_s * err
         return Command(t, pitch, roll, float(np.clip(thrust, 0.0, 1.0)), yaw_rate)

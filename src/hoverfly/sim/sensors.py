@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from hoverfly.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig
 from hoverfly.messages import AttitudeSample, ImuSample, LaserScan, MocapSample
 from hoverfly.sim.vehicle import VehicleState
+from hoverfly.transform import wrap_angle
 from hoverfly.world.raycast import RaycastIndex, cast_rays
 
 FloatArray = NDArray[np.float64]
@@ -255,7 +256,7 @@ class Mocap:
     def sample(self, state: VehicleState) -> MocapSample:
         n = self._rng.standard_normal(6)
         rpy = state.rpy_rad + self.cfg.angle_noise_std_rad * n[3:6]
-        rpy[2] = (rpy[2] + math.pi) % (2.0 * math.pi) - math.pi
+        rpy[2] = wrap_angle(float(rpy[2]))
         return MocapSample(
             stamp_s=state.stamp_s,
             position_m=state.position_m + self.cfg.position_noise_std_m * n[0:3],

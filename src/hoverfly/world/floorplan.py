@@ -30,6 +30,7 @@ import yaml
 from numpy.typing import NDArray
 from PIL import Image, UnidentifiedImageError
 
+from hoverfly.transform import se2_transform_points
 from hoverfly.world.model import Prism, World, WorldError
 
 IMAGE_SUFFIXES = (".pgm", ".png", ".ppm", ".pbm", ".bmp", ".tif", ".tiff", ".jpg", ".jpeg")
@@ -130,25 +131,19 @@ def floorplan_world(
         )
     h, _w = occupied.shape
     res = float(resolution_m_per_px)
-    ox, oy, yaw = (float(v) for v in origin_xyyaw)
-    c, s = math.cos(yaw), math.sin(yaw)
-    rot = np.array([[c, -s], [s, c]])
-
-    def to_world(local_xy: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.asarray(local_xy @ rot.T + [ox, oy], dtype=np.float64)
-
+    origin = np.array([float(v) for v in origin_xyyaw])
     prisms = []
     for i, (r0, r1, c0, c1) in enumerate(_rectangles(occupied)):
         x0, x1 = c0 * res, c1 * res
         y0, y1 = (h - 1 - r1) * res, (h - r0) * res
         corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-        prisms.append(Prism(to_world(corners), 0.0, wall_height_m, "wall", f"px_rect_{i}"))
+        prisms.append(Prism(se2_transform_points(origin, corners), 0.0, wall_height_m, "wall", f"px_rect_{i}"))
     start: tuple[float, float, float, float] | None = None
     pix = _start_pixel(free)
     if pix is not None:
         r, col = pix
-        sx, sy = to_world(np.array([[(col + 0.5) * res, (h - 1 - r + 0.5) * res]]))[0]
-        start = (float(sx), float(sy), min(START_HEIGHT_M, 0.5 * wall_height_m), yaw)
+        sx, sy = se2_transform_points(origin, np.array([[(col + 0.5) * res, (h - 1 - r + 0.5) * res]]))[0]
+        start = (float(sx), float(sy), min(START_HEIGHT_M, 0.5 * wall_height_m), float(origin[2]))
     return World(
         name=name,
         prisms=tuple(prisms),
