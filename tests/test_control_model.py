@@ -42,13 +42,6 @@ def test_true_small_angle_model_matches_the_vehicle_docstring() -> None:
     assert m.hover_thrust == pytest.approx(v.hover_thrust)
 
 
-def test_command_for_inverts_acceleration() -> None:
-    ax = AxisModel(k=19.6, b=-9.81, k2=-0.05)
-    for a, rate in ((0.0, 0.0), (1.5, 0.3), (-2.0, -1.0)):
-        u = ax.command_for(a, rate)
-        assert ax.acceleration(u, rate) == pytest.approx(a)
-
-
 def test_yaml_round_trip(tmp_path: Path) -> None:
     m = _model()
     save_model(m, tmp_path / "model.yaml")

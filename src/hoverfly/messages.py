@@ -97,9 +97,6 @@ class Command:
     thrust: float
     yaw_rate_radps: float
 
-    def as_array(self) -> FloatArray:
-        return np.array([self.pitch_rad, self.roll_rad, self.thrust, self.yaw_rate_radps])
-
 
 @dataclass(frozen=True)
 class CollisionEvent:

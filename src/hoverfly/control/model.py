@@ -85,14 +85,6 @@ class AxisModel:
         if self.delay_s > 1.0 or self.lag_s > 1.0:
             raise ModelError(f"{n}: delay_s ({self.delay_s}) and lag_s ({self.lag_s}) must be <= 1 s")
 
-    def acceleration(self, u: float, rate: float = 0.0) -> float:
-        """s'' for command ``u`` and axis rate ``rate`` (s'), ignoring the input delay and lag."""
-        return self.k * u + self.k2 * rate + self.b
-
-    def command_for(self, acceleration: float, rate: float = 0.0) -> float:
-        """The command u that gives ``acceleration`` (s'') at axis rate ``rate``: eq. 2 inverted."""
-        return (acceleration - self.b - self.k2 * rate) / self.k
-
 
 @dataclass(frozen=True)
 class LinearModel:

@@ -108,8 +108,6 @@ I_BGZ = 10
 I_ANCHOR = slice(11, 14)
 I_ODOM_BIAS = slice(14, 17)
 I_ATT_BIAS = slice(17, 19)
-N_MOTION = 11
-"""The states the IMU prediction moves (p, v, yaw, b_a, b_gz); the odometry states stay constant in it."""
 _POSE_IDX = np.array([0, 1, I_YAW])
 _EST_SEL = np.array([0, 1, 2, I_YAW, 3, 4, 5])
 _EST_ROWS, _EST_COLS = _EST_SEL[:, None], _EST_SEL[None, :]

@@ -176,8 +176,6 @@ class Estimator:
         """Late inputs refused (older than the horizon)."""
         self.replayed_inputs = 0
         """Inputs re-run in total."""
-        self.last_replay_s = 0.0
-        """Wall time of the last re-run (s)."""
 
     @property
     def stamp_s(self) -> float:
@@ -208,7 +206,6 @@ class Estimator:
                 h.append(r, ekf.get_state())
             h.prune(ekf.stamp_s)
             return [outs[k] for k in range(len(records))], 0
-        t0 = time.perf_counter()
         i = h.insertion_index(recs[0].stamp_s)
         later = h.records_from(i)
         merged: list[EkfInput] = []
@@ -239,7 +236,6 @@ class Estimator:
         h.prune(ekf.stamp_s)
         self.late_inputs += len(records)
         self.replayed_inputs += len(later)
-        self.last_replay_s = time.perf_counter() - t0
         return [outs[k] for k in range(len(records))], len(later)
 
     def _late_reason(self, stamp_s: float) -> str:
@@ -343,9 +339,6 @@ class Estimator:
         shift[2] = wrap_angle(float(shift[2]))
         assert out.delta_xyt is not None
         return CorrectionResult(True, "", t, n, time.perf_counter() - t0, shift, out.delta_xyt)
-
-    # Paper wording: the history "applies" a correction.
-    apply_correction = correction
 
     def roll_pitch_at(self, stamp_s: float) -> tuple[float, float]:
         """Roll and pitch (rad) the filter used at ``stamp_s`` (the stored state at or just before it; the

@@ -47,21 +47,3 @@ def plot_estimate_vs_truth(
     fig.suptitle(title or "Onboard estimate against truth")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-
-
-def plot_controller_comparison(
-    runs: list[tuple[str, FloatArray, FloatArray]], setpoint_m: float, path: str | Path, title: str = ""
-) -> None:
-    """Position against time for several controllers: ``runs`` is (label, t_s, x_m)."""
-    fig = Figure(figsize=(9, 4.5))
-    ax = fig.subplots()
-    for label, t, x in runs:
-        ax.plot(t, x, label=label)
-    ax.axhline(setpoint_m, color="black", lw=0.8, ls="--", label="setpoint")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("x (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
