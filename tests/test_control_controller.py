@@ -113,7 +113,6 @@ def test_delayed_truth_pilot_hands_over_old_estimates() -> None:
         assert cmd.stamp_s == pytest.approx(0.01 * i)
     assert rec.seen[:6] == pytest.approx([0.0] * 6)
     assert rec.seen[-1] == pytest.approx(0.19 - 0.05)
-    assert len(pilot.commands) == 20
     with pytest.raises(ValueError, match=r"delay_s = -1.0: must be >= 0 s"):
         DelayedTruthPilot(rec, _sp(), -1.0)
 

@@ -14,6 +14,7 @@ from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, build_costmap
 from hoverfly.planning.dp import (
+    PlanFailure,
     PlannerConfig,
     cost_to_goal,
     cost_to_goal_reference,
@@ -219,7 +220,7 @@ def test_start_in_lethal_cell_escapes() -> None:
     assert np.allclose(p.waypoints_xy[0], start)
     assert np.all(np.isfinite(cm.cost_at(p.waypoints_xy[2:])))
     p, why = try_plan(cm, start, np.array([2.0, 2.0]), PlannerConfig(escape_radius_m=0.1))
-    assert p is None and "start is lethal" in why
+    assert p is None and why is not None and why.kind is PlanFailure.START_TRAPPED and "start is lethal" in str(why)
 
 
 def test_plan_refusals() -> None:
@@ -227,14 +228,14 @@ def test_plan_refusals() -> None:
     occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
     occ[:, 30] = True  # two sealed halves
     cm = build_costmap(GridView.from_masks(occ, ~occ, (0.0, 0.0), RES), CostmapConfig())
-    p, why = try_plan(cm, (0.75, 1.5), (2.25, 1.5))
-    assert p is None and why == "goal unreachable from the start on the cost map"
-    p, why = try_plan(cm, (0.75, 1.5), (1.5, 1.5))
-    assert p is None and "is in a lethal cell" in why
-    p, why = try_plan(cm, (0.75, 1.5), (9.0, 1.5))
-    assert p is None and "outside the map" in why
-    p, why = try_plan(cm, (-4.0, 1.5), (0.75, 1.2))
-    assert p is None and "start" in why and "outside the map" in why
+    for start, goal, kind, text in (
+        ((0.75, 1.5), (2.25, 1.5), PlanFailure.UNREACHABLE, "goal unreachable from the start on the cost map"),
+        ((0.75, 1.5), (1.5, 1.5), PlanFailure.GOAL_LETHAL, "goal (1.500, 1.500) m is in a lethal cell"),
+        ((0.75, 1.5), (9.0, 1.5), PlanFailure.GOAL_OUTSIDE_MAP, "goal (9.000, 1.500) m is outside the map"),
+        ((-4.0, 1.5), (0.75, 1.2), PlanFailure.START_OUTSIDE_MAP, "start (-4.000, 1.500) m is outside the map"),
+    ):
+        p, why = try_plan(cm, start, goal)
+        assert p is None and why is not None and why.kind is kind and str(why) == text
     assert plan(cm, (0.75, 1.5), (2.25, 1.5)) is None
     with pytest.raises(ValueError, match="plan: start_xy must be finite"):
         plan(cm, (math.nan, 1.0), (0.75, 1.5))

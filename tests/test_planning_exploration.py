@@ -11,7 +11,7 @@ from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan
 from hoverfly.planning.costmap import CostmapConfig, GridView
-from hoverfly.planning.exploration import NO_FRONTIER, Explorer, ExplorerConfig
+from hoverfly.planning.exploration import Explorer, ExplorerConfig, NoGoal
 from hoverfly.planning.frontiers import FrontierConfig
 from hoverfly.planning.reactive import ReactiveConfig, check_ranges, check_scan
 
@@ -53,7 +53,7 @@ def test_done_when_everything_is_known_over_the_confirmations() -> None:
         assert not d.done and d.goal_xyt is None and f"confirming the end ({i}/3)" in d.reason
     d = ex.update(_view(occ, free), (3.5, 2.0, 0.0), COV, 3.0)
     assert d.done and d.goal_xyt is None and d.plan is None
-    assert d.reason.startswith(NO_FRONTIER) and "0 frontier regions" in d.reason
+    assert d.no_goal is NoGoal.NO_FRONTIER and "0 frontier regions" in d.reason
 
 
 def test_a_briefly_closed_door_does_not_end_exploration() -> None:
@@ -136,7 +136,7 @@ def test_unreachable_frontier_ends_exploration_without_blacklisting() -> None:
     d = ex.update(_view(sealed_occ, sealed_free), (1.5, 2.0, 0.0), COV, 0.0)
     assert not d.done and d.goal_xyt is None and "1 unreachable" in d.reason
     d = ex.update(_view(sealed_occ, sealed_free), (1.5, 2.0, 0.0), COV, 1.0)
-    assert d.done and d.reason.startswith(NO_FRONTIER) and "1 unreachable" in d.reason
+    assert d.done and d.no_goal is NoGoal.NO_FRONTIER and "1 unreachable" in d.reason
     # Unreachable on one map is not unreachable for good: nothing was blacklisted.
     assert ex.blacklist == []
     d = Explorer(_cfg()).update(_view(occ, free), (1.5, 2.0, 0.0), COV, 0.0)

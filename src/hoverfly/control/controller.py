@@ -209,7 +209,7 @@ class DelayedTruthPilot:
     Called with (t, truth state) at the pilot rate (a ``simulate_flight`` pilot); keeps the
     estimates of the last ``delay_s`` and hands the controller the newest one that is at
     least ``delay_s`` old (the oldest available at the start).  ``setpoint`` is fixed or a
-    function of time.  ``commands`` records (t, pitch, roll, thrust, yaw rate) per call.
+    function of time.
     """
 
     def __init__(
@@ -221,7 +221,6 @@ class DelayedTruthPilot:
         self.setpoint = setpoint
         self.delay_s = float(delay_s)
         self._queue: deque[StateEstimate] = deque()
-        self.commands: list[tuple[float, float, float, float, float]] = []
 
     def __call__(self, t: float, state: TruthState) -> Command:
         self._queue.append(estimate_from_truth(state))
@@ -232,5 +231,4 @@ class DelayedTruthPilot:
         sp = Setpoint(t, sp.position_m, sp.yaw_rad, sp.velocity_mps, sp.acceleration_mps2)
         cmd = self.controller.command(self._queue[0], sp)
         cmd = Command(t, cmd.pitch_rad, cmd.roll_rad, cmd.thrust, cmd.yaw_rate_radps)
-        self.commands.append((t, cmd.pitch_rad, cmd.roll_rad, cmd.thrust, cmd.yaw_rate_radps))
         return cmd

@@ -7,8 +7,8 @@ reactive :func:`check_scan` runs on every raw scan.
 """
 
 from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, as_view, build_costmap
-from hoverfly.planning.dp import Plan, PlannerConfig, cost_to_goal, plan, try_plan
-from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig
+from hoverfly.planning.dp import Plan, PlanFailure, PlannerConfig, PlanRefusal, cost_to_goal, plan, try_plan
+from hoverfly.planning.exploration import ExplorationDecision, Explorer, ExplorerConfig, NoGoal
 from hoverfly.planning.frontiers import (
     FrontierConfig,
     FrontierGoal,
@@ -31,7 +31,10 @@ __all__ = [
     "FrontierGoal",
     "FrontierRegion",
     "GridView",
+    "NoGoal",
     "Plan",
+    "PlanFailure",
+    "PlanRefusal",
     "PlannerConfig",
     "ReactiveConfig",
     "ReactiveDecision",

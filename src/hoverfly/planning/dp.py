@@ -34,6 +34,7 @@ the goal cannot be reached.
 
 from __future__ import annotations
 
+import enum
 import heapq
 import math
 from dataclasses import dataclass
@@ -409,29 +410,55 @@ def nearest_reachable(
     return np.asarray(costmap.cell_to_world(np.array([rr[j] + r0, cc[j] + c0])), dtype=np.float64)
 
 
+class PlanFailure(enum.Enum):
+    """Why :func:`try_plan` refused a plan."""
+
+    GOAL_OUTSIDE_MAP = "goal_outside_map"
+    GOAL_LETHAL = "goal_lethal"
+    START_OUTSIDE_MAP = "start_outside_map"
+    START_TRAPPED = "start_trapped"
+    """The start cell is lethal and no free cell lies within ``escape_radius_m``."""
+    UNREACHABLE = "unreachable"
+    DESCENT_FAILED = "descent_failed"
+
+
+@dataclass(frozen=True)
+class PlanRefusal:
+    """A refused plan: its ``kind`` and a human-readable ``detail`` (what ``str()`` gives)."""
+
+    kind: PlanFailure
+    detail: str
+
+    def __str__(self) -> str:
+        return self.detail
+
+
 def try_plan(
     costmap: Costmap, start_xy: ArrayLike, goal_xy: ArrayLike, cfg: PlannerConfig | None = None
-) -> tuple[Plan | None, str]:
-    """(plan, "") or (None, reason): :func:`plan` with the reason a plan was refused."""
+) -> tuple[Plan | None, PlanRefusal | None]:
+    """(plan, None) or (None, why): :func:`plan` with the reason a plan was refused."""
     cfg = cfg or PlannerConfig()
     s_rc = _cell(costmap, start_xy, "plan: start_xy")
     g_rc = _cell(costmap, goal_xy, "plan: goal_xy")
     if not bool(costmap.in_bounds(np.array(g_rc))):
-        return None, f"goal {_fmt(goal_xy)} m is outside the map"
+        return None, PlanRefusal(PlanFailure.GOAL_OUTSIDE_MAP, f"goal {_fmt(goal_xy)} m is outside the map")
     if not math.isfinite(costmap.cost[g_rc]):
-        return None, f"goal {_fmt(goal_xy)} m is in a lethal cell"
+        return None, PlanRefusal(PlanFailure.GOAL_LETHAL, f"goal {_fmt(goal_xy)} m is in a lethal cell")
     if not bool(costmap.in_bounds(np.array(s_rc))):
-        return None, f"start {_fmt(start_xy)} m is outside the map"
+        return None, PlanRefusal(PlanFailure.START_OUTSIDE_MAP, f"start {_fmt(start_xy)} m is outside the map")
     s_free = _escape(costmap, s_rc, cfg.escape_radius_m)
     if s_free is None:
-        return None, f"start is lethal and no free cell lies within escape_radius_m = {cfg.escape_radius_m}"
+        return None, PlanRefusal(
+            PlanFailure.START_TRAPPED,
+            f"start is lethal and no free cell lies within escape_radius_m = {cfg.escape_radius_m}",
+        )
     res = float(costmap.resolution_m)
     dist = _kernels.dijkstra(costmap.cost, g_rc[0], g_rc[1], s_free[0], s_free[1], res)
     if not math.isfinite(dist[s_free]):
-        return None, "goal unreachable from the start on the cost map"
+        return None, PlanRefusal(PlanFailure.UNREACHABLE, "goal unreachable from the start on the cost map")
     cells = _kernels.descend(dist, costmap.cost, s_free[0], s_free[1], res)
     if cells.shape[0] == 0:
-        return None, "steepest descent of the cost-to-goal failed"
+        return None, PlanRefusal(PlanFailure.DESCENT_FAILED, "steepest descent of the cost-to-goal failed")
     keep = _kernels.shortcut(cells, costmap.cost)
     poly = costmap.cell_to_world(cells[keep])
     start = np.asarray(start_xy, dtype=np.float64).reshape(-1)[:2]
@@ -454,7 +481,7 @@ def try_plan(
             cost=float(dist[s_free]),
             cells_rc=cells,
         ),
-        "",
+        None,
     )
 
 
@@ -468,6 +495,8 @@ def plan(costmap: Costmap, start_xy: ArrayLike, goal_xy: ArrayLike, cfg: Planner
 
 __all__ = [
     "Plan",
+    "PlanFailure",
+    "PlanRefusal",
     "PlannerConfig",
     "cost_to_goal",
     "cost_to_goal_reference",

@@ -44,9 +44,10 @@ Bookkeeping (all positions in the map frame):
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -68,7 +69,13 @@ from hoverfly.planning.frontiers import (
 FloatArray = NDArray[np.float64]
 
 STRATEGIES = ("paper", "nearest")
-NO_FRONTIER = "no reachable frontier remains"
+
+
+class NoGoal(enum.Enum):
+    """Why no goal was chosen; the value begins the decision's ``reason``."""
+
+    TRAPPED = "vehicle is in lethal space with no free cell within the escape radius"
+    NO_FRONTIER = "no reachable frontier remains"
 
 
 def _num(cls_name: str, name: str, value: float, lo: float, lo_open: bool = False) -> None:
@@ -135,7 +142,8 @@ class ExplorationDecision:
 
     ``goal_xyt`` (3,) (x m, y m, yaw rad) or None; ``plan`` to it or None (no goal, or
     planning failed this time); ``done`` True when exploration is over; ``reason`` a
-    human-readable account; ``goals`` every candidate goal considered (for plots);
+    human-readable account; ``no_goal`` why no goal was chosen on this update (None if one
+    was, or none was sought); ``goals`` every candidate goal considered (for plots);
     ``costmap`` the cost map the decision was made on.
     """
 
@@ -146,6 +154,7 @@ class ExplorationDecision:
     reason: str
     goals: tuple[FrontierGoal, ...] = ()
     costmap: Costmap | None = None
+    no_goal: NoGoal | None = None
 
 
 @dataclass
@@ -206,8 +215,9 @@ class Explorer:
         done: bool = False,
         goals: tuple[FrontierGoal, ...] = (),
         costmap: Costmap | None = None,
+        no_goal: NoGoal | None = None,
     ) -> ExplorationDecision:
-        d = ExplorationDecision(t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap)
+        d = ExplorationDecision(t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap, no_goal)
         self.last = d
         return d
 
@@ -256,11 +266,11 @@ class Explorer:
 
     def _choose(
         self, view: GridView, costmap: Costmap, regions: list[FrontierRegion], pose: FloatArray, cov: FloatArray
-    ) -> tuple[FloatArray | None, tuple[FrontierGoal, ...], str]:
-        """(goal pose or None, the candidates, reason)."""
+    ) -> tuple[FloatArray | None, tuple[FrontierGoal, ...], str, NoGoal | None]:
+        """(goal pose or None, the candidates, reason, why there is no goal or None)."""
         dist = cost_to_goal(costmap, pose[:2], self.cfg.planner.escape_radius_m)
         if not np.any(np.isfinite(dist)):
-            return None, (), "vehicle is in lethal space with no free cell within the escape radius"
+            return None, (), NoGoal.TRAPPED.value, NoGoal.TRAPPED
         goals: list[FrontierGoal] = []
         n_black = n_unreach = n_empty = n_skipped = 0
         best: tuple[float, FloatArray] | None = None
@@ -329,13 +339,14 @@ class Explorer:
                 if best is None or cost[k] < best[0]:
                     best = (float(cost[k]), g.pose_xyt)
         if best is None:
-            why = f"{NO_FRONTIER} ({len(regions)} frontier regions: {n_black} blacklisted, {n_unreach} unreachable"
+            why = f"{NoGoal.NO_FRONTIER.value} ({len(regions)} frontier regions: {n_black} blacklisted, "
+            why += f"{n_unreach} unreachable"
             why += f", {n_empty} without a free, observable candidate)" if self.cfg.strategy == "paper" else ")"
-            return None, tuple(goals), why
+            return None, tuple(goals), why, NoGoal.NO_FRONTIER
         why = f"new goal at path cost {best[0]:.2f} ({len(regions)} frontier regions"
         if self.cfg.strategy == "paper":
             why += f", {len(goals)} scored, {n_skipped} farther skipped"
-        return best[1], tuple(goals), why + ")"
+        return best[1], tuple(goals), why + ")", None
 
     # ------------------------------------------------------------------ the step
 
@@ -367,17 +378,21 @@ class Explorer:
         if not view.free.any():
             # A map with no free cell yet (the first scans) has no frontier either; that is not the end.
             return self._decide(t_s, "the map has no free cells yet")
-        whole: dict[str, Any] = {}
+        # The whole map's cost map and frontiers, each made on first use (a kept plan may need neither).
+        whole_costmap: Costmap | None = None
+        whole_regions: list[FrontierRegion] | None = None
 
         def full_costmap() -> Costmap:
-            if "costmap" not in whole:
-                whole["costmap"] = build_costmap(view, cfg.costmap)
-            return whole["costmap"]
+            nonlocal whole_costmap
+            if whole_costmap is None:
+                whole_costmap = build_costmap(view, cfg.costmap)
+            return whole_costmap
 
         def full_regions() -> list[FrontierRegion]:
-            if "regions" not in whole:
-                whole["regions"] = extract_frontiers(view, cfg.frontier)
-            return whole["regions"]
+            nonlocal whole_regions
+            if whole_regions is None:
+                whole_regions = extract_frontiers(view, cfg.frontier)
+            return whole_regions
 
         notes = []
         if self.goal is not None:
@@ -397,19 +412,22 @@ class Explorer:
         goals: tuple[FrontierGoal, ...] = self.last.goals if self.last is not None else ()
         for _ in range(3):
             if self.goal is None:
-                new, goals, why = self._choose(view, full_costmap(), full_regions(), pose, cov)
+                new, goals, why, no_goal = self._choose(view, full_costmap(), full_regions(), pose, cov)
                 notes.append(why)
                 if new is None:
                     # The end only when it persists over done_confirmations updates: a map that is
                     # briefly wrong (a phantom cell closing a door) must not end the mission.
-                    self._none_left = self._none_left + 1 if why.startswith(NO_FRONTIER) else 0
+                    none_left = no_goal is NoGoal.NO_FRONTIER
+                    self._none_left = self._none_left + 1 if none_left else 0
                     done = self._none_left >= cfg.done_confirmations
-                    if why.startswith(NO_FRONTIER) and not done:
+                    if none_left and not done:
                         notes.append(f"confirming the end ({self._none_left}/{cfg.done_confirmations})")
-                    return self._decide(t_s, "; ".join(notes), done=done, goals=goals, costmap=full_costmap())
+                    return self._decide(
+                        t_s, "; ".join(notes), done=done, goals=goals, costmap=full_costmap(), no_goal=no_goal
+                    )
                 self._none_left = 0
                 self.goal = _Goal(new)
-            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if "costmap" not in whole else None
+            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if whole_costmap is None else None
             costmap = costmap or full_costmap()
             if self._inflated_at(costmap, self.goal.pose_xyt):
                 # The map grew a wall next to the goal: choose again (not a planning failure).
@@ -422,14 +440,14 @@ class Explorer:
                 return self._decide(
                     t_s, "; ".join(notes), self.goal.pose_xyt, self.goal.plan, goals=goals, costmap=costmap
                 )
-            plan, why = try_plan(full_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
+            plan, refusal = try_plan(full_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
             if plan is not None:
                 self.goal.plan, self.goal.plan_t_s = plan, t_s
                 return self._decide(
                     t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=full_costmap()
                 )
             n = self._fail(self.goal.pose_xyt)
-            notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {why}")
+            notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {refusal}")
             if n >= cfg.max_plan_failures:
                 self._blacklist(self.goal.pose_xyt)
                 notes.append("goal blacklisted")

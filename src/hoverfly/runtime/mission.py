@@ -367,7 +367,7 @@ class Mission:
         if p is None:
             self._goal_failures += 1
             if self._goal_failures >= m.goal_skip_failures:
-                self.log.skipped_goals.append((self._goal_i, why))
+                self.log.skipped_goals.append((self._goal_i, str(why)))
                 self._goal_i += 1
                 self._goal_failures = 0
         else:
