@@ -1,85 +1,42 @@
 """The real-time EKF that fuses the IMU with scan-matcher poses and the laser height.
 
-Bachrach, He, Roy, "Autonomous Flight in Unknown Indoor Environments", §5.2: a standard EKF
-fuses the scan matcher's (x, y, theta) with the IMU's accelerations to estimate position,
-velocity and acceleration, together with the IMU biases; the velocity is what lets the
-controller damp the vehicle (§3.2).
+Bachrach, He, Roy, "Autonomous Flight in Unknown Indoor Environments", §5.2: an EKF fuses
+the scan matcher's (x, y, theta) with the IMU to estimate position, velocity and
+acceleration with the IMU biases; the velocity lets the controller damp the vehicle (§3.2).
+Deviation: the IMU is the control input of an error-free strapdown mechanisation instead of
+a measurement of acceleration states, so the prediction needs no made-up jerk model; the
+reported acceleration is the bias-corrected world acceleration of the latest sample.
 
-Formulation (an error-free strapdown mechanization with the IMU as the control input, a
-deviation from the paper's "accelerations as states", chosen because the truth needs no
-dynamics model then: the accelerometer measures every acceleration the vehicle sees, air
-disturbance included, while an acceleration state needs a made-up jerk model):
+State x (19,), index constants ``I_*``: p_world (3) m, v_world (3) m/s, yaw rad, the
+accelerometer bias b_a (3, body) m/s^2, the gyro z bias b_gz rad/s, the scan matcher's
+odometry frame T_world_odom (3: x m, y m, theta rad), its bias b_odom (3, world) and the
+attitude sensor's bias (roll, pitch) rad as the laser height sees it.  Roll and pitch are
+inputs (the onboard attitude estimate, carried between samples by the gyro), not states.
 
-* state x (19,): p_world (3) m, v_world (3) m/s, yaw rad, accelerometer bias b_a (3,
-  body) m/s^2, gyro z bias b_gz rad/s, the odometry anchor T_world_odom (3) and the
-  odometry bias b_odom (3) (below), and the attitude sensor's constant bias b_att
-  (roll, pitch) rad as the laser height sees it (below).  Index constants ``I_P``,
-  ``I_V``, ``I_YAW``, ``I_BA``, ``I_BGZ``, ``I_ANCHOR``, ``I_ODOM_BIAS``, ``I_ATT_BIAS``.
-* roll and pitch are inputs, not states: the last :class:`AttitudeSample` (the onboard
-  attitude estimate), carried forward between samples with the gyro's Euler rates.
-* predict with one IMU sample per interval: its specific force held over the interval
-  that ends at its stamp (it describes the motion just before it), its body rates
-  averaged with the previous sample's (the gyro samples the rate at its stamp; holding it
-  over the interval before it puts the yaw ahead by the change of rate times dt / 2 across
-  every turn: 2.5 mrad, 0.14°, for a turn to 1 rad/s, several times a match's yaw noise,
-  which gated every pose after it and left the filter on dead reckoning for 2 s in one
-  flight); with the roll, pitch and yaw at the interval's midpoint, a_world =
-  R_world_body (f - b_a) - g e_z, p += v dt + a dt^2 / 2, v += a dt; the yaw rate comes
-  from the bias-corrected body rates through the ZYX Euler-rate map, yaw' = (q sin(roll)
-  + (r - b_gz) cos(roll)) / cos(pitch).  The "acceleration" of the estimate is this
-  a_world of the latest sample.
-* process noise: the IMU's white noise (Kalibr densities, held over the step, so the
-  velocity variance grows by density^2 dt), the attitude samples' white noise (each tilt
-  error of sigma tips the measured specific force by g sigma for one attitude period),
-  an unmodelled-acceleration density, and the biases' random walks.  The attitude's
-  constant bias is indistinguishable from an accelerometer bias in x and y of
-  g (pitch bias, -roll bias) and is absorbed into b_a; its prior std covers it.
-* updates: the scan-matcher pose of the laser (x, y, yaw) with its covariance, through
-  the laser's mount offset (the laser sits ``laser_offset_body_m`` from the body origin;
-  with tilt a vertical offset moves the laser sideways by up to offset_z sin(tilt)); the
-  laser height (p_z - floor_z_m, plus the effect of the attitude bias: the height is
-  tilt-corrected with the biased roll and pitch, which is off by -d (sin(roll) cos(pitch)
-  b_roll + cos(roll) sin(pitch) b_pitch) for a floor distance d along the beams, 1.4 mm at
-  0.15 rad of tilt and a 0.0095 rad bias, the same in every scan); each gated by its
-  Mahalanobis distance against the chi-square quantile ``gate_probability``, applied with
-  the Joseph form.  The attitude bias also tips gravity into the accelerometer; that part
-  stays absorbed in b_a (above): modelling one physical bias by two independent states
-  ignores a constraint between them, which loses a little information but claims none.
-* the prediction runs in a numba kernel (:mod:`hoverfly.estimation._kernels`) that uses
-  the structure of F; :func:`propagate_reference` is its plain-numpy reference.
+Inputs are frozen records checked when built (:class:`ImuInput`, :class:`AttitudeInput`,
+:class:`PoseInput`, :class:`HeightInput`, :class:`CorrectionInput`), all taken by
+:meth:`Ekf.apply`, which predicts to the input's stamp and returns an :class:`Outcome`:
 
-The scan matcher reports poses in its own odometry frame (origin = its first scan), and
-that frame drifts: each new keyframe of its local map is placed with the error of the
-match that placed it, and a match against the map has an error that depends on where
-the vehicle is (map noise, 3D effects), correlated over metres.  Both are states:
+* an IMU sample predicts over the interval that ends at its stamp (specific force held,
+  body rates averaged with the previous sample's, attitude at the interval's midpoint);
+* a scan-matcher pose of the laser in the odometry frame, z = T_world_odom^-1 (+) (laser
+  pose + b_odom), the laser at ``laser_offset_body_m`` from the body origin;
+* a laser height, p_z - floor_z_m plus the attitude bias's share of the tilt correction;
+* a late SLAM correction of the laser pose in the world (paper §5.3), which replaces the
+  pose and re-anchors the odometry frame (:mod:`hoverfly.estimation.history`).
 
-* ``T_world_odom`` (``I_ANCHOR``: x, y, theta), the odometry frame in the world, a
-  random walk: every new keyframe adds ``odom_keyframe_std_*`` (in the laser frame at the
-  keyframe, so a yaw error turns the map about the vehicle, not about the odometry
-  origin).
-* ``b_odom`` (``I_ODOM_BIAS``: x, y, theta, world), the error of the matched pose
-  against the world beyond the anchor's: a first-order Gauss-Markov process in the
-  distance the matcher moves, stationary std ``odom_bias_std_*``, correlation lengths
-  ``odom_bias_length_m`` and ``odom_bias_yaw_length_m`` (a turn of 1 rad counts as
-  ``odom_bias_turn_m_per_rad`` metres), zero at the first scan (the odometry origin).
-* the measurement: z_odom = T_world_odom^-1 (+) (laser pose + b_odom) + white noise of the
-  matcher's covariance (times ``pose_covariance_scale``).
+Poses and heights are gated by their Mahalanobis distance against the chi-square quantile
+``gate_probability`` and applied in the Joseph form.  The odometry frame drifts: the anchor
+is a random walk stepped at every new keyframe, b_odom a Gauss-Markov process in the
+distance the matcher moves; the first pose sets the anchor unless :meth:`Ekf.set_odom_anchor`
+did.  The prediction and the update are numba kernels
+(:mod:`hoverfly.estimation._kernels`) with plain-numpy references
+(:func:`propagate_reference`, :func:`joseph_update_reference`).
 
-Neither state is observable from the matcher alone: the world covariance of the pose
-grows with the drift, which is what keeps the filter consistent (NEES) when the
-odometry is off by more than its per-scan covariance says.  Unless set with
-:meth:`Ekf.set_odom_anchor`, the first pose measurement sets the anchor so that it agrees
-with the filter's prediction (with the filter started at the true start pose and the
-matcher's first scan there, that is the start pose), with the covariance of that
-prediction (the anchor is a function of the state then); that first pose is not also
-used as an update.  A late SLAM correction (:meth:`Ekf.replace_pose`) replaces the pose
-and re-anchors the odometry frame at it, so the later odometry poses agree with the
-correction instead of pulling the estimate back (paper §5.3; see
-:mod:`hoverfly.estimation.history`).
-
-Time: the filter's clock is the stamp of the last input.  Every input must be at or after
-it (a ``ValueError`` otherwise); a measurement between IMU samples is reached by holding the
-last IMU sample.  Late inputs are the business of :class:`hoverfly.estimation.history.Estimator`.
+Time: the filter's clock is the stamp of its last input; an input before it raises
+``ValueError`` (late inputs are the business of :class:`hoverfly.estimation.history.Estimator`).
+The noise model, its derivation and calibration and the measured accuracy:
+docs/estimation.md.
 """
 
 from __future__ import annotations
@@ -989,9 +946,7 @@ class Ekf:
         n = self.cfg.gate_recover_after
         recovered = False
         if not ok and n and self._gated_run + 1 >= n and math.isfinite(d2):
-            # After n poses in a row were gated the filter, not every match, is likely wrong (it claimed more
-            # than it knew): take the pose with its noise inflated just enough to pass the gate, a small step
-            # toward the matcher each scan, until a pose passes as it is.
+            # n gated in a row: the filter, not every match, is likely wrong; step toward the matcher.
             scale = 1.05 * d2 / self._gate3
             for _ in range(8):
                 ok, _ = self._fuse(y, H, R * scale, self._gate3)

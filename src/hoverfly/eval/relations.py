@@ -24,10 +24,10 @@ relations do.
 
 Near pairs (:func:`near_pairs`, :func:`sample_near_relations`), documented as "sampled near
 pairs": every pair of scans (i, j), i < j, whose reference positions are at most
-``max_distance_m`` (default 1 m) apart.  That is how Kümmerle's Intel relations are made: all
-2,984 join poses within 2.1 m (90 % within 0.94 m), 59 % a few seconds apart along the path
-and 41 % revisits (manually verified loop closures); a slow bend between poses tens of metres
-apart, which the (i, i + k) sampling punishes, does not enter.
+``max_distance_m`` (default 1 m) apart.  That is how Kümmerle's Intel relations are made (all
+of them join nearby poses, a few seconds apart along the path or revisits; docs/results.md has
+the counts); a slow bend between poses tens of metres apart, which the (i, i + k) sampling
+punishes, does not enter.
 
 Relations file format (one relation per line; runs of spaces allowed; ``#`` comments)::
 

@@ -18,10 +18,8 @@ view evenly from right to left, the first at -fov/2, the last at +fov/2.  A SICK
 measures at 1 deg or 0.5 deg: 180 or 181 beams are 1 deg apart, 360 or 361 beams 0.5 deg
 apart (as GMapping's CARMEN reader has it), so the field of view is (n - 1) times that
 spacing: 179, 180, 179.5 or 180 deg, unless ``fov_deg`` says otherwise.  Spreading 180
-beams over 180 deg instead (1.0056 deg apart) makes scan matching over-rotate: matched
-against the corrected poses, consecutive scans of the three 180-beam indoor logs (ACES,
-Intel, Edmonton) turned 0.41-0.71 % too far, against -0.17 to 0.15 % at 1 deg, and the
-360-beam Freiburg-101 0.25 % against -0.02 % at 0.5 deg.
+beams over 180 deg instead (1.0056 deg apart) makes scan matching over-rotate on every such
+log (the scale errors measured against the corrected poses are in docs/results.md).
 
 No return: SICK logs mark a beam without return by a fixed reading at the top of the
 scale (81.83 or 81.91 m at 80 m range, 51.05-51.16 or 50.0 m for other settings, 32.767 m

@@ -1,4 +1,4 @@
-"""Reactive safety check on the latest raw laser scan (issue 6; paper §3: a MAV cannot stop and think).
+"""Reactive safety check on the latest raw laser scan (paper §3: a MAV cannot stop and think).
 
 The planner works on the SLAM map, which arrives seconds late; this check works on the
 newest scan only.  Every valid planar return (``LaserScan.valid_mask``: finite, within

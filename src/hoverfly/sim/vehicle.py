@@ -10,7 +10,7 @@ not flown: the truth is
   through a critically damped second-order lag, a double pole at -1/``attitude_time_constant_s``.
   With the default tau = 0.07 s the step response is 1 - (1 + t/tau) exp(-t/tau) after
   the delay: 63 % at 2.15 tau + delay = 0.170 s, 80 % at 0.229 s, 95 % at 0.352 s
-  (measured in tests/test_vehicle.py);
+  (tests/test_vehicle.py checks them);
 * yaw rate (the Euler yaw rate, i.e. the world heading rate): a first-order lag with
   ``yaw_rate_time_constant_s``, command clipped to +-``max_yaw_rate_radps``;
 * thrust: a first-order lag with ``thrust_time_constant_s`` on the normalized command
