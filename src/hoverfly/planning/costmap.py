@@ -42,22 +42,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from hoverfly.config import ConfigError
 from hoverfly.mapping.grid import OccupancyGrid, logit
 from hoverfly.planning import _kernels
+from hoverfly.validation import ConfigError, check_number
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
 
 UNKNOWN_MODES = ("free", "obstacle", "costly")
-
-
-def _finite(cls_name: str, name: str, value: float, lo: float, lo_open: bool = False) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
-    if value < lo or (lo_open and value == lo):
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
 
 
 @dataclass(frozen=True)
@@ -190,16 +183,16 @@ class CostmapConfig:
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _finite(n, "vehicle_radius_m", self.vehicle_radius_m, 0.0, lo_open=True)
-        _finite(n, "margin_m", self.margin_m, 0.0)
-        _finite(n, "cost_decay_m", self.cost_decay_m, 0.0, lo_open=True)
-        _finite(n, "obstacle_cost_weight", self.obstacle_cost_weight, 0.0)
+        check_number(n, "vehicle_radius_m", self.vehicle_radius_m, 0.0, lo_open=True)
+        check_number(n, "margin_m", self.margin_m, 0.0)
+        check_number(n, "cost_decay_m", self.cost_decay_m, 0.0, lo_open=True)
+        check_number(n, "obstacle_cost_weight", self.obstacle_cost_weight, 0.0)
         if self.unknown not in UNKNOWN_MODES:
             raise ConfigError(f"{n}.unknown = {self.unknown!r}: must be one of {', '.join(UNKNOWN_MODES)}")
-        _finite(n, "unknown_cost", self.unknown_cost, 0.0)
+        check_number(n, "unknown_cost", self.unknown_cost, 0.0)
         if not isinstance(self.margin_lethal, bool):
             raise ConfigError(f"{n}.margin_lethal = {self.margin_lethal!r}: must be true or false")
-        _finite(n, "margin_cost", self.margin_cost, 0.0)
+        check_number(n, "margin_cost", self.margin_cost, 0.0)
 
     @property
     def inflation_m(self) -> float:

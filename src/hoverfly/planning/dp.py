@@ -42,22 +42,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap
 from hoverfly.transform import wrap_angle
+from hoverfly.validation import ConfigError, check_number
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-
-def _num(cls_name: str, name: str, value: float, lo: float, hi: float | None = None, lo_open: bool = False) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
-    if value < lo or (lo_open and value == lo):
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and value > hi:
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be <= {hi}")
 
 
 @dataclass(frozen=True)
@@ -78,15 +69,15 @@ class PlannerConfig:
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _num(n, "max_speed_mps", self.max_speed_mps, 0.0, lo_open=True)
-        _num(n, "max_accel_mps2", self.max_accel_mps2, 0.0, lo_open=True)
-        _num(n, "waypoint_spacing_m", self.waypoint_spacing_m, 0.0, lo_open=True)
-        _num(n, "smoothing_weight", self.smoothing_weight, 0.0, 0.5)
+        check_number(n, "max_speed_mps", self.max_speed_mps, 0.0, lo_open=True)
+        check_number(n, "max_accel_mps2", self.max_accel_mps2, 0.0, lo_open=True)
+        check_number(n, "waypoint_spacing_m", self.waypoint_spacing_m, 0.0, lo_open=True)
+        check_number(n, "smoothing_weight", self.smoothing_weight, 0.0, 0.5)
         if not isinstance(self.smoothing_passes, int) or isinstance(self.smoothing_passes, bool):
             raise ConfigError(f"{n}.smoothing_passes = {self.smoothing_passes!r}: must be an integer in [0, 100]")
         if not 0 <= self.smoothing_passes <= 100:
             raise ConfigError(f"{n}.smoothing_passes = {self.smoothing_passes}: must be an integer in [0, 100]")
-        _num(n, "escape_radius_m", self.escape_radius_m, 0.0)
+        check_number(n, "escape_radius_m", self.escape_radius_m, 0.0)
 
 
 @dataclass(frozen=True)

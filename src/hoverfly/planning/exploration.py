@@ -52,7 +52,6 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, CostmapConfig, GridView, MapLike, as_view, build_costmap
 from hoverfly.planning.dp import Plan, PlannerConfig, cost_to_goal, try_plan
@@ -65,6 +64,7 @@ from hoverfly.planning.frontiers import (
     sample_candidates,
     unknown_side_yaw,
 )
+from hoverfly.validation import ConfigError, check_number
 
 FloatArray = NDArray[np.float64]
 
@@ -76,13 +76,6 @@ class NoGoal(enum.Enum):
 
     TRAPPED = "vehicle is in lethal space with no free cell within the escape radius"
     NO_FRONTIER = "no reachable frontier remains"
-
-
-def _num(cls_name: str, name: str, value: float, lo: float, lo_open: bool = False) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
-    if value < lo or (lo_open and value == lo):
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
 
 
 @dataclass(frozen=True)
@@ -112,16 +105,16 @@ class ExplorerConfig:
         n = type(self).__name__
         if self.strategy not in STRATEGIES:
             raise ConfigError(f"{n}.strategy = {self.strategy!r}: must be one of {', '.join(STRATEGIES)}")
-        _num(n, "replan_period_s", self.replan_period_s, 0.0)
-        _num(n, "goal_reached_radius_m", self.goal_reached_radius_m, 0.0, lo_open=True)
-        _num(n, "blacklist_radius_m", self.blacklist_radius_m, 0.0)
+        check_number(n, "replan_period_s", self.replan_period_s, 0.0)
+        check_number(n, "goal_reached_radius_m", self.goal_reached_radius_m, 0.0, lo_open=True)
+        check_number(n, "blacklist_radius_m", self.blacklist_radius_m, 0.0)
         if not isinstance(self.max_plan_failures, int) or isinstance(self.max_plan_failures, bool):
             raise ConfigError(f"{n}.max_plan_failures = {self.max_plan_failures!r}: must be an integer >= 1")
         if self.max_plan_failures < 1:
             raise ConfigError(f"{n}.max_plan_failures = {self.max_plan_failures}: must be an integer >= 1")
-        _num(n, "frontier_keep_radius_m", self.frontier_keep_radius_m, 0.0, lo_open=True)
-        _num(n, "plan_keep_s", self.plan_keep_s, 0.0)
-        _num(n, "plan_keep_deviation_m", self.plan_keep_deviation_m, 0.0, lo_open=True)
+        check_number(n, "frontier_keep_radius_m", self.frontier_keep_radius_m, 0.0, lo_open=True)
+        check_number(n, "plan_keep_s", self.plan_keep_s, 0.0)
+        check_number(n, "plan_keep_deviation_m", self.plan_keep_deviation_m, 0.0, lo_open=True)
         if not isinstance(self.done_confirmations, int) or isinstance(self.done_confirmations, bool):
             raise ConfigError(f"{n}.done_confirmations = {self.done_confirmations!r}: must be an integer >= 1")
         if self.done_confirmations < 1:

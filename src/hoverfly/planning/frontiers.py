@@ -64,30 +64,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage
 
-from hoverfly.config import ConfigError
 from hoverfly.planning import _kernels
 from hoverfly.planning.costmap import Costmap, GridView, obstacle_distance_m
 from hoverfly.transform import wrap_angle
+from hoverfly.validation import check_int, check_number
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.int64]
 
 _EIGHT = np.ones((3, 3), dtype=bool)
-
-
-def _num(cls_name: str, name: str, value: float, lo: float, hi: float | None = None, lo_open: bool = False) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ConfigError(f"{cls_name}.{name}: expected a finite number, got {value!r}")
-    if value < lo or (lo_open and value == lo):
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be {'>' if lo_open else '>='} {lo}")
-    if hi is not None and value > hi:
-        raise ConfigError(f"{cls_name}.{name} = {value}: must be <= {hi}")
-
-
-def _int(cls_name: str, name: str, value: int, lo: int, hi: int) -> None:
-    if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
-        raise ConfigError(f"{cls_name}.{name} = {value!r}: must be an integer in [{lo}, {hi}]")
 
 
 @dataclass(frozen=True)
@@ -115,24 +101,24 @@ class FrontierConfig:
 
     def __post_init__(self) -> None:
         n = type(self).__name__
-        _int(n, "min_region_cells", self.min_region_cells, 1, 100_000)
-        _int(n, "wall_gap_cells", self.wall_gap_cells, 0, 10)
-        _int(n, "min_unknown_cells", self.min_unknown_cells, 0, 1_000_000)
-        _int(n, "samples_per_region", self.samples_per_region, 1, 10_000)
-        _num(n, "standoff_min_m", self.standoff_min_m, 0.0)
-        _num(n, "standoff_max_m", self.standoff_max_m, self.standoff_min_m, lo_open=True)
-        _num(n, "yaw_spread_rad", self.yaw_spread_rad, 0.0, math.pi)
-        _num(n, "fov_rad", self.fov_rad, 0.0, 2 * math.pi, lo_open=True)
-        _num(n, "max_range_m", self.max_range_m, 0.0, 100.0, lo_open=True)
-        _int(n, "n_beams", self.n_beams, 2, 10_000)
-        _num(n, "range_sigma_m", self.range_sigma_m, 0.0, lo_open=True)
-        _num(n, "sigma_scale", self.sigma_scale, 0.0, lo_open=True)
-        _num(n, "min_sigma_xy_m", self.min_sigma_xy_m, 0.0)
-        _num(n, "min_sigma_yaw_rad", self.min_sigma_yaw_rad, 0.0)
-        _num(n, "weight_ur", self.weight_ur, 0.0)
-        _num(n, "weight_su", self.weight_su, 0.0)
-        _int(n, "visibility_samples", self.visibility_samples, 0, 10_000)
-        _num(n, "goal_clearance_m", self.goal_clearance_m, 0.0)
+        check_int(n, "min_region_cells", self.min_region_cells, 1, 100_000)
+        check_int(n, "wall_gap_cells", self.wall_gap_cells, 0, 10)
+        check_int(n, "min_unknown_cells", self.min_unknown_cells, 0, 1_000_000)
+        check_int(n, "samples_per_region", self.samples_per_region, 1, 10_000)
+        check_number(n, "standoff_min_m", self.standoff_min_m, 0.0)
+        check_number(n, "standoff_max_m", self.standoff_max_m, self.standoff_min_m, lo_open=True)
+        check_number(n, "yaw_spread_rad", self.yaw_spread_rad, 0.0, math.pi)
+        check_number(n, "fov_rad", self.fov_rad, 0.0, 2 * math.pi, lo_open=True)
+        check_number(n, "max_range_m", self.max_range_m, 0.0, 100.0, lo_open=True)
+        check_int(n, "n_beams", self.n_beams, 2, 10_000)
+        check_number(n, "range_sigma_m", self.range_sigma_m, 0.0, lo_open=True)
+        check_number(n, "sigma_scale", self.sigma_scale, 0.0, lo_open=True)
+        check_number(n, "min_sigma_xy_m", self.min_sigma_xy_m, 0.0)
+        check_number(n, "min_sigma_yaw_rad", self.min_sigma_yaw_rad, 0.0)
+        check_number(n, "weight_ur", self.weight_ur, 0.0)
+        check_number(n, "weight_su", self.weight_su, 0.0)
+        check_int(n, "visibility_samples", self.visibility_samples, 0, 10_000)
+        check_number(n, "goal_clearance_m", self.goal_clearance_m, 0.0)
 
     def beam_angles_rad(self) -> FloatArray:
         """(n_beams,) beam angles relative to the yaw, evenly over [-fov/2, fov/2]."""
