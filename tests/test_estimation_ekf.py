@@ -17,10 +17,13 @@ from hoverfly.estimation.ekf import (
     I_ODOM_BIAS,
     I_YAW,
     N_STATE,
+    AttitudeInput,
+    CorrectionInput,
     Ekf,
     EkfConfig,
     EkfSnapshot,
     HeightInput,
+    ImuInput,
     PoseInput,
     check_covariance,
     joseph_update_reference,
@@ -591,3 +594,20 @@ def test_a_filter_that_gates_every_pose_comes_back_to_the_matcher(recover_after:
         assert ekf.x[0] > x_before
     with pytest.raises(ConfigError, match="gate_recover_after"):
         EkfConfig(gate_recover_after=-1)
+
+
+def test_apply_takes_only_input_records_and_counts_each_kind() -> None:
+    ekf = Ekf(EkfConfig(laser_offset_body_m=(0.0, 0.0, 0.0)), ImuConfig(), np.zeros(3), 0.0, 0.0)
+    with pytest.raises(ValueError, match=r"Ekf.apply: expected an ImuInput, .* got ImuSample"):
+        ekf.apply(ImuSample(0.0, np.zeros(3), np.zeros(3)))  # type: ignore[arg-type]
+    assert ekf.apply(ImuInput(0.01, np.array([0.0, 0.0, G]), np.zeros(3))).accepted
+    assert ekf.apply(AttitudeInput(0.01, 0.0, 0.0)).accepted
+    assert not ekf.apply(PoseInput(0.01, np.zeros(3), np.zeros((3, 3)), ok=False)).accepted
+    first = ekf.apply(PoseInput(0.01, np.zeros(3), 1e-4 * np.eye(3)))
+    assert first.accepted and math.isnan(first.mahalanobis2)  # the anchor, not an update
+    out = ekf.apply(CorrectionInput(0.02, np.array([0.1, 0.0, 0.0]), 1e-4 * np.eye(3)))
+    assert out.delta_xyt is not None and out.delta_xyt == pytest.approx([0.1, 0.0, 0.0], abs=1e-9)
+    c = ekf.counters
+    assert (c.imu_samples, c.attitude_samples, c.poses_not_ok, c.poses_accepted, c.pose_replacements) == (1, 1, 1, 1, 1)
+    c.imu_samples = 99  # a copy: the filter's own counters are untouched
+    assert ekf.counters.imu_samples == 1 and ekf.get_state().counters == ekf.counters

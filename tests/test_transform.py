@@ -1,5 +1,7 @@
 """Group laws and round trips of the rigid-body helpers, on random input."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -25,6 +27,31 @@ def test_wrap_angle_range_and_equivalence() -> None:
     assert np.all(w >= -np.pi) and np.all(w < np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+
+
+def test_wrap_angle_of_a_float_is_the_array_path_bit_for_bit() -> None:
+    a = np.concatenate([rng.uniform(-50, 50, 500), [-np.pi, np.pi, 0.0, -0.0, 3 * np.pi, 1e-300]])
+    scalar = np.array([wrap_angle(float(v)) for v in a])
+    assert all(isinstance(wrap_angle(float(v)), float) for v in a[:5])
+    assert np.array_equal(scalar, wrap_angle(a)) and np.array_equal(np.signbit(scalar), np.signbit(wrap_angle(a)))
+
+
+def test_single_pose_paths_equal_the_batch_paths() -> None:
+    one = np.array([se2_compose(p, q) for p, q in zip(POSES, POSES2, strict=True)])
+    assert np.array_equal(one, se2_compose(POSES[:, None, :], POSES2[:, None, :])[:, 0])
+    assert np.array_equal(np.array([se2_inverse(p) for p in POSES]), se2_inverse(POSES[:, None, :])[:, 0])
+    rel = np.array([se2_relative(p, q) for p, q in zip(POSES, POSES2, strict=True)])
+    np.testing.assert_allclose(rel, se2_relative(POSES[:, None, :], POSES2[:, None, :])[:, 0], atol=1e-12)
+
+
+def test_rotation_is_the_zyx_product() -> None:
+    r = np.random.default_rng(3)
+    for roll, pitch, yaw in r.uniform(-1.5, 1.5, size=(20, 3)):
+        c, s = math.cos, math.sin
+        rz = np.array([[c(yaw), -s(yaw), 0], [s(yaw), c(yaw), 0], [0, 0, 1]])
+        ry = np.array([[c(pitch), 0, s(pitch)], [0, 1, 0], [-s(pitch), 0, c(pitch)]])
+        rx = np.array([[1, 0, 0], [0, c(roll), -s(roll)], [0, s(roll), c(roll)]])
+        np.testing.assert_allclose(rot_from_rpy(roll, pitch, yaw), rz @ ry @ rx, atol=1e-12)
 
 
 def test_se2_inverse_gives_identity() -> None:

@@ -16,7 +16,6 @@ from hoverfly.sim.vehicle import (
     body_rates_to_euler_rates,
     euler_rates_to_body_rates,
 )
-from hoverfly.transform import rot_from_rpy
 
 CALM = VehicleConfig(disturbance_accel_std_mps2=0.0)
 CALM_NO_DRAG = dataclasses.replace(CALM, drag_per_s=0.0)
@@ -40,21 +39,6 @@ def first_time(states: list[VehicleState], values: np.ndarray, level: float) -> 
     i = int(np.argmax(values >= level))
     assert values[i] >= level
     return states[i].stamp_s
-
-
-def test_rotation_is_zyx_and_orthonormal() -> None:
-    rng = np.random.default_rng(3)
-    for roll, pitch, yaw in rng.uniform(-1.5, 1.5, size=(20, 3)):
-        R = rot_from_rpy(roll, pitch, yaw)
-        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12)
-        assert np.linalg.det(R) == pytest.approx(1.0)
-        rz = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0], [0, 0, 1]])
-        ry = np.array([[math.cos(pitch), 0, math.sin(pitch)], [0, 1, 0], [-math.sin(pitch), 0, math.cos(pitch)]])
-        rx = np.array([[1, 0, 0], [0, math.cos(roll), -math.sin(roll)], [0, math.sin(roll), math.cos(roll)]])
-        assert np.allclose(R, rz @ ry @ rx, atol=1e-12)
-    # Positive pitch tips the thrust axis (body z) forward, positive roll tips it to -y.
-    assert rot_from_rpy(0.0, 0.2, 0.0)[0, 2] > 0
-    assert rot_from_rpy(0.2, 0.0, 0.0)[1, 2] < 0
 
 
 def test_euler_and_body_rates_round_trip() -> None:
