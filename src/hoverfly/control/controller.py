@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from hoverfly.control.lqr import AxisGains, LqrConfig, LqrGains, design_lqr
 from hoverfly.control.model import LinearModel
 from hoverfly.messages import Command, Setpoint, StateEstimate
+from hoverfly.transform import wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -41,10 +42,6 @@ class Controller(Protocol):
     """Anything that turns a state estimate and a setpoint into a command."""
 
     def command(self, estimate: StateEstimate, setpoint: Setpoint) -> Command: ...
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class PositionController:
@@ -117,7 +114,7 @@ class PositionController:
         thrust = min(max(thrust, self._thr[0]), self._thr[1])
 
         ykp, ykd = self._y
-        yaw_rate = ykp * _wrap(setpoint.yaw_rad - yaw) - ykd * estimate.yaw_rate_radps - self._b_y / self._k_y
+        yaw_rate = ykp * wrap_angle(setpoint.yaw_rad - yaw) - ykd * estimate.yaw_rate_radps - self._b_y / self._k_y
         yaw_rate = min(max(yaw_rate, -self._yr), self._yr)
 
         if htau > 0 or ztau > 0:
@@ -212,7 +209,7 @@ class DelayedTruthPilot:
     Called with (t, truth state) at the pilot rate (a ``simulate_flight`` pilot); keeps the
     estimates of the last ``delay_s`` and hands the controller the newest one that is at
     least ``delay_s`` old (the oldest available at the start).  ``setpoint`` is fixed or a
-    function of time.  ``commands`` records (t, pitch, roll, thrust, yaw rate) per call.
+    function of time.
     """
 
     def __init__(
@@ -224,7 +221,6 @@ class DelayedTruthPilot:
         self.setpoint = setpoint
         self.delay_s = float(delay_s)
         self._queue: deque[StateEstimate] = deque()
-        self.commands: list[tuple[float, float, float, float, float]] = []
 
     def __call__(self, t: float, state: TruthState) -> Command:
         self._queue.append(estimate_from_truth(state))
@@ -235,5 +231,4 @@ class DelayedTruthPilot:
         sp = Setpoint(t, sp.position_m, sp.yaw_rad, sp.velocity_mps, sp.acceleration_mps2)
         cmd = self.controller.command(self._queue[0], sp)
         cmd = Command(t, cmd.pitch_rad, cmd.roll_rad, cmd.thrust, cmd.yaw_rate_radps)
-        self.commands.append((t, cmd.pitch_rad, cmd.roll_rad, cmd.thrust, cmd.yaw_rate_radps))
         return cmd
