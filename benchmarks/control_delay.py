@@ -15,6 +15,7 @@ Run: `.venv/bin/python benchmarks/control_delay.py [--sysid-seeds 6]`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import statistics
 import sys
@@ -23,31 +24,31 @@ from pathlib import Path
 
 import numpy as np
 
+from hoverfly.config import HoverflyConfig
 from hoverfly.control.controller import PositionController, ProportionalController
-from hoverfly.control.lqr import LqrConfig
 from hoverfly.control.model import AXES, LinearModel, true_small_angle_model
-from hoverfly.control.sysid import SysIdConfig, gain_errors, identify
+from hoverfly.control.sysid import gain_errors, identify
 from hoverfly.messages import Setpoint, StateEstimate
 from hoverfly.pipelines.sysid import StepResponse, fly_excitation, fly_step_response
-from hoverfly.sim.config import SimConfig
 from hoverfly.world.builtin import builtin_world
 
 DELAYS_S = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4)
 DURATION_S = 20.0
 PLOT = Path(__file__).resolve().parents[1] / "docs" / "img" / "control_p_vs_lqr.png"
+CFG = HoverflyConfig()  # the defaults, as `hoverfly sysid` runs: cfg.sim, cfg.sysid, cfg.onboard.lqr
 
 
 def fitted_model(seed: int = 0, duration_s: float = 60.0) -> LinearModel:
-    cfg = SysIdConfig()
-    data, _ = fly_excitation(builtin_world(cfg.world), SimConfig(), cfg, duration_s, seed)
+    cfg = CFG.sysid
+    data, _ = fly_excitation(builtin_world(cfg.world), CFG.sim, cfg, duration_s, seed)
     return identify(data, cfg).model
 
 
 def controllers(model: LinearModel) -> dict[str, PositionController]:
     return {
-        "P": ProportionalController(model),
-        "LQR": PositionController(model),
-        "LQR+lag": PositionController(model, LqrConfig(lag_augmented=True)),
+        "P": ProportionalController(model, CFG.onboard.lqr),
+        "LQR": PositionController(model, CFG.onboard.lqr),
+        "LQR+lag": PositionController(model, dataclasses.replace(CFG.onboard.lqr, lag_augmented=True)),
     }
 
 
@@ -97,12 +98,12 @@ def plot(results: dict[tuple[float, str], StepResponse], delays: tuple[float, ..
 
 
 def sysid_spread(seeds: int) -> None:
-    truth = true_small_angle_model(SimConfig().vehicle)
-    cfg = SysIdConfig()
+    truth = true_small_angle_model(CFG.sim.vehicle)
+    cfg = CFG.sysid
     rows = []
     t0 = time.perf_counter()
     for seed in range(seeds):
-        data, _ = fly_excitation(builtin_world(cfg.world), SimConfig(), cfg, 60.0, seed)
+        data, _ = fly_excitation(builtin_world(cfg.world), CFG.sim, cfg, 60.0, seed)
         r = identify(data, cfg)
         row = [r.model.axis(a).k for a in AXES] + [r.model.axis(a).k_stderr for a in AXES]
         row += [r.eq2.axis(a).k2 for a in AXES[:3]] + [r.eq2.axis(a).k2_stderr for a in AXES[:3]]
@@ -137,7 +138,7 @@ def main() -> int:
     for a in AXES:
         m = model.axis(a)
         print(f"  {a:7s} k = {m.k:8.3f} +- {m.k_stderr:.3f}  b = {m.b:7.3f}  k2 = {m.k2:7.3f}")
-    sim = SimConfig()
+    sim = CFG.sim
     results: dict[tuple[float, str], StepResponse] = {}
     print(f"\n1 m step in x, {DURATION_S:.0f} s, truth state delayed; empty world")
     hdr = f"{'delay_ms':>8s} {'controller':10s} {'overshoot%':>10s} {'settle_s':>9s} {'rms_m':>7s}"

@@ -14,7 +14,8 @@ the real-time loop but costs ~10% of the wall time).
 `--calibrate` instead measures the scan-matcher odometry's error against the laser's true
 pose on flights with seeds `--first-seed`.. (default 11..18, never the benchmark's 1..5)
 and prints the statistics the EKF's odometry-drift model is calibrated from
-(the ``flight`` preset's ``onboard.ekf``, hoverfly/presets/flight.yaml, docs/estimation.md): the white noise of a match (std of
+(the ``flight`` preset's ``onboard.ekf``, hoverfly/presets/flight.yaml, docs/estimation.md):
+the white noise of a match (std of
 scan-to-scan changes / sqrt 2) against the matcher's reported std, the semivariogram of
 the error's 0.5 s means against the distance moved with a Gauss-Markov fit, the change of
 the error across each new keyframe, and the per-axis NEES ratio (mean e^2 / var) of the

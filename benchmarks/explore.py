@@ -159,7 +159,8 @@ def realtime(a: argparse.Namespace) -> None:
     """``hoverfly explore --world W`` (the paper's strategy, the defaults) on each seed, one run at a time,
     and on the first seed the reference build of the same mission: SLAM inline in the flight loop's process
     and every planning check on the whole map (``slam.run_in: inline``,
-    ``exploration.window_checks: false`` over the ``flight`` preset).  Both must fly the same flight (checked: same distance and
+    ``exploration.window_checks: false`` over the ``flight`` preset).  Both must fly the same flight
+    (checked: same distance and
     coverage); the ratio of their wall times is the speed-up.  CPU: the flight process's and its SLAM
     worker's, from getrusage."""
     import resource

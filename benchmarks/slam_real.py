@@ -166,7 +166,8 @@ def main() -> None:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override a top-level RbpfConfig field (slam.rbpf.FIELD, YAML value), e.g. --rbpf local_map_old_scans=true;"
+        help="override a top-level RbpfConfig field (slam.rbpf.FIELD, YAML value), "
+        "e.g. --rbpf local_map_old_scans=true;"
         " repeatable",
     )
     ap.add_argument(
