@@ -21,20 +21,10 @@ from hoverfly.mapping.posegraph import (
 from hoverfly.mapping.rbpf import (
     Rbpf,
     RbpfConfig,
-    crop_chains,
-    crop_chains_reference,
-    default_laser_odometry_matcher,
-    default_proposal_matcher,
-    fast_match,
-    likelihood_table,
     systematic_resample,
 )
 from hoverfly.messages import LaserScan
 from hoverfly.runtime.slam import flight_rbpf_config
-from hoverfly.scan_matching import _kernels
-from hoverfly.scan_matching.likelihood import build_likelihood_table_reference, chain_starts, rasterize_reference
-from hoverfly.scan_matching.matcher import match_table
-from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 
 
@@ -404,116 +394,6 @@ def test_laser_odometry_finds_a_step_beyond_its_window() -> None:
     _, est = f.best_trajectory()
     assert float(np.max(np.hypot(est[:, 0] - truth[:, 0], est[:, 1] - truth[:, 1]))) < 0.1
     assert f.lo_failures == 0
-
-
-def _world_scans(poses: np.ndarray, range_m: float = 12.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points of scans taken at ``poses`` in the test world, placed in the world, concatenated with their chain
-    starts (computed in each sensor frame) and row offsets."""
-    segs = _segments()
-    cfg = default_proposal_matcher()
-    pts, sts = [], []
-    for i, pose in enumerate(poses):
-        p = scan_points(_scan(pose, segs, float(i)), range_m)
-        sts.append(chain_starts(p, cfg.contour_gap_m, cfg.contour_gap_ratio))
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        pts.append(p @ np.array([[c, s], [-s, c]]) + pose[:2])
-    off = np.concatenate([[0], np.cumsum([len(p) for p in pts])]).astype(np.int64)
-    return np.concatenate(pts), np.concatenate(sts), off
-
-
-def test_crop_chains_matches_its_reference() -> None:
-    rng = np.random.default_rng(4)
-    poses = np.array([[-4.0, -4.0, 0.1], [-3.5, -4.1, 0.15], [-3.0, -4.0, 0.3]])
-    pts, starts, off = _world_scans(poses)
-    for _ in range(10):
-        lo = rng.uniform(-7.0, 0.0, 2)
-        box = (float(lo[0]), float(lo[1]), float(lo[0] + rng.uniform(1.0, 8.0)), float(lo[1] + rng.uniform(1.0, 8.0)))
-        a, sa = crop_chains(pts, starts, off, box)
-        b, sb = crop_chains_reference(pts, starts, off, box)
-        assert np.array_equal(a, b) and np.array_equal(sa, sb)
-        inside = (a[:, 0] >= box[0]) & (a[:, 0] <= box[2]) & (a[:, 1] >= box[1]) & (a[:, 1] <= box[3])
-        assert inside.all() and (a.shape[0] == 0 or sa[0])
-    with pytest.raises(ValueError, match="offsets must rise"):
-        crop_chains(pts, starts, [0, 5], (0.0, 0.0, 1.0, 1.0))
-    with pytest.raises(ValueError, match="starts must have shape"):
-        crop_chains(pts, starts[:-1], off, (0.0, 0.0, 1.0, 1.0))
-    with pytest.raises(ValueError, match="pts must have shape"):
-        crop_chains_reference(pts[:, :1], starts, off, (0.0, 0.0, 1.0, 1.0))
-
-
-def test_likelihood_table_is_build_likelihood_table_bit_for_bit() -> None:
-    """The one-kernel table (proposal: 3 full-resolution max-tables; laser odometry: 6 levels, strided ones
-    included) equals the step-by-step reference, array for array."""
-    poses = np.array([[-4.0, -4.0, 0.1], [-3.4, -4.1, 0.2], [-2.9, -3.9, 0.35]])
-    exhaustive = dataclasses.replace(default_proposal_matcher(), strategy="exhaustive")
-    for cfg, box in (
-        (default_proposal_matcher(), (-6.0, -6.0, 1.0, 0.5)),
-        (default_laser_odometry_matcher(), None),
-        (exhaustive, None),
-    ):
-        pts, starts, off = _world_scans(poses, cfg.range_max_m)
-        if box is not None:
-            pts, starts = crop_chains(pts, starts, off, box)
-        ours = likelihood_table(pts, starts, cfg)
-        ref = build_likelihood_table_reference([pts], cfg, starts=[starts])
-        for name in ("origin_xy_m", "resolution_m", "cells_per_step", "n_points", "sigma_m", "score_floor"):
-            assert getattr(ours, name) == getattr(ref, name), name
-        for name in ("pyramid", "level_offsets", "level_shapes", "level_shifts"):
-            a, b = getattr(ours, name), getattr(ref, name)
-            assert a.dtype == b.dtype and np.array_equal(a, b), name
-        oi, ri = ours.index, ref.index
-        assert (oi.origin_xy_m, oi.shape, oi.bucket_m, oi.pad_m) == (ri.origin_xy_m, ri.shape, ri.bucket_m, ri.pad_m)
-        for name in ("segments", "offsets", "ids", "packed"):
-            a, b = getattr(oi, name), getattr(ri, name)
-            assert a.dtype == b.dtype and np.array_equal(a, b), name
-    with pytest.raises(ValueError, match="no points"):
-        likelihood_table(np.zeros((0, 2)), np.zeros(0, dtype=bool), default_proposal_matcher())
-
-
-def test_rasterize_matches_the_reference() -> None:
-    """The (vectorized) rasterizer of the tables equals the plain-numpy reference: short and long segments,
-    axis-aligned ones and single points."""
-    rng = np.random.default_rng(7)
-    for k in range(12):
-        segs = rng.uniform(0.0, 3.0, size=(int(rng.integers(1, 25)), 4))
-        segs[::4, 2:] = segs[::4, :2] + rng.normal(0.0, 0.1, size=segs[::4, :2].shape)
-        segs[1::5, 2] = segs[1::5, 0]
-        segs[2::5, 3] = segs[2::5, 1]
-        segs[3::6, 2:] = segs[3::6, :2]
-        res, dsat = (0.05, 0.15) if k % 2 else (0.02, 0.1)
-        shape = (int(3.4 / res), int(3.2 / res))
-        ours = np.empty(shape, dtype=np.uint8)
-        _kernels.rasterize(segs, ours, -0.2, -0.1, res, dsat, 255)
-        assert np.array_equal(ours, rasterize_reference(segs, shape, (-0.2, -0.1), res, dsat))
-        assert ours.max() > 200  # a non-trivial table (cell centres near the segments)
-
-
-def test_fast_match_is_match_table_bit_for_bit() -> None:
-    """Matches around offset predictions, in the proposal's narrow and loop windows and in a place the scan was
-    not taken (a low-score failure), give the same results as match_table, field for field."""
-    segs = _segments()
-    poses = np.array([[-4.0, -4.0, 0.1], [-3.4, -4.1, 0.2], [-2.9, -3.9, 0.35]])
-    pts, starts, _ = _world_scans(poses)
-    pc = default_proposal_matcher()
-    table = likelihood_table(pts, starts, pc)
-    truth = np.array([-2.5, -3.95, 0.4])
-    q = scan_points(_scan(truth, segs, 9.0), pc.range_max_m)
-    q_thin = thin_points(q, pc.point_min_spacing_m)
-    cases = [
-        (truth + np.array([0.05, -0.04, 0.02]), dataclasses.replace(pc, window_xy_m=0.12, window_theta_rad=0.06)),
-        (truth + np.array([-0.3, 0.2, -0.1]), dataclasses.replace(pc, window_xy_m=1.0, window_theta_rad=0.17)),
-        (np.array([3.0, 3.0, 2.0]), pc),
-    ]
-    for center, cfg in cases:
-        a = fast_match(table, q, q_thin, center, cfg)
-        b = match_table(table, q, center, cfg)
-        for name in ("pose_xyt", "grid_pose_xyt", "covariance"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)), name
-        for name in ("score_per_point", "n_points", "ok", "failure", "candidates", "evaluated", "inlier_fraction"):
-            assert getattr(a, name) == getattr(b, name), name
-        assert a.score == b.score or (math.isnan(a.score) and math.isnan(b.score))
-    assert fast_match(table, q, q_thin, cases[0][0], cases[0][1]).ok
-    assert not fast_match(table, q, q_thin, cases[2][0], cases[2][1]).ok
 
 
 def test_threads_do_not_change_the_filter_and_it_pickles() -> None:

@@ -51,9 +51,9 @@ from scipy.sparse import coo_matrix
 
 from hoverfly.mapping.rbpf import default_proposal_matcher
 from hoverfly.messages import ScanReference
+from hoverfly.scan_matching.batch import Query, match_query
 from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import table_from_points
-from hoverfly.scan_matching.matcher import match_table
 from hoverfly.transform import se2_relative, se2_transform_points, wrap_angle
 from hoverfly.validation import ConfigError, check_int, check_number
 
@@ -181,7 +181,7 @@ def local_edges(
         if q.shape[0] < m.min_points or prev.points.shape[0] < m.min_points:
             continue
         table = table_from_points(se2_transform_points(x[j - 1], prev.points), prev.starts, m, where="local_edges")
-        r = match_table(table, q, x[j], m)
+        r = match_query(table, Query.from_points(q, m), x[j], m)
         if r.ok:
             rel[j - 1] = se2_relative(x[j - 1], r.pose_xyt)
             ok[j - 1] = True
@@ -203,6 +203,7 @@ def find_loops(
         if q.shape[0] < cfg.matcher.min_points:
             continue
         d = np.hypot(x[: j - gap + 1, 0] - x[j, 0], x[: j - gap + 1, 1] - x[j, 1])
+        query = Query.from_points(q, cfg.matcher)
         used: list[int] = []
         for i in np.argsort(d, kind="stable"):
             if d[i] > cfg.candidate_radius_m or len(used) >= cfg.candidates_per_scan:
@@ -215,7 +216,7 @@ def find_loops(
             if pts.shape[0] < cfg.matcher.min_points:
                 continue
             st = np.concatenate([scans[k].starts for k in sub])
-            r = match_table(table_from_points(pts, st, cfg.matcher, where="find_loops"), q, x[j], cfg.matcher)
+            r = match_query(table_from_points(pts, st, cfg.matcher, where="find_loops"), query, x[j], cfg.matcher)
             if r.ok and r.score_per_point >= cfg.min_score_per_point and r.inlier_fraction >= cfg.min_inlier_fraction:
                 pairs.append((int(i), j))
                 rel.append(np.asarray(se2_relative(x[i], r.pose_xyt)))

@@ -109,8 +109,9 @@ Speed (the same numbers bit for bit as the plain path; the tests compare them). 
 are independent: each step matches all particles first, on ``threads`` threads (the numba kernels release
 the GIL), and only then draws the proposals, weights and resampling in particle order, so the random
 draws, and with them the result for a seed, do not depend on the threads.  Each particle's table is
-built by one kernel (:func:`likelihood_table`: crop, contours, a rasterizer whose inner loop vectorizes,
-max-tables, segment index) and matched by another (:func:`fast_match`: search, refinement, covariance),
+built by one kernel (:func:`~hoverfly.scan_matching.batch.cropped_table`: crop, contours, a rasterizer whose
+inner loop vectorizes, max-tables, segment index) and matched by another
+(:func:`~hoverfly.scan_matching.batch.match_query`: search, refinement, covariance),
 so little Python runs per particle.  Each particle keeps its recent scans placed in the world (placed
 once, read ``ref_recent_scans`` times); copies made by resampling share one table and one match; the
 laser-odometry table of a scan, first needed by the next scan, is built on a thread meanwhile.
@@ -119,7 +120,6 @@ laser-odometry table of a scan, first needed by the next scan, is built on a thr
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import os
 import threading
@@ -131,24 +131,12 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.mapping import _rbpf_kernels
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan, ScanReference
+from hoverfly.scan_matching.batch import Query, cropped_table, match_query
 from hoverfly.scan_matching.config import MatchConfig
-from hoverfly.scan_matching.likelihood import (
-    QMAX,
-    LikelihoodTable,
-    chain_starts,
-    table_from_points,
-)
-from hoverfly.scan_matching.matcher import (
-    FAIL_DEGENERATE,
-    FAIL_LOW_SCORE,
-    MatchResult,
-    _covariance_failure,
-    match_table,
-    wide_window_config,
-)
+from hoverfly.scan_matching.likelihood import LikelihoodTable, chain_starts, table_from_points
+from hoverfly.scan_matching.matcher import FAIL_DEGENERATE, MatchResult, match_table, wide_window_config
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
 from hoverfly.validation import ConfigError
@@ -162,13 +150,9 @@ _R = TypeVar("_R")
 __all__ = [
     "Rbpf",
     "RbpfConfig",
-    "crop_chains",
-    "crop_chains_reference",
     "default_laser_odometry_matcher",
     "default_proposal_matcher",
     "default_threads",
-    "fast_match",
-    "likelihood_table",
     "systematic_resample",
 ]
 
@@ -342,127 +326,6 @@ def systematic_resample(weights: ArrayLike, rng: np.random.Generator) -> IntArra
     c[-1] = 1.0
     u = (rng.random() + np.arange(n)) / n
     return np.searchsorted(c, u, side="right").astype(np.int64)
-
-
-def _chains_args(
-    pts: ArrayLike, starts: ArrayLike, offsets: ArrayLike, where: str
-) -> tuple[FloatArray, BoolArray, IntArray]:
-    p = np.ascontiguousarray(pts, dtype=np.float64)
-    st = np.ascontiguousarray(starts, dtype=np.bool_)
-    off = np.ascontiguousarray(offsets, dtype=np.int64)
-    if p.ndim != 2 or p.shape[1] != 2:
-        raise ValueError(f"{where}: pts must have shape (P, 2), got {p.shape}")
-    if st.shape != (p.shape[0],):
-        raise ValueError(f"{where}: starts must have shape ({p.shape[0]},), got {st.shape}")
-    if off.ndim != 1 or off.size < 1 or off[0] != 0 or off[-1] != p.shape[0] or np.any(np.diff(off) < 0):
-        raise ValueError(f"{where}: offsets must rise from 0 to {p.shape[0]} (the points' count), got {off!r}")
-    return p, st, off
-
-
-def crop_chains(
-    pts: ArrayLike, starts: ArrayLike, offsets: ArrayLike, box: tuple[float, float, float, float]
-) -> tuple[FloatArray, BoolArray]:
-    """The points of several scans in one frame, pts (P, 2) with scan j in rows ``offsets[j]`` to
-    ``offsets[j + 1]``, that lie in ``box`` (x0, y0, x1, y1) m (edges included), in order, and their
-    contour chain starts (M,) bool: a kept point starts a chain if it did in ``starts`` (P,) or the point
-    before it in its scan was dropped (so no contour bridges a cut)."""
-    p, st, off = _chains_args(pts, starts, offsets, "crop_chains")
-    out, out_st = _rbpf_kernels.crop_chains(p, st, off, float(box[0]), float(box[1]), float(box[2]), float(box[3]))
-    return np.asarray(out), np.asarray(out_st)
-
-
-def crop_chains_reference(
-    pts: ArrayLike, starts: ArrayLike, offsets: ArrayLike, box: tuple[float, float, float, float]
-) -> tuple[FloatArray, BoolArray]:
-    """Plain-numpy reference of :func:`crop_chains` (the tests compare the two)."""
-    p, st, off = _chains_args(pts, starts, offsets, "crop_chains_reference")
-    pts_out: list[FloatArray] = [np.zeros((0, 2))]
-    st_out: list[BoolArray] = [np.zeros(0, dtype=np.bool_)]
-    for a, b in itertools.pairwise(off):
-        w = p[a:b]
-        m = (w[:, 0] >= box[0]) & (w[:, 0] <= box[2]) & (w[:, 1] >= box[1]) & (w[:, 1] <= box[3])
-        prev_kept = np.concatenate([[False], m[:-1]])
-        pts_out.append(w[m])
-        st_out.append((st[a:b] | ~prev_kept)[m])
-    return np.concatenate(pts_out), np.concatenate(st_out)
-
-
-def likelihood_table(pts: ArrayLike, starts: ArrayLike, cfg: MatchConfig) -> LikelihoodTable:
-    """The likelihood table of points (P >= 1, 2) in one frame with their chain starts (P,) (e.g. from
-    :func:`crop_chains`): :func:`~hoverfly.scan_matching.likelihood.table_from_points`, one kernel that releases
-    the GIL (the particles' tables are built on several threads)."""
-    return table_from_points(pts, starts, cfg, where="likelihood_table")
-
-
-def fast_match(
-    table: LikelihoodTable, points: FloatArray, thinned: FloatArray, center_xyt: FloatArray, cfg: MatchConfig
-) -> MatchResult:
-    """:func:`~hoverfly.scan_matching.matcher.match_table` (``table``, ``points`` (N, 2), ``center_xyt`` (3,),
-    ``cfg``), the same result bit for bit, with ``thinned`` the points thinned by ``cfg`` (done once for all
-    particles) and the search, refinement and covariance in one kernel that releases the GIL.  Cases that
-    kernel does not cover (another strategy, thinning with smoothing, too few points, the refinement leaving
-    the best cell) go to match_table itself."""
-    n = int(thinned.shape[0])
-    if (
-        cfg.strategy != "multires"
-        or table.n_coarse_levels < 1
-        or cfg.thinning_smoothing_points != 0
-        or n < cfg.min_points
-        or table.n_points < cfg.min_points
-    ):
-        return match_table(table, points, center_xyt, cfg)
-    eps = 1e-9
-    hxy = math.floor(cfg.window_xy_m / cfg.step_xy_m + eps)
-    ht = math.floor(cfg.window_theta_rad / cfg.step_theta_rad + eps)
-    n_candidates = (2 * ht + 1) * (2 * hxy + 1) ** 2
-    min_units = math.ceil(cfg.min_score_per_point * QMAX * n)
-    ix = table.index
-    beta_nats = min(1.0, cfg.cov_effective_points / max(n, 1)) * table.nats_per_unit
-    cx, cy, ct = (float(v) for v in center_xyt)
-    status, grid, fine, cov, score, n_in, n_in_near, n_near, n_cov, evaluated = _rbpf_kernels.match_core(
-        table.pyramid, table.level_offsets, table.level_heights, table.level_widths, table.level_shifts,
-        table.slot_widths, table.origin_xy_m[0], table.origin_xy_m[1], table.resolution_m, table.cells_per_step,
-        table.n_coarse_levels, ix.segments, ix.packed, ix.offsets, ix.ids, ix.origin_xy_m[0], ix.origin_xy_m[1],
-        ix.bucket_m, ix.shape[0], ix.shape[1], table.saturation_m, thinned, cx, cy, ct, hxy, ht, cfg.step_xy_m,
-        cfg.step_theta_rad, min_units, cfg.refine_iterations, math.inf, cfg.min_points,
-        cfg.cov_half_steps, beta_nats, 0.02,
-    )  # fmt: skip
-    if status == 0:
-        return match_table(table, points, center_xyt, cfg)
-    if status == 2:
-        per_point = max(score, 0) / (QMAX * n)
-        wide = np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
-            [cfg.step_xy_m**2, cfg.step_xy_m**2, cfg.step_theta_rad**2]
-        )
-        why = f"{FAIL_LOW_SCORE}: {per_point:.3f} per point < min_score_per_point {cfg.min_score_per_point}"
-        return MatchResult(
-            pose_xyt=grid,
-            grid_pose_xyt=grid.copy(),
-            covariance=wide,
-            score=table.log_likelihood_nats(max(score, 0), n),
-            score_per_point=per_point,
-            n_points=n,
-            ok=False,
-            failure=why,
-            candidates=n_candidates,
-            evaluated=int(evaluated),
-            strategy=cfg.strategy,
-        )
-    failure = _covariance_failure(cov, cfg)
-    return MatchResult(
-        pose_xyt=fine,
-        grid_pose_xyt=grid,
-        covariance=cov,
-        score=table.log_likelihood_nats(score, n),
-        score_per_point=score / (QMAX * n),
-        n_points=n,
-        ok=not failure,
-        failure=failure,
-        candidates=n_candidates,
-        evaluated=int(evaluated + n_cov),
-        strategy=cfg.strategy,
-        inlier_fraction=n_in_near / n_near if n_near else n_in / n,
-    )
 
 
 _POOLS: dict[tuple[int, int], ThreadPoolExecutor] = {}
@@ -768,9 +631,9 @@ class Rbpf:
             # This scan's table is first needed by the next scan: with threads, built while the particles match.
             st = chain_starts(pts, lc.contour_gap_m, lc.contour_gap_ratio)
             if c.threads > 1:
-                self._lo_table = _pool(c.threads).submit(likelihood_table, pts, st, lc)
+                self._lo_table = _pool(c.threads).submit(table_from_points, pts, st, lc)
             else:
-                self._lo_table = likelihood_table(pts, st, lc)
+                self._lo_table = table_from_points(pts, st, lc)
         if prev_table is None:
             return np.zeros(3), np.zeros((3, 3)), True
         best: MatchResult | None = None
@@ -887,11 +750,7 @@ class Rbpf:
     ) -> LikelihoodTable | None:
         """The likelihood table of scans' world points (concatenated, rows ``off``) cropped to ``box``, or None
         with fewer than the proposal's ``min_points`` points in it."""
-        pc = self.cfg.proposal
-        pts, st = _rbpf_kernels.crop_chains(world, starts, off, box[0], box[1], box[2], box[3])
-        if pts.shape[0] < pc.min_points:
-            return None
-        return likelihood_table(pts, st, pc)
+        return cropped_table(world, starts, off, box, self.cfg.proposal)
 
     def _old_scans(self, i: int, center: FloatArray) -> list[int]:
         """Particle i's scans older than ``loop_gap_scans`` within ``ref_radius_m`` of ``center``, nearest first
@@ -954,7 +813,7 @@ class Rbpf:
         recent = list(range(max(0, k - c.ref_recent_scans), k))
         recent_starts, recent_off = self._chained(recent)
         # The query thinned once for every match (match_table would thin it for each).
-        q_thin = thin_points(q, pc.point_min_spacing_m) if q.shape[0] >= pc.min_points else q
+        query = Query.from_points(q, pc)
         preds: list[FloatArray] = []
         cov_preds: list[FloatArray] = []
         wcfgs: list[MatchConfig] = []
@@ -987,7 +846,7 @@ class Rbpf:
                 starts = np.concatenate([recent_starts, old_starts])
                 off = np.concatenate([recent_off, recent_off[-1] + old_off[1:]])
             table = self._table(pts, starts, off, self._box(q, preds[i], wcfg.window_xy_m + dsat + 0.3))
-            return None if table is None else fast_match(table, q, q_thin, preds[i], wcfg)
+            return None if table is None else match_query(table, query, preds[i], wcfg)
 
         # Copies made by resampling share their recent poses, hence prediction, table and match: one each.
         olds: list[list[int]] = [[] for _ in range(n)]
@@ -1030,7 +889,7 @@ class Rbpf:
             r = results[i]
             table = ltables[i]
             assert r is not None and table is not None
-            return fast_match(table, q, q_thin, r.pose_xyt, lcfg)
+            return match_query(table, query, r.pose_xyt, lcfg)
 
         # Likewise for the loop match: the same table and the same local match give the same result.
         lrep = [need[j] for j in _first_of_each([(keys[i], rep[i]) for i in need])]
