@@ -24,7 +24,7 @@ from hoverfly.estimation.ekf import (
     joseph_update_reference,
     propagate_reference,
 )
-from hoverfly.messages import AttitudeSample, ImuSample, ScanMatchEstimate
+from hoverfly.messages import AttitudeSample, ImuSample, MatchFailure, ScanMatchEstimate
 from hoverfly.sim.vehicle import rotation_world_body
 from hoverfly.transform import se2_compose, se2_inverse, se2_relative, wrap_angle
 from test_estimation_flight import CFG, RunResult, SyntheticFlight, make_flight, new_ekf, run, synth_poses
@@ -220,10 +220,12 @@ def test_the_odometry_frame_is_anchored_at_the_first_pose() -> None:
 
 def test_failed_matches_are_skipped_and_counted() -> None:
     ekf = Ekf(EkfConfig(), ImuConfig(), np.zeros(3), 0.0, 0.0)
-    m = ScanMatchEstimate(0.0, np.full(3, np.nan), np.zeros(3), np.full((3, 3), np.nan), 0.0, False, "too few points")
+    m = ScanMatchEstimate(
+        0.0, np.full(3, np.nan), np.zeros(3), np.full((3, 3), np.nan), 0.0, False, MatchFailure.TOO_FEW_POINTS
+    )
     assert not ekf.update_pose(m)
     assert ekf.stats.poses_not_ok == 1 and ekf.odom_anchor_xyt is None
-    good = dataclasses.replace(m, pose_xyt=np.zeros(3), covariance=1e-4 * np.eye(3), ok=True, failure="")
+    good = dataclasses.replace(m, pose_xyt=np.zeros(3), covariance=1e-4 * np.eye(3), ok=True, failure=MatchFailure.NONE)
     assert ekf.update_pose(good) and ekf.stats.poses_accepted == 1
 
 

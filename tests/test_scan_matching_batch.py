@@ -154,7 +154,16 @@ def test_match_query_is_match_table_bit_for_bit() -> None:
         b = match_table(table, q, center, cfg, inlier_range_m=near)
         for name in ("pose_xyt", "grid_pose_xyt", "covariance"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), name
-        for name in ("score_per_point", "n_points", "ok", "failure", "candidates", "evaluated", "inlier_fraction"):
+        for name in (
+            "score_per_point",
+            "n_points",
+            "ok",
+            "failure",
+            "failure_detail",
+            "candidates",
+            "evaluated",
+            "inlier_fraction",
+        ):
             assert getattr(a, name) == getattr(b, name), name
         assert a.score == b.score or (math.isnan(a.score) and math.isnan(b.score))
     assert match_query(table, query, cases[0][0], cases[0][1]).ok

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 from hoverfly.config import ConfigError, LaserConfig, VehicleConfig
-from hoverfly.messages import LaserScan
+from hoverfly.messages import LaserScan, MatchFailure
 from hoverfly.scan_matching import ScanMatcher
 from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.covariance import estimate_covariance
 from hoverfly.scan_matching.likelihood import build_likelihood_table, chain_starts
 from hoverfly.scan_matching.matcher import (
     _compose,
-    _covariance_failure,
     _relative,
+    covariance_failure,
     likelihood_covariance,
     match_table,
     thin_points_debiased,
@@ -157,9 +157,14 @@ def test_covariance_failures_are_classified_as_by_the_eigenvalues() -> None:
             want = "theta std"
         else:
             want = ""
-        got = _covariance_failure(C, CFG)
-        assert (want in got) if want else got == ""
-    assert "not finite" in _covariance_failure(np.full((3, 3), np.nan), CFG)
+        kind, detail = covariance_failure(C, CFG)
+        assert (
+            (kind is MatchFailure.DEGENERATE and want in detail) if want else (kind, detail) == (MatchFailure.NONE, "")
+        )
+    assert covariance_failure(np.full((3, 3), np.nan), CFG) == (
+        MatchFailure.DEGENERATE,
+        "not finite or not positive definite",
+    )
 
 
 def test_the_plain_float_pose_helpers_agree_with_transform() -> None:

@@ -20,7 +20,7 @@ from hoverfly.config import (
     to_dict,
 )
 from hoverfly.io.flightlog import read_flight_log
-from hoverfly.messages import LaserScan
+from hoverfly.messages import LaserScan, MatchFailure
 from hoverfly.scan_matching import (
     MatchConfig,
     OdometryConfig,
@@ -100,7 +100,7 @@ def test_a_corridor_gives_a_covariance_elongated_along_it() -> None:
     assert cov[0, 0] > 100.0 * cov[1, 1]
     assert math.sqrt(cov[0, 0]) > 0.05  # honest along the corridor: it cannot tell x
     assert abs(r.pose_xyt[1] - 0.03) < 0.01 and abs(r.pose_xyt[2] - 0.01) < math.radians(0.2)  # but knows y, theta
-    assert not r.ok and "degenerate covariance" in r.failure
+    assert not r.ok and r.failure is MatchFailure.DEGENERATE and r.failure_text.startswith("degenerate covariance: xy")
 
 
 def test_covariance_moments_of_a_gaussian_and_the_grid_floor() -> None:
@@ -149,15 +149,15 @@ def test_failures_are_flagged_with_their_reason() -> None:
     scan = level_scan(laser, np.array([4.0, 3.0, 0.0]))
     blind = dataclasses.replace(scan, ranges_m=np.where(np.arange(scan.n_beams) % 200 == 0, scan.ranges_m, np.inf))
     r = match(ref, scan_points(blind), np.zeros(3), CFG)
-    assert not r.ok and r.failure.startswith("too few points")
+    assert not r.ok and r.failure is MatchFailure.TOO_FEW_POINTS and r.failure_detail.endswith("< min_points 30")
     r = match(ref[:5], scan_points(scan), np.zeros(3), CFG)
-    assert not r.ok and r.failure.startswith("too few reference points")
+    assert not r.ok and r.failure_text == "too few reference points: 5 < min_points 30"
     lab = builtin_world("lab")
     other = Laser(LaserConfig(), RaycastIndex.build(lab), np.random.default_rng(7))
     s = lab.start_xyz_yaw
     assert s is not None
     r = match(ref, scan_points(level_scan(other, np.array([s[0], s[1], 0.0]))), np.zeros(3), CFG)
-    assert not r.ok and r.failure.startswith("low score")
+    assert not r.ok and r.failure is MatchFailure.LOW_SCORE and r.failure_text.startswith("low score: ")
 
 
 def test_bad_match_inputs_say_what_is_wrong() -> None:
@@ -233,7 +233,8 @@ def test_odometry_holds_the_prediction_when_a_match_fails() -> None:
     scan = level_scan(laser, np.array([4.05, 3.0, 0.0]))
     blind = dataclasses.replace(scan, ranges_m=np.full(scan.n_beams, np.inf))
     est = m.process(blind, prediction_delta_xyt=[0.05, 0.0, 0.0])
-    assert not est.ok and est.failure.startswith("too few points")
+    assert not est.ok and est.failure is MatchFailure.TOO_FEW_POINTS
+    assert est.failure_text == "too few points: 0 < min_points 30"
     np.testing.assert_allclose(est.pose_xyt, [0.05, 0.0, 0.0])
     good = m.process(level_scan(laser, np.array([4.1, 3.0, 0.0])))
     assert good.ok and abs(good.pose_xyt[0] - 0.1) < 0.01

@@ -8,6 +8,7 @@ forward, and positive roll lifts the left side and accelerates it to the right (
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +111,20 @@ class CollisionEvent:
     what: str
 
 
+class MatchFailure(enum.Enum):
+    """Why a scan match failed; the value is the text that logs and metrics show."""
+
+    NONE = ""
+    TOO_FEW_POINTS = "too few points"
+    TOO_FEW_REFERENCE_POINTS = "too few reference points"
+    LOW_SCORE = "low score"
+    DEGENERATE = "degenerate covariance"
+
+    def text(self, detail: str = "") -> str:
+        """This failure as one line: the kind, then ": detail" if there is one ("" for NONE)."""
+        return f"{self.value}: {detail}" if detail and self is not MatchFailure.NONE else self.value
+
+
 @dataclass(frozen=True)
 class ScanMatchEstimate:
     """What the scan matcher reports for one scan (paper §5.1): laser odometry.
@@ -118,7 +133,8 @@ class ScanMatchEstimate:
     odometry frame (the pose of its first scan is the origin); ``delta_xyt`` (3,) is
     the motion since the previous scan, in the previous scan's frame; ``covariance``
     (3, 3) is the uncertainty of the match (m^2, m rad, rad^2).  ``ok`` is False when
-    the match failed (``failure`` says why); then the poses hold the prediction.
+    the match failed (``failure`` says why, ``failure_detail`` with the numbers); then the
+    poses hold the prediction.
     """
 
     stamp_s: float
@@ -127,7 +143,13 @@ class ScanMatchEstimate:
     covariance: FloatArray
     score: float
     ok: bool
-    failure: str = ""
+    failure: MatchFailure = MatchFailure.NONE
+    failure_detail: str = ""
+
+    @property
+    def failure_text(self) -> str:
+        """The failure as one line, "kind: detail" ("" when ``ok``)."""
+        return self.failure.text(self.failure_detail)
 
 
 @dataclass(frozen=True)

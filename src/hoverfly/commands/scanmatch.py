@@ -263,6 +263,7 @@ def run_scanmatch(
     poses: list[FloatArray] = []
     ok: list[bool] = []
     failures: list[str] = []
+    kinds: list[str] = []
     scores: list[float] = []
     ms: list[float] = []
     report = _progress(n, quiet)
@@ -275,7 +276,8 @@ def run_scanmatch(
             ms.append((time.perf_counter() - t0) * 1e3)
             poses.append(np.asarray(est.pose_xyt, dtype=np.float64))
             ok.append(bool(est.ok))
-            failures.append(est.failure)
+            failures.append(est.failure_text)
+            kinds.append(est.failure.value)
             scores.append(float(est.score))
             report(len(poses), ms, ok.count(False))
     except KeyboardInterrupt:
@@ -300,10 +302,9 @@ def run_scanmatch(
 
     timing = np.array(ms[1:] if k > 1 else ms)
     reasons: dict[str, int] = {}
-    for why in failures:
-        if why:
-            key = why.split(":")[0]
-            reasons[key] = reasons.get(key, 0) + 1
+    for kind in kinds:
+        if kind:
+            reasons[kind] = reasons.get(kind, 0) + 1
     metrics.update(
         {
             "ended": ended,

@@ -132,11 +132,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
-from hoverfly.messages import LaserScan, ScanReference
+from hoverfly.messages import LaserScan, MatchFailure, ScanReference
 from hoverfly.scan_matching.batch import Query, cropped_table, match_query
 from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import LikelihoodTable, chain_starts, table_from_points
-from hoverfly.scan_matching.matcher import FAIL_DEGENERATE, MatchResult, match_table, wide_window_config
+from hoverfly.scan_matching.matcher import MatchResult, match_table, wide_window_config
 from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
 from hoverfly.validation import ConfigError
@@ -594,7 +594,7 @@ class Rbpf:
             return r
         if (
             c.accept_degenerate_matches
-            and r.failure.startswith(FAIL_DEGENERATE)
+            and r.failure is MatchFailure.DEGENERATE
             and _is_pd(r.covariance)
             and not self._at_edge(r, center)
         ):
@@ -935,7 +935,7 @@ class Rbpf:
                     dlogw[i] -= 0.5 * float(jump @ np.linalg.solve(s_l, jump))
             elif res is not None and (
                 res.ok
-                or (c.accept_degenerate_matches and res.failure.startswith(FAIL_DEGENERATE) and _is_pd(res.covariance))
+                or (c.accept_degenerate_matches and res.failure is MatchFailure.DEGENERATE and _is_pd(res.covariance))
             ):
                 diff = res.pose_xyt - pred
                 diff[2] = float(wrap_angle(diff[2]))
@@ -950,7 +950,7 @@ class Rbpf:
                 dlogw[i] = c.weight_effective_points / max(res.n_points, 1) * res.score + log_norm
             else:
                 self.failed_matches += 1
-                why = "no match" if res is None else res.failure.split(":")[0]
+                why = "no match" if res is None else res.failure.value
                 self.failure_reasons[why] = self.failure_reasons.get(why, 0) + 1
                 mean = pred
                 cov_prop = cov_pred

@@ -5,7 +5,8 @@ Paper §5.1; Olson, "Real-time correlative scan matching", ICRA 2009.  Public AP
 the parts they use (:func:`scan_points`, :func:`build_likelihood_table`,
 :func:`search_exhaustive`, :func:`search_multires`, :func:`estimate_covariance`) and
 :func:`wide_window_config` / :func:`wide_window_odometry` (a preset for logs with large motion between
-scans).  :class:`MatchConfig` configures one match, :class:`OdometryConfig` the laser odometry around it.
+scans).  :class:`MatchConfig` configures one match, :class:`OdometryConfig` the laser odometry around it;
+:class:`MatchFailure` says why a match failed.
 
 Only the configs are imported with the package (the root config needs them); the rest, which loads
 numba, on first use.
@@ -16,6 +17,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from hoverfly.messages import MatchFailure
 from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 
 if TYPE_CHECKING:
@@ -88,6 +90,7 @@ __all__ = [
     "CovarianceEstimate",
     "LikelihoodTable",
     "MatchConfig",
+    "MatchFailure",
     "MatchResult",
     "OdometryConfig",
     "ScanMatcher",

@@ -16,10 +16,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hoverfly.messages import MatchFailure
 from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import QMAX, LikelihoodTable, table_from_points
-from hoverfly.scan_matching.matcher import FAIL_LOW_SCORE, MatchResult, _covariance_failure, match_table
+from hoverfly.scan_matching.matcher import (
+    MatchResult,
+    covariance_failure,
+    low_score_detail,
+    match_table,
+    window_covariance,
+)
 from hoverfly.scan_matching.points import thin_points
 
 FloatArray = NDArray[np.float64]
@@ -89,24 +96,21 @@ def match_query(
         return match_table(table, query.points, center_xyt, cfg, inlier_range_m=inlier_range_m)
     if status == 2:
         per_point = max(score, 0) / (QMAX * n)
-        wide = np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
-            [cfg.step_xy_m**2, cfg.step_xy_m**2, cfg.step_theta_rad**2]
-        )
-        why = f"{FAIL_LOW_SCORE}: {per_point:.3f} per point < min_score_per_point {cfg.min_score_per_point}"
         return MatchResult(
             pose_xyt=grid,
             grid_pose_xyt=grid.copy(),
-            covariance=wide,
+            covariance=window_covariance(cfg),
             score=table.log_likelihood_nats(max(score, 0), n),
             score_per_point=per_point,
             n_points=n,
             ok=False,
-            failure=why,
+            failure=MatchFailure.LOW_SCORE,
             candidates=n_candidates,
             evaluated=int(evaluated),
             strategy=cfg.strategy,
+            failure_detail=low_score_detail(per_point, cfg),
         )
-    failure = _covariance_failure(cov, cfg)
+    failure, detail = covariance_failure(cov, cfg)
     return MatchResult(
         pose_xyt=fine,
         grid_pose_xyt=grid,
@@ -114,12 +118,13 @@ def match_query(
         score=table.log_likelihood_nats(score, n),
         score_per_point=score / (QMAX * n),
         n_points=n,
-        ok=not failure,
+        ok=failure is MatchFailure.NONE,
         failure=failure,
         candidates=n_candidates,
         evaluated=int(evaluated + n_cov),
         strategy=cfg.strategy,
         inlier_fraction=n_in_near / n_near if n_near else n_in / n,
+        failure_detail=detail,
     )
 
 

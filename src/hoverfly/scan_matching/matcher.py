@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hoverfly.messages import LaserScan, ScanMatchEstimate
+from hoverfly.messages import LaserScan, MatchFailure, ScanMatchEstimate
 from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.covariance import estimate_covariance
@@ -70,10 +70,6 @@ from hoverfly.transform import se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
-FAIL_FEW_POINTS = "too few points"
-FAIL_FEW_REFERENCE = "too few reference points"
-FAIL_LOW_SCORE = "low score"
-FAIL_DEGENERATE = "degenerate covariance"
 # Poses kept for the de-skewing velocity: a baseline of this many scans (4 intervals, 0.1 s at 40 Hz).
 _TWIST_BASELINE_SCANS = 5
 
@@ -91,8 +87,8 @@ class MatchResult:
     size and ``evaluated`` the lookup sums done (coarse nodes + candidates + covariance);
     ``inlier_fraction`` the share of the query points within the table's saturation
     distance of a contour at the refined pose (0 when no refinement ran).  When ``ok`` is
-    False, ``failure`` says why and the pose must not be used (it is the search's best, or
-    the centre when no search ran).
+    False, ``failure`` says why (``failure_detail`` with the numbers) and the pose must not
+    be used (it is the search's best, or the centre when no search ran).
     """
 
     pose_xyt: FloatArray
@@ -102,11 +98,17 @@ class MatchResult:
     score_per_point: float
     n_points: int
     ok: bool
-    failure: str
+    failure: MatchFailure
     candidates: int
     evaluated: int
     strategy: str
     inlier_fraction: float = 0.0
+    failure_detail: str = ""
+
+    @property
+    def failure_text(self) -> str:
+        """The failure as one line, "kind: detail" ("" when ``ok``)."""
+        return self.failure.text(self.failure_detail)
 
 
 def thin_points_debiased(points: ArrayLike, min_spacing_m: float, half_width: int) -> FloatArray:
@@ -161,12 +163,33 @@ def likelihood_covariance(
     return est.covariance, est.n_candidates
 
 
-def _failed(center: FloatArray, cfg: MatchConfig, n: int, why: str, window: SearchWindow) -> MatchResult:
-    wide = np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
+def window_covariance(cfg: MatchConfig) -> FloatArray:
+    """The covariance (3, 3) a failed match reports: the search window's half-widths plus one step, squared."""
+    return np.diag([cfg.window_xy_m**2, cfg.window_xy_m**2, cfg.window_theta_rad**2]) + np.diag(
         [cfg.step_xy_m**2, cfg.step_xy_m**2, cfg.step_theta_rad**2]
     )
+
+
+def low_score_detail(per_point: float, cfg: MatchConfig) -> str:
+    return f"{per_point:.3f} per point < min_score_per_point {cfg.min_score_per_point}"
+
+
+def _failed(
+    center: FloatArray, cfg: MatchConfig, n: int, kind: MatchFailure, detail: str, window: SearchWindow
+) -> MatchResult:
     return MatchResult(
-        center.copy(), center.copy(), wide, math.nan, 0.0, n, False, why, window.n_candidates, 0, cfg.strategy
+        pose_xyt=center.copy(),
+        grid_pose_xyt=center.copy(),
+        covariance=window_covariance(cfg),
+        score=math.nan,
+        score_per_point=0.0,
+        n_points=n,
+        ok=False,
+        failure=kind,
+        candidates=window.n_candidates,
+        evaluated=0,
+        strategy=cfg.strategy,
+        failure_detail=detail,
     )
 
 
@@ -177,22 +200,23 @@ def _center(center_xyt: ArrayLike) -> FloatArray:
     return c
 
 
-def _covariance_failure(cov: FloatArray, cfg: MatchConfig) -> str:
-    """Why a match covariance (3, 3) is degenerate, or "" if it is not."""
+def covariance_failure(cov: FloatArray, cfg: MatchConfig) -> tuple[MatchFailure, str]:
+    """Whether a match covariance (3, 3) is degenerate (not finite, not positive definite, or wider than
+    ``cfg.max_std_xy_m`` / ``max_std_theta_rad``), with the numbers; (NONE, "") if it is not."""
     # Plain floats: this runs for every scan, and numpy's per-call overhead on a 3 x 3 is most of its cost.
     (a, b, c), (d, e, f), (g, h, i) = cov.tolist()
     finite = all(math.isfinite(v) for v in (a, b, c, d, e, f, g, h, i))
     symmetric = finite and all(abs(u - v) <= 1e-8 + 1e-5 * abs(v) for u, v in ((b, d), (c, g), (f, h)))
     # Sylvester's criterion: a symmetric matrix is positive definite iff its leading minors are positive.
     if not (symmetric and a > 0.0 and a * e - b * b > 0.0 and float(np.linalg.det(cov)) > 0.0):
-        return f"{FAIL_DEGENERATE}: not finite or not positive definite"
+        return MatchFailure.DEGENERATE, "not finite or not positive definite"
     std_xy = math.sqrt(0.5 * (a + e) + math.hypot(0.5 * (a - e), b))
     if std_xy > cfg.max_std_xy_m:
-        return f"{FAIL_DEGENERATE}: xy std {std_xy:.3f} m > max_std_xy_m {cfg.max_std_xy_m}"
+        return MatchFailure.DEGENERATE, f"xy std {std_xy:.3f} m > max_std_xy_m {cfg.max_std_xy_m}"
     std_t = math.sqrt(float(cov[2, 2]))
     if std_t > cfg.max_std_theta_rad:
-        return f"{FAIL_DEGENERATE}: theta std {std_t:.4f} rad > max_std_theta_rad {cfg.max_std_theta_rad}"
-    return ""
+        return MatchFailure.DEGENERATE, f"theta std {std_t:.4f} rad > max_std_theta_rad {cfg.max_std_theta_rad}"
+    return MatchFailure.NONE, ""
 
 
 def match_table(
@@ -216,9 +240,10 @@ def match_table(
     q = thin_points_debiased(p, cfg.point_min_spacing_m, cfg.thinning_smoothing_points)
     n = int(q.shape[0])
     if n < cfg.min_points:
-        return _failed(c, cfg, n, f"{FAIL_FEW_POINTS}: {n} < min_points {cfg.min_points}", window)
+        return _failed(c, cfg, n, MatchFailure.TOO_FEW_POINTS, f"{n} < min_points {cfg.min_points}", window)
     if table.n_points < cfg.min_points:
-        return _failed(c, cfg, n, f"{FAIL_FEW_REFERENCE}: {table.n_points} < min_points {cfg.min_points}", window)
+        detail = f"{table.n_points} < min_points {cfg.min_points}"
+        return _failed(c, cfg, n, MatchFailure.TOO_FEW_REFERENCE_POINTS, detail, window)
     min_units = math.ceil(cfg.min_score_per_point * QMAX * n)
     if cfg.strategy == "multires" and table.n_coarse_levels >= 1:
         best = search_multires(table, q, window, min_units)
@@ -226,13 +251,7 @@ def match_table(
         best = search_exhaustive(table, q, window)
     if best.score < min_units:
         per_point = max(best.score, 0) / (QMAX * n)
-        res = _failed(
-            c,
-            cfg,
-            n,
-            f"{FAIL_LOW_SCORE}: {per_point:.3f} per point < min_score_per_point {cfg.min_score_per_point}",
-            window,
-        )
+        res = _failed(c, cfg, n, MatchFailure.LOW_SCORE, low_score_detail(per_point, cfg), window)
         return dataclasses.replace(
             res,
             pose_xyt=best.pose_xyt,
@@ -262,7 +281,7 @@ def match_table(
         pose, cov, n_cov = est.refined_xyt, est.covariance, est.n_candidates
     per_point = best.score / (QMAX * n)
     evaluated = best.coarse_nodes + best.leaves + n_cov
-    failure = _covariance_failure(cov, cfg)
+    failure, detail = covariance_failure(cov, cfg)
     return MatchResult(
         pose_xyt=pose,
         grid_pose_xyt=best.pose_xyt,
@@ -270,12 +289,13 @@ def match_table(
         score=table.log_likelihood_nats(best.score, n),
         score_per_point=per_point,
         n_points=n,
-        ok=not failure,
+        ok=failure is MatchFailure.NONE,
         failure=failure,
         candidates=window.n_candidates,
         evaluated=evaluated,
         strategy=cfg.strategy,
         inlier_fraction=inlier_fraction,
+        failure_detail=detail,
     )
 
 
@@ -298,7 +318,8 @@ def match(
         if p.ndim != 2 or p.shape[1] != 2:
             raise ValueError(f"match: points must have shape (N, 2), got {p.shape}")
         window = SearchWindow.from_config(c, cfg)
-        return _failed(c, cfg, int(p.shape[0]), f"{FAIL_FEW_REFERENCE}: {n_ref} < min_points {cfg.min_points}", window)
+        detail = f"{n_ref} < min_points {cfg.min_points}"
+        return _failed(c, cfg, int(p.shape[0]), MatchFailure.TOO_FEW_REFERENCE_POINTS, detail, window)
     table = build_likelihood_table(scans, cfg)
     return match_table(table, points, c, cfg)
 
@@ -477,7 +498,8 @@ class ScanMatcher:
                     np.zeros((3, 3)),
                     0.0,
                     False,
-                    f"{FAIL_FEW_POINTS}: {n} < min_points {cfg.min_points}",
+                    MatchFailure.TOO_FEW_POINTS,
+                    f"{n} < min_points {cfg.min_points}",
                 )
             self._started = True
             self._pose = np.zeros(3)
@@ -494,11 +516,12 @@ class ScanMatcher:
         assert self._table is not None
         if pts.shape[0] == 0:
             window = SearchWindow.from_config(predicted, cfg)
-            res = _failed(predicted, cfg, 0, f"{FAIL_FEW_POINTS}: 0 < min_points {cfg.min_points}", window)
+            detail = f"0 < min_points {cfg.min_points}"
+            res = _failed(predicted, cfg, 0, MatchFailure.TOO_FEW_POINTS, detail, window)
         else:
             near = od.keyframe_inlier_range_m
             res = match_table(self._table, pts, predicted, cfg, inlier_range_m=near)
-            if not res.ok and res.failure.startswith(FAIL_LOW_SCORE) and od.retry_window_scale > 1.0:
+            if res.failure is MatchFailure.LOW_SCORE and od.retry_window_scale > 1.0:
                 res = match_table(self._table, pts, predicted, cfg, od.retry_window_scale, near)
         self.last_result = res
         previous = self._pose
@@ -543,4 +566,5 @@ class ScanMatcher:
             score=res.score_per_point,
             ok=res.ok,
             failure=res.failure,
+            failure_detail=res.failure_detail,
         )
