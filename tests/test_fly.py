@@ -138,7 +138,7 @@ def test_a_correction_two_seconds_late_moves_the_present_as_re_propagation_predi
     np.testing.assert_allclose(after[:2] - tap.before[:2], [0.05, 0.0], atol=0.004)
     np.testing.assert_allclose(r.shift_xyt, [0.05, 0.0, 0.0], atol=0.004)
     # The controller issued a command at every control tick, the one with the correction included.
-    assert stack.commands == res.mocap_samples == len(tap.ticks)
+    assert stack.counters.commands == res.mocap_samples == len(tap.ticks)
     assert np.allclose(np.diff(tap.ticks), 1.0 / CFG.sim.mocap.rate_hz, atol=1e-6)
     # Re-propagation predicts: a stack fed the same sensors that had the correction on time holds the same
     # estimate at 4.0 s.

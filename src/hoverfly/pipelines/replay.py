@@ -21,7 +21,7 @@ scans (within 1e-4 s with exact stamps, else 5 ms, half the logs' printed precis
 those poses as estimated: ``trans_error_*``, ``rot_error_*``, ``relations_used``, kind "file".
 The relations inside the span, scored by interpolating the trajectory between scans, are
 reported as ``interp_*`` (the logs keep about one scan a metre, so the interpolation's own
-error dominates: the reference itself scores 0.126 m / 4.1° on Intel that way).  Without a
+error dominates).  Without a
 relations file the relations are sampled from the log's corrected trajectory (scan pairs
 (i, i + k), k in :data:`hoverfly.eval.relations.DEFAULT_OFFSETS`), kind "sampled from the
 reference"; ``trans_error_short_mean_m`` / ``rot_error_short_mean_deg`` average the pairs with

@@ -1,4 +1,4 @@
-"""Missions: every level of the paper's Figure 3 wired together and flown in the simulator.
+"""Missions: every level of the paper's Figure 3 wired together (:mod:`hoverfly.harness` flies them in the simulator).
 
 Real-time level (every sensor event, no waiting): the :class:`~hoverfly.runtime.onboard.OnboardStack`
 (scan matcher, EKF, position controller).  High level, asynchronous, with latency:
@@ -48,6 +48,7 @@ from hoverfly.planning.reactive import ReactiveConfig, check_scan
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.runtime.slam import SlamModule, SlamResult, SlamWorker, make_slam
+from hoverfly.transform import wrap_angle
 from hoverfly.validation import ConfigError
 
 if TYPE_CHECKING:
@@ -281,7 +282,7 @@ class Mission:
         apply = ekf_pose is None
         if ekf_pose is not None:
             d = r.pose_xyt - ekf_pose
-            d[2] = (d[2] + math.pi) % (2.0 * math.pi) - math.pi
+            d[2] = wrap_angle(d[2])
             sxy = math.sqrt(max(float(r.cov[0, 0]), float(r.cov[1, 1])))
             sth = math.sqrt(float(r.cov[2, 2]))
             self.log.slam_disagreement_m.append(math.hypot(float(d[0]), float(d[1])))

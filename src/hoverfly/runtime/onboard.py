@@ -36,7 +36,7 @@ from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, Sca
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.matcher import ScanMatcher
-from hoverfly.transform import se2_relative
+from hoverfly.transform import se2_relative, wrap_angle
 from hoverfly.validation import check_bool, check_literals, check_number
 
 if TYPE_CHECKING:
@@ -79,6 +79,18 @@ class OnboardConfig:
         check_bool(n, "use_ekf_prediction", self.use_ekf_prediction)
         check_bool(n, "fuse_keyframes", self.fuse_keyframes)
         check_number(n, "attitude_smoothing_s", self.attitude_smoothing_s, 0.0, 10.0)
+
+
+@dataclass
+class OnboardCounters:
+    """What the onboard stack did: matches delivered to the EKF (ok or failed), matched poses the EKF gated
+    out, laser heights it used, and commands sent."""
+
+    matches_ok: int = 0
+    matches_failed: int = 0
+    poses_gated: int = 0
+    heights_used: int = 0
+    commands: int = 0
 
 
 class AttitudeSmoother:
@@ -228,11 +240,7 @@ class OnboardStack:
         self._keyframes_seen = 0
         self.log = EstimateLog()
         self.scan_log = ScanLog()
-        self.matches_ok = 0
-        self.matches_failed = 0
-        self.poses_rejected = 0
-        self.heights_used = 0
-        self.commands = 0
+        self.counters = OnboardCounters()
 
     # --- sensor inputs -------------------------------------------------------------
     def on_imu(self, s: ImuSample) -> None:
@@ -263,9 +271,9 @@ class OnboardStack:
             z_pred, P_pred = pred
             R = cov * self.estimator.ekf.cfg.pose_covariance_scale
             d = z_pred - pose
-            d[2] = (d[2] + math.pi) % (2.0 * math.pi) - math.pi
+            d[2] = wrap_angle(d[2])
             out = pose + R @ np.linalg.solve(R + P_pred, d)
-            out[2] = (out[2] + math.pi) % (2.0 * math.pi) - math.pi
+            out[2] = wrap_angle(out[2])
             return np.asarray(out)
 
         def work() -> _ScanResult:
@@ -296,14 +304,14 @@ class OnboardStack:
         for r in self._results.pop_ready(self._now):
             m = r.match
             if m.ok:
-                self.matches_ok += 1
+                self.counters.matches_ok += 1
             else:
-                self.matches_failed += 1
+                self.counters.matches_failed += 1
             pose_ok, height_ok = self.estimator.scan(m if m.ok else None, r.height, r.new_keyframe)
             if m.ok and not pose_ok:
-                self.poses_rejected += 1
+                self.counters.poses_gated += 1
             if height_ok:
-                self.heights_used += 1
+                self.counters.heights_used += 1
 
     def correction(self, stamp_s: float, pose_xyt: FloatArray, cov: FloatArray) -> CorrectionResult:
         """A late global pose (SLAM) for time ``stamp_s``: re-propagated through the history."""
@@ -321,7 +329,7 @@ class OnboardStack:
         sp = self.reference.update(t, est.position_m)
         cmd = self.controller.command(est, sp)
         self.log.add(est)
-        self.commands += 1
+        self.counters.commands += 1
         if not all(math.isfinite(v) for v in (cmd.pitch_rad, cmd.roll_rad, cmd.thrust, cmd.yaw_rate_radps)):
             raise FloatingPointError(f"controller produced a non-finite command at t = {t:.3f} s: {cmd}")
         return cmd

@@ -40,7 +40,7 @@ from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import LaserScan
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
-from hoverfly.transform import se2_relative
+from hoverfly.transform import se2_relative, wrap_angle
 from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -58,19 +58,12 @@ class SlamConfig:
     ``rebuild_shift_m`` how far the best trajectory may move before the map is rebuilt; ``run_in``
     "worker" (a separate process) or "inline" (see the module docstring).
 
-    A correction replaces the EKF's pose (§5.3), so it carries SLAM's own noise (its proposal matches
-    on a 5 cm table: ~1-3 cm) into an estimate that the scan matcher keeps to millimetres between
-    loops.  It is therefore applied only when it matters: when the SLAM pose and the filter's pose of
-    the scan differ by more than ``apply_sigmas`` of the correction's std and at least
-    ``apply_min_xy_m`` or ``apply_min_theta_rad`` (drift, a closed loop), and only once
-    ``apply_persistence`` results in a row have disagreed by offsets within ``apply_consistency_m`` of
-    their mean (drift is persistent and smooth; a wrong particle or loop closure jumps: applied at once,
-    such corrections moved the estimate by 20-60 cm in ``lobby`` and ``hallways``, docs/results.md),
-    and only when the correction's horizontal variance is below the filter's own: the correction
-    replaces the filter's pose, which is right only if SLAM knows it better (in the simulated worlds
-    the scan matcher and EKF stay at 1-2 cm while the RBPF's best particle wanders by tens of
-    centimetres, so corrections are rare; a drifting filter's growing covariance lets them in).
-    Otherwise it is skipped.
+    A correction replaces the EKF's pose (§5.3) and carries SLAM's own noise, so it is applied only
+    when it matters: the SLAM pose and the filter's differ by more than ``apply_sigmas`` of the
+    correction's std and at least ``apply_min_xy_m`` or ``apply_min_theta_rad``; ``apply_persistence``
+    results in a row agree within ``apply_consistency_m`` (drift is persistent, a wrong particle
+    jumps); and SLAM's horizontal variance is below the filter's own.  Otherwise it is skipped
+    (the evidence: docs/experiments.md, "Missions").
     """
 
     enabled: bool = True
@@ -161,7 +154,7 @@ class SlamCore:
         w = np.asarray(self.rbpf.weights, dtype=np.float64)
         best = np.asarray(self.rbpf.best_pose(), dtype=np.float64)
         dp = poses - best
-        dp[:, 2] = (dp[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        dp[:, 2] = wrap_angle(dp[:, 2])
         cov_p = (dp * w[:, None]).T @ dp / max(float(w.sum()), 1e-300)
         cov_p += np.diag([c.correction_floor_xy_m**2, c.correction_floor_xy_m**2, c.correction_floor_theta_rad**2])
         k = self.n_processed
