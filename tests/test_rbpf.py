@@ -102,6 +102,14 @@ def test_config_errors() -> None:
         RbpfConfig(far_range_m=math.inf)
     with pytest.raises(ConfigError, match="threads"):
         RbpfConfig(threads=0)
+    with pytest.raises(ConfigError, match=r"proposal_window_sigmas = 0.0: must be a finite number in \(0.0, 100.0\]"):
+        RbpfConfig(proposal_window_sigmas=0.0)
+    with pytest.raises(ConfigError, match=r"loop_box_margin_m = -0.1: must be a finite number in \[0.0, 100.0\]"):
+        RbpfConfig(loop_box_margin_m=-0.1)
+    with pytest.raises(ConfigError, match="loop_window_sigmas"):
+        RbpfConfig(loop_window_sigmas=math.nan)
+    with pytest.raises(ConfigError, match="local_box_margin_m"):
+        RbpfConfig(local_box_margin_m=math.inf)
 
 
 def test_process_errors() -> None:

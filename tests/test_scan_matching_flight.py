@@ -17,8 +17,6 @@ from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.covariance import estimate_covariance
 from hoverfly.scan_matching.likelihood import build_likelihood_table, chain_starts
 from hoverfly.scan_matching.matcher import (
-    _compose,
-    _relative,
     covariance_failure,
     likelihood_covariance,
     match_table,
@@ -29,7 +27,6 @@ from hoverfly.scan_matching.points import scan_points, thin_points
 from hoverfly.scan_matching.search import SearchWindow, search_multires
 from hoverfly.sim.sensors import Laser
 from hoverfly.sim.vehicle import VehicleState
-from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 from hoverfly.world.builtin import builtin_world
 from hoverfly.world.raycast import RaycastIndex
 
@@ -165,18 +162,6 @@ def test_covariance_failures_are_classified_as_by_the_eigenvalues() -> None:
         MatchFailure.DEGENERATE,
         "not finite or not positive definite",
     )
-
-
-def test_the_plain_float_pose_helpers_agree_with_transform() -> None:
-    rng = np.random.default_rng(7)
-    for _ in range(200):
-        a, b = rng.normal(size=3) * 3.0, rng.normal(size=3) * 3.0
-        d = _compose(a, b) - se2_compose(a, b)
-        d[2] = float(wrap_angle(d[2]))
-        assert np.allclose(d, 0.0, atol=1e-12)
-        d = _relative(a, b) - se2_relative(a, b)
-        d[2] = float(wrap_angle(d[2]))
-        assert np.allclose(d, 0.0, atol=1e-12)
 
 
 def test_fewer_refinement_iterations_still_refine() -> None:

@@ -221,11 +221,6 @@ class OccupancyGrid:
         return self.cfg.resolution_m
 
     @property
-    def anchor_xy_m(self) -> tuple[float, float]:
-        """World (x, y) m of the lower-left corner of global cell (0, 0) (the constructor's origin)."""
-        return self._anchor
-
-    @property
     def shape(self) -> tuple[int, int]:
         """(ny, nx) of the dense arrays: the bounding box of the cells updated so far ((0, 0) when empty)."""
         if self._bounds is None:

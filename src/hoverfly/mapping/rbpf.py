@@ -138,7 +138,7 @@ from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import LikelihoodTable, chain_starts, table_from_points
 from hoverfly.scan_matching.matcher import MatchResult, match_table, wide_window_config
 from hoverfly.scan_matching.points import scan_points, thin_points
-from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
+from hoverfly.transform import se2_compose, se2_transform_points, wrap_angle
 from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -150,6 +150,7 @@ _R = TypeVar("_R")
 __all__ = [
     "Rbpf",
     "RbpfConfig",
+    "RbpfCounters",
     "default_laser_odometry_matcher",
     "default_proposal_matcher",
     "default_threads",
@@ -226,6 +227,8 @@ class RbpfConfig:
     window_xy_max_m: float = 0.6
     window_theta_min_rad: float = math.radians(3.0)
     window_theta_max_rad: float = math.radians(15.0)
+    proposal_window_sigmas: float = 3.0
+    local_box_margin_m: float = 0.3
     weight_effective_points: float = 3.0
     ref_recent_scans: int = 5
     ref_max_old_scans: int = 20
@@ -234,6 +237,8 @@ class RbpfConfig:
     loop_min_old_scans: int = 3
     loop_window_xy_m: float = 1.0
     loop_window_theta_rad: float = math.radians(10.0)
+    loop_window_sigmas: float = 3.0
+    loop_box_margin_m: float = 0.5
     loop_accept_ratio: float = 0.9
     loop_min_inlier_fraction: float = 0.5
     loop_motion_penalty: bool = True
@@ -276,6 +281,10 @@ class RbpfConfig:
         _positive("window_theta_min_rad", self.window_theta_min_rad, 0.0, math.pi)
         _positive("window_theta_max_rad", self.window_theta_max_rad, self.window_theta_min_rad, math.pi, closed=True)
         _positive("weight_effective_points", self.weight_effective_points, 0.0, 1e6)
+        _positive("proposal_window_sigmas", self.proposal_window_sigmas, 0.0, 100.0)
+        _positive("loop_window_sigmas", self.loop_window_sigmas, 0.0, 100.0)
+        _positive("local_box_margin_m", self.local_box_margin_m, 0.0, 100.0, closed=True)
+        _positive("loop_box_margin_m", self.loop_box_margin_m, 0.0, 100.0, closed=True)
         _positive("loop_window_xy_m", self.loop_window_xy_m, 0.0, 20.0)
         _positive("loop_window_theta_rad", self.loop_window_theta_rad, 0.0, math.pi)
         _positive("loop_accept_ratio", self.loop_accept_ratio, 0.0, 10.0, closed=True)
@@ -381,6 +390,68 @@ def _first_of_each(keys: Sequence[Hashable]) -> list[int]:
 
 
 @dataclass
+class RbpfCounters:
+    """What a filter has done so far: scans given and processed, particle matches (local, loop, accepted
+    loops, failed: the proposal fell back to the motion model, with the failure kinds counted), laser-odometry
+    steps without a usable match, and resamplings."""
+
+    scans_seen: int = 0
+    matches: int = 0
+    loop_matches: int = 0
+    loop_accepted: int = 0
+    failed_matches: int = 0
+    failure_reasons: dict[str, int] = field(default_factory=dict)
+    lo_failures: int = 0
+    resamples: int = 0
+
+
+@dataclass(frozen=True)
+class _Prediction:
+    """Per particle: the predicted pose (3,), its covariance (3, 3) and the proposal's matcher (its window)."""
+
+    poses: tuple[FloatArray, ...]
+    covs: tuple[FloatArray, ...]
+    window_cfgs: tuple[MatchConfig, ...]
+
+
+@dataclass(frozen=True)
+class _LocalMatches:
+    """Per particle: its local match (None: no table or too few points) and the first particle sharing its
+    recent history (hence its table and match); how many particles were matched."""
+
+    results: tuple[MatchResult | None, ...]
+    groups: tuple[int, ...]
+    n_matched: int
+
+
+@dataclass(frozen=True)
+class _LoopTables:
+    """Per particle: the key of its old scans' history and their table (None: no loop search)."""
+
+    keys: tuple[bytes | None, ...]
+    tables: tuple[LikelihoodTable | None, ...]
+
+
+@dataclass(frozen=True)
+class _LoopMatches:
+    """Per particle: its loop match (None: none searched); how many particles were matched."""
+
+    results: tuple[MatchResult | None, ...]
+    n_matched: int
+
+
+@dataclass(frozen=True)
+class _Proposal:
+    """The new poses (N, 3), the log-weight increments (N,), the loops accepted and the kinds of the failed
+    matches (one per particle that fell back to the motion model)."""
+
+    poses: FloatArray
+    dlogw: FloatArray
+    loop_accepted: int
+    failures: tuple[str, ...]
+
+
+@dataclass
 class _ScanData:
     stamp_s: float
     points: FloatArray  # (M, 2) thinned, sensor frame, for the reference
@@ -439,16 +510,9 @@ class Rbpf:
         self._pending = np.zeros(3)  # motion since the last processed scan, its frame
         self._pending_cov = np.zeros((3, 3))
         self._lo_table: LikelihoodTable | Future[LikelihoodTable] | None = None
-        self.lo_failures = 0
-        self.failure_reasons: dict[str, int] = {}
         self._motions: list[FloatArray] = []  # the last laser-odometry motions: the constant-velocity prior
-        self.resamples = 0
-        self.failed_matches = 0
-        self.matches = 0
-        self.loop_matches = 0
-        self.loop_accepted = 0
         self._motion_ok = True
-        self.scans_seen = 0
+        self.counters = RbpfCounters()
         # Per particle, its last ref_recent_scans scans' reference points in the world (M_j, 2), oldest first.
         self._recent_world: list[list[FloatArray]] = [[] for _ in range(n)]
         self._wcfg: dict[tuple[float, float], MatchConfig] = {}
@@ -468,6 +532,34 @@ class Rbpf:
     @property
     def n_processed(self) -> int:
         return self._k
+
+    @property
+    def scans_seen(self) -> int:
+        return self.counters.scans_seen
+
+    @property
+    def matches(self) -> int:
+        return self.counters.matches
+
+    @property
+    def loop_matches(self) -> int:
+        return self.counters.loop_matches
+
+    @property
+    def failed_matches(self) -> int:
+        return self.counters.failed_matches
+
+    @property
+    def failure_reasons(self) -> dict[str, int]:
+        return self.counters.failure_reasons
+
+    @property
+    def lo_failures(self) -> int:
+        return self.counters.lo_failures
+
+    @property
+    def resamples(self) -> int:
+        return self.counters.resamples
 
     @property
     def weights(self) -> FloatArray:
@@ -652,7 +744,7 @@ class Rbpf:
                 ):
                     best = alt
         if best is None:
-            self.lo_failures += 1
+            self.counters.lo_failures += 1
             self._remember(d_cv)
             return d_cv.copy(), cov_cv, False
         d = best.pose_xyt.copy()
@@ -682,7 +774,7 @@ class Rbpf:
         """
         if not (math.isfinite(roll_rad) and math.isfinite(pitch_rad)):
             raise ValueError(f"Rbpf.process: roll_rad {roll_rad!r} and pitch_rad {pitch_rad!r} must be finite")
-        self.scans_seen += 1
+        self.counters.scans_seen += 1
         if odometry_delta_xyt is not None:
             d = np.asarray(odometry_delta_xyt, dtype=np.float64)
             if d.shape != (3,) or not np.all(np.isfinite(d)):
@@ -773,8 +865,7 @@ class Rbpf:
 
     def _box(self, q: FloatArray, center: FloatArray, margin_m: float) -> tuple[float, float, float, float]:
         """Bounding box (x0, y0, x1, y1) of the query points (Q, 2) placed at ``center``, grown by ``margin_m``."""
-        cs, sn = math.cos(center[2]), math.sin(center[2])
-        w = q @ np.array([[cs, sn], [-sn, cs]]) + center[:2]
+        w = se2_transform_points(center, q)
         lo = w.min(axis=0) - margin_m
         hi = w.max(axis=0) + margin_m
         return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
@@ -791,122 +882,158 @@ class Rbpf:
         return w
 
     def _step(self, sd: _ScanData, d: FloatArray, cov_d: FloatArray, motion_ok: bool) -> None:
+        """One processed scan: predict, match every particle (local, then loop), propose, weigh, resample."""
+        query = Query.from_points(sd.query, self.cfg.proposal)
+        pred = self._predict(d, cov_d, motion_ok)
+        local = self._local_matches(query, pred)
+        loop = self._loop_matches(query, local, self._loop_tables(query, d, local))
+        prop = self._propose(pred, local, loop)
+        resampled = self._update(sd, prop)
+        cnt = self.counters
+        cnt.matches += local.n_matched
+        cnt.loop_matches += loop.n_matched
+        cnt.loop_accepted += prop.loop_accepted
+        cnt.failed_matches += len(prop.failures)
+        for why in prop.failures:
+            cnt.failure_reasons[why] = cnt.failure_reasons.get(why, 0) + 1
+        cnt.resamples += int(resampled)
+
+    def _predict(self, d: FloatArray, cov_d: FloatArray, motion_ok: bool) -> _Prediction:
+        """Each particle's pose moved by the motion ``d`` (3,), its covariance (``cov_d`` scaled and floored,
+        rotated into the world), and the proposal's matcher with a window of ``proposal_window_sigmas`` of
+        it (the laser odometry's wide window when no match measured the motion)."""
         c = self.cfg
-        pc = c.proposal
-        n = c.particles
         k = self._k
-        threads = c.threads
         cov_d = cov_d * c.motion_cov_scale + np.diag(
             [c.motion_floor_xy_m**2, c.motion_floor_xy_m**2, c.motion_floor_theta_rad**2]
         )
-        q = sd.query
-        new_poses = np.zeros((n, 3))
-        dlogw = np.zeros(n)
-        floor_nats = math.log(pc.score_floor)
-        dsat = -pc.sigma_m * math.log(pc.score_floor)
         wide = c.laser_odometry
-        # Loop-closing reference: the old scans near the best particle's prediction, one table per
-        # distinct history of those scans (resampled particles share their old poses exactly).
-        best = self._best()
-        center_best = se2_compose(self._poses[best, k - 1], d)
-        loop_box = self._box(q, center_best, c.loop_window_xy_m + c.window_xy_max_m + dsat + 0.5) if q.size else None
-        recent = list(range(max(0, k - c.ref_recent_scans), k))
-        recent_starts, recent_off = self._chained(recent)
-        # The query thinned once for every match (match_table would thin it for each).
-        query = Query.from_points(q, pc)
-        preds: list[FloatArray] = []
-        cov_preds: list[FloatArray] = []
-        wcfgs: list[MatchConfig] = []
-        for i in range(n):
+        poses: list[FloatArray] = []
+        covs: list[FloatArray] = []
+        cfgs: list[MatchConfig] = []
+        for i in range(c.particles):
             x_prev = self._poses[i, k - 1]
             cov_pred = _rot_cov(cov_d, float(x_prev[2]))
             s_xy = math.sqrt(max(cov_pred[0, 0], cov_pred[1, 1]))
             s_t = math.sqrt(cov_pred[2, 2])
             if motion_ok:
-                win_xy = min(max(3.0 * s_xy, c.window_xy_min_m), c.window_xy_max_m)
-                win_t = min(max(3.0 * s_t, c.window_theta_min_rad), c.window_theta_max_rad)
+                win_xy = min(max(c.proposal_window_sigmas * s_xy, c.window_xy_min_m), c.window_xy_max_m)
+                win_t = min(max(c.proposal_window_sigmas * s_t, c.window_theta_min_rad), c.window_theta_max_rad)
             else:
                 win_xy, win_t = wide.window_xy_m, wide.window_theta_rad
-            preds.append(se2_compose(x_prev, d))
-            cov_preds.append(cov_pred)
-            wcfgs.append(self._window_cfg(win_xy, win_t))
+            poses.append(se2_compose(x_prev, d))
+            covs.append(cov_pred)
+            cfgs.append(self._window_cfg(win_xy, win_t))
+        return _Prediction(tuple(poses), tuple(covs), tuple(cfgs))
 
-        # 1. Local matches, each particle against its recent scans (independent: on the threads).
+    def _local_matches(self, query: Query, pred: _Prediction) -> _LocalMatches:
+        """Each particle's scan matched against its last ``ref_recent_scans`` scans (and, with
+        ``local_map_old_scans``, its old scans near the prediction), around its prediction, on the threads;
+        copies made by resampling share their recent poses, hence table and match: one each."""
+        c = self.cfg
+        pc = c.proposal
+        n, k = c.particles, self._k
+        q = query.points
+        dsat = -pc.sigma_m * math.log(pc.score_floor)
+        recent = list(range(max(0, k - c.ref_recent_scans), k))
+        recent_starts, recent_off = self._chained(recent)
+        olds: list[list[int]] = [[] for _ in range(n)]
+        if c.local_map_old_scans:
+            for i in range(n):
+                old = self._old_scans(i, pred.poses[i])
+                olds[i] = old if len(old) >= c.loop_min_old_scans else []
+
         def local(i: int) -> MatchResult | None:
             if q.shape[0] < pc.min_points:
                 return None
             world = self._recent_world[i]
             pts = np.concatenate(world) if len(world) > 1 else world[0]
-            wcfg = wcfgs[i]
+            wcfg = pred.window_cfgs[i]
             starts, off = recent_starts, recent_off
             if olds[i]:
-                # The particle's old scans near its prediction join the reference (local_map_old_scans).
                 old_pts, old_starts, old_off = self._placed(i, olds[i])
                 pts = np.concatenate([pts, old_pts])
                 starts = np.concatenate([recent_starts, old_starts])
                 off = np.concatenate([recent_off, recent_off[-1] + old_off[1:]])
-            table = self._table(pts, starts, off, self._box(q, preds[i], wcfg.window_xy_m + dsat + 0.3))
-            return None if table is None else match_query(table, query, preds[i], wcfg)
+            box = self._box(q, pred.poses[i], wcfg.window_xy_m + dsat + c.local_box_margin_m)
+            table = self._table(pts, starts, off, box)
+            return None if table is None else match_query(table, query, pred.poses[i], wcfg)
 
-        # Copies made by resampling share their recent poses, hence prediction, table and match: one each.
-        olds: list[list[int]] = [[] for _ in range(n)]
-        if c.local_map_old_scans:
-            for i in range(n):
-                old = self._old_scans(i, preds[i])
-                olds[i] = old if len(old) >= c.loop_min_old_scans else []
         rep = _first_of_each(
             [self._poses[i, recent[0] : k].tobytes() + self._history_key(i, olds[i]) for i in range(n)]
         )
         uniq = sorted(set(rep))
-        done = dict(zip(uniq, _parallel_map(threads, local, uniq), strict=True))
-        results = [done[rep[i]] for i in range(n)]
-        self.matches += sum(r is not None for r in results)
+        done = dict(zip(uniq, _parallel_map(c.threads, local, uniq), strict=True))
+        results = tuple(done[rep[i]] for i in range(n))
+        return _LocalMatches(results, tuple(rep), sum(r is not None for r in results))
 
-        # 2. Loop closing: one table per distinct history of the old scans, then each particle's match.
-        lcfg = self._lcfg
+    def _loop_tables(self, query: Query, d: FloatArray, local: _LocalMatches) -> _LoopTables:
+        """For each particle with a good local match, the table of its scans older than ``loop_gap_scans``
+        near the best particle's prediction (at least ``loop_min_old_scans``), or None; one table per distinct
+        history of those scans (resampled particles share their old poses exactly), on the threads."""
+        c = self.cfg
+        pc = c.proposal
+        n, k = c.particles, self._k
+        q = query.points
         keys: list[bytes | None] = [None] * n
+        if not q.size:
+            return _LoopTables(tuple(keys), (None,) * n)
+        dsat = -pc.sigma_m * math.log(pc.score_floor)
+        center_best = se2_compose(self._poses[self._best(), k - 1], d)
+        loop_box = self._box(q, center_best, c.loop_window_xy_m + c.window_xy_max_m + dsat + c.loop_box_margin_m)
         first: dict[bytes, tuple[int, list[int]]] = {}
-        if loop_box is not None:
-            for i in range(n):
-                r = results[i]
-                if r is not None and r.ok:
-                    old = self._old_scans(i, center_best)
-                    if len(old) >= c.loop_min_old_scans:
-                        key = self._history_key(i, old)
-                        keys[i] = key
-                        first.setdefault(key, (i, old))
+        for i in range(n):
+            r = local.results[i]
+            if r is not None and r.ok:
+                old = self._old_scans(i, center_best)
+                if len(old) >= c.loop_min_old_scans:
+                    key = self._history_key(i, old)
+                    keys[i] = key
+                    first.setdefault(key, (i, old))
 
         def loop_table(item: tuple[int, list[int]]) -> LikelihoodTable | None:
             i, old = item
-            assert loop_box is not None
             return self._table(*self._placed(i, old), loop_box)
 
-        tables = dict(zip(first, _parallel_map(threads, loop_table, list(first.values())), strict=True))
-        ltables = [None if kk is None else tables[kk] for kk in keys]
-        need = [i for i in range(n) if ltables[i] is not None]
+        tables = dict(zip(first, _parallel_map(c.threads, loop_table, list(first.values())), strict=True))
+        return _LoopTables(tuple(keys), tuple(None if kk is None else tables[kk] for kk in keys))
+
+    def _loop_matches(self, query: Query, local: _LocalMatches, loops: _LoopTables) -> _LoopMatches:
+        """Each particle with a loop table matched against it around its local match, in the loop window, on
+        the threads (the same table and the same local match give the same result: one each)."""
+        n = self.cfg.particles
+        need = [i for i in range(n) if loops.tables[i] is not None]
 
         def loop_match(i: int) -> MatchResult:
-            r = results[i]
-            table = ltables[i]
+            r = local.results[i]
+            table = loops.tables[i]
             assert r is not None and table is not None
-            return match_query(table, query, r.pose_xyt, lcfg)
+            return match_query(table, query, r.pose_xyt, self._lcfg)
 
-        # Likewise for the loop match: the same table and the same local match give the same result.
-        lrep = [need[j] for j in _first_of_each([(keys[i], rep[i]) for i in need])]
+        lrep = [need[j] for j in _first_of_each([(loops.keys[i], local.groups[i]) for i in need])]
         lneed = sorted(set(lrep))
-        ldone = dict(zip(lneed, _parallel_map(threads, loop_match, lneed), strict=True))
-        loop_results: list[MatchResult | None] = [None] * n
+        ldone = dict(zip(lneed, _parallel_map(self.cfg.threads, loop_match, lneed), strict=True))
+        results: list[MatchResult | None] = [None] * n
         for i, j in zip(need, lrep, strict=True):
-            loop_results[i] = ldone[j]
-        self.loop_matches += len(need)
+            results[i] = ldone[j]
+        return _LoopMatches(tuple(results), len(need))
 
-        # 3. Proposal, weight and sample, in particle order (the random draws do not depend on the threads).
+    def _propose(self, pred: _Prediction, local: _LocalMatches, loop: _LoopMatches) -> _Proposal:
+        """Each particle's new pose drawn from its proposal and its log-weight increment, in particle order
+        (the random draws do not depend on the threads): the loop match alone when it is accepted, else the
+        Gaussian product of the local match and the prediction, else the prediction (Grisetti 2007 §III)."""
+        c = self.cfg
+        n = c.particles
+        floor_nats = math.log(c.proposal.score_floor)
+        new_poses = np.zeros((n, 3))
+        dlogw = np.zeros(n)
+        accepted = 0
+        failures: list[str] = []
         for i in range(n):
-            pred = preds[i]
-            cov_pred = cov_preds[i]
-            res = results[i]
-            loop = None
-            lres = loop_results[i]
+            p_i = pred.poses[i]
+            cov_pred = pred.covs[i]
+            res = local.results[i]
+            lres = loop.results[i]
             if (
                 lres is not None
                 and res is not None
@@ -914,45 +1041,36 @@ class Rbpf:
                 and lres.score_per_point >= c.loop_accept_ratio * res.score_per_point
                 and lres.inlier_fraction >= c.loop_min_inlier_fraction
             ):
-                loop = lres
-                self.loop_accepted += 1
-            if loop is not None:
-                mean = loop.pose_xyt.copy()
-                cov_prop = loop.covariance
-                dlogw[i] = c.weight_effective_points / max(loop.n_points, 1) * loop.score
+                accepted += 1
+                mean = lres.pose_xyt.copy()
+                cov_prop = lres.covariance
+                dlogw[i] = c.weight_effective_points / max(lres.n_points, 1) * lres.score
                 if c.loop_motion_penalty:
-                    # How far the closure moved the pose from the prediction, against a drift of a third
+                    # How far the closure moved the pose from the prediction, against a drift of a fraction
                     # of the loop window: a particle that jumps where the others do not loses weight.
-                    jump = loop.pose_xyt - pred
+                    jump = lres.pose_xyt - p_i
                     jump[2] = float(wrap_angle(jump[2]))
-                    s_l = cov_pred + np.diag(
-                        [
-                            (c.loop_window_xy_m / 3) ** 2,
-                            (c.loop_window_xy_m / 3) ** 2,
-                            (c.loop_window_theta_rad / 3) ** 2,
-                        ]
-                    )
+                    s_xy = (c.loop_window_xy_m / c.loop_window_sigmas) ** 2
+                    s_l = cov_pred + np.diag([s_xy, s_xy, (c.loop_window_theta_rad / c.loop_window_sigmas) ** 2])
                     dlogw[i] -= 0.5 * float(jump @ np.linalg.solve(s_l, jump))
             elif res is not None and (
                 res.ok
                 or (c.accept_degenerate_matches and res.failure is MatchFailure.DEGENERATE and _is_pd(res.covariance))
             ):
-                diff = res.pose_xyt - pred
+                diff = res.pose_xyt - p_i
                 diff[2] = float(wrap_angle(diff[2]))
                 cov_m = res.covariance
                 info_m = np.linalg.inv(cov_m)
                 cov_prop = np.linalg.inv(info_m + np.linalg.inv(cov_pred))
-                mean = pred + cov_prop @ (info_m @ diff)
+                mean = p_i + cov_prop @ (info_m @ diff)
                 s_tot = cov_m + cov_pred
                 log_norm = -0.5 * float(diff @ np.linalg.solve(s_tot, diff))
                 if not c.loop_motion_penalty:
                     log_norm -= 0.5 * math.log(max(float(np.linalg.det(s_tot)), 1e-300))
                 dlogw[i] = c.weight_effective_points / max(res.n_points, 1) * res.score + log_norm
             else:
-                self.failed_matches += 1
-                why = "no match" if res is None else res.failure.value
-                self.failure_reasons[why] = self.failure_reasons.get(why, 0) + 1
-                mean = pred
+                failures.append("no match" if res is None else res.failure.value)
+                mean = p_i
                 cov_prop = cov_pred
                 dlogw[i] = c.weight_effective_points * floor_nats
             cov_prop = 0.5 * (cov_prop + cov_prop.T)
@@ -963,25 +1081,28 @@ class Rbpf:
             x = mean + chol @ self._rng.standard_normal(3)
             x[2] = float(wrap_angle(x[2]))
             new_poses[i] = x
-        self._poses[:, k] = new_poses
+        return _Proposal(new_poses, dlogw, accepted, tuple(failures))
+
+    def _update(self, sd: _ScanData, prop: _Proposal) -> bool:
+        """Store the new poses and the scan placed at them, add the weights, and resample (systematic) when
+        N_eff / N falls below ``resample_threshold`` (Grisetti 2007 §IV); returns whether it resampled."""
+        c = self.cfg
+        n, k = c.particles, self._k
+        self._poses[:, k] = prop.poses
         # Each particle's recent scans in the world, placed once (the local stage reads them ref_recent_scans times).
         keep = c.ref_recent_scans - 1
         for i in range(n):
             ring = self._recent_world[i][-keep:] if keep > 0 else []
             ring.append(self._world(sd, self._poses[i, k]))
             self._recent_world[i] = ring
-        self._logw = self._logw + dlogw
+        self._logw = self._logw + prop.dlogw
         self._logw -= self._logw.max()
-        self._acc = self._acc + dlogw
-        if self.neff < c.resample_threshold * n:
-            idx = systematic_resample(self.weights, self._rng)
-            self._poses[:, : k + 1] = self._poses[idx, : k + 1]
-            self._recent_world = [self._recent_world[j] for j in idx]
-            self._logw = np.zeros(n)
-            self._acc = self._acc[idx]
-            self.resamples += 1
-
-
-def relative_motion(a_xyt: ArrayLike, b_xyt: ArrayLike) -> FloatArray:
-    """The motion (3,) from pose a to pose b in a's frame (for odometry deltas between scans)."""
-    return np.asarray(se2_relative(a_xyt, b_xyt))
+        self._acc = self._acc + prop.dlogw
+        if self.neff >= c.resample_threshold * n:
+            return False
+        idx = systematic_resample(self.weights, self._rng)
+        self._poses[:, : k + 1] = self._poses[idx, : k + 1]
+        self._recent_world = [self._recent_world[j] for j in idx]
+        self._logw = np.zeros(n)
+        self._acc = self._acc[idx]
+        return True

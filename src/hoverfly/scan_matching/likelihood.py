@@ -140,10 +140,6 @@ class LikelihoodTable:
         return self.pyramid[o : o + h * w].reshape(h, w)
 
     @property
-    def n_segments(self) -> int:
-        return int(self.index.segments.shape[0])
-
-    @property
     def saturation_m(self) -> float:
         """Distance d_sat (m) at and beyond which a point scores the floor."""
         return -self.sigma_m * math.log(self.score_floor)

@@ -66,7 +66,7 @@ from hoverfly.scan_matching.search import (
     search_exhaustive,
     search_multires,
 )
-from hoverfly.transform import se2_relative, wrap_angle
+from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -352,21 +352,6 @@ def wide_window_odometry(base: OdometryConfig | None = None) -> OdometryConfig:
     return dataclasses.replace(base or OdometryConfig(), keyframe_policy="previous", prediction="zero")
 
 
-def _compose(a: FloatArray, b: FloatArray) -> FloatArray:
-    """se2_compose of two single poses (3,) in plain floats (it runs several times per scan)."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    t = (a[2] + b[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], t])
-
-
-def _relative(a: FloatArray, b: FloatArray) -> FloatArray:
-    """se2_relative(a, b) of two single poses (3,): b in a's frame, in plain floats."""
-    c, s = math.cos(a[2]), math.sin(a[2])
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    t = (b[2] - a[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return np.array([c * dx + s * dy, -s * dx + c * dy, t])
-
-
 def _as_pose(p: ArrayLike) -> FloatArray:
     a = np.asarray(p, dtype=np.float64)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
@@ -411,7 +396,6 @@ class ScanMatcher:
         self._fails = 0
         self._last_stamp_s = math.nan
         self._history: deque[tuple[float, FloatArray]] = deque(maxlen=_TWIST_BASELINE_SCANS)
-        self.last_result: MatchResult | None = None
         self.keyframes_added = 0
         """Keyframes taken since the last reset (the first scan's included)."""
 
@@ -428,8 +412,7 @@ class ScanMatcher:
         cfg, od = self.match_cfg, self.odometry_cfg
         # Contours are chained in the keyframe's own sensor frame (the rule needs ranges and bearings).
         starts = chain_starts(pts_sensor, cfg.contour_gap_m, cfg.contour_gap_ratio)
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        pts = pts_sensor @ np.array([[c, s], [-s, c]]) + pose[:2]
+        pts = se2_transform_points(pose, pts_sensor)
         self.keyframes_added += 1
         frames = [] if od.keyframe_policy == "previous" else list(self._keyframes)
         frames.append((pose.copy(), pts, starts))
@@ -512,7 +495,7 @@ class ScanMatcher:
             pred = given
         else:
             pred = self._last_delta.copy() if od.prediction == "constant_velocity" else np.zeros(3)
-        predicted = _compose(self._pose, pred)
+        predicted = se2_compose(self._pose, pred)
         assert self._table is not None
         if pts.shape[0] == 0:
             window = SearchWindow.from_config(predicted, cfg)
@@ -523,7 +506,6 @@ class ScanMatcher:
             res = match_table(self._table, pts, predicted, cfg, inlier_range_m=near)
             if res.failure is MatchFailure.LOW_SCORE and od.retry_window_scale > 1.0:
                 res = match_table(self._table, pts, predicted, cfg, od.retry_window_scale, near)
-        self.last_result = res
         previous = self._pose
         if res.ok:
             pose = res.pose_xyt.copy()
@@ -531,13 +513,13 @@ class ScanMatcher:
         else:
             pose = predicted
             self._fails += 1
-        delta = _relative(previous, pose)
+        delta = se2_relative(previous, pose)
         self._pose = pose
         self._last_delta = delta
         self._last_stamp_s = scan.stamp_s
         if res.ok:
             last_kf = self._keyframes[-1][0]
-            moved = _relative(last_kf, pose)
+            moved = se2_relative(last_kf, pose)
             if (
                 od.keyframe_policy == "previous"
                 or math.hypot(moved[0], moved[1]) > od.keyframe_distance_m
