@@ -1,39 +1,28 @@
 """Pose-graph refinement of a SLAM trajectory: loop closures found by scan matching, then sparse least squares.
 
-The particle filter closes a loop only if some particle comes back within its loop window
-(:class:`~hoverfly.mapping.rbpf.RbpfConfig`, ``loop_window_theta_rad``); the chained matches of a laser-only run
-lose heading steadily (about 0.05° a scan on ACES, docs/results.md), so on a long loop every particle may come
-back outside it, and the map is then bent for good.  This stage takes the filter's best trajectory and fixes
-it the way a graph SLAM back end does:
+The particle filter closes a loop only when a particle comes back within its loop window, and a laser-only
+run loses heading steadily, so on a long loop none may; this stage refines the filter's best trajectory as
+a graph SLAM back end does (docs/slam.md, "Pose graph", has the reasons and the measurements):
 
-1. *Chain edges*: between consecutive poses.  With ``local_edges`` (the default) each scan is matched again
-   against the one before it (``local_matcher``: the proposal's 5 cm matcher in a +-1 m, +-15° window around the
-   trajectory's pose) and the edge is the match, with standard deviations ``local_std_xy_m`` /
-   ``local_std_theta_rad`` (:func:`local_edges`).  Where that match fails, and everywhere without
-   ``local_edges``, the edge is the trajectory's own step, with ``chain_std_xy_m`` / ``chain_std_theta_rad``.
-   The filter's steps carry the proposal's sampling noise (each particle's pose is drawn from a Gaussian a few
-   cm wide around its match) and, where a corridor made a particle's match slide, jumps of up to a metre; the
-   deterministic match has neither (ACES, laser only, four seeds: consecutive poses 0.055-0.064 m off the
-   reference with the filter's steps, 0.039-0.041 m with the matches).
+1. *Chain edges* between consecutive poses: with ``local_edges`` each scan matched again against the one
+   before it (``local_matcher``, around the trajectory's pose; standard deviations ``local_std_xy_m`` /
+   ``local_std_theta_rad``), which has neither the proposal's sampling noise nor a sliding particle's
+   jumps; where that match fails, and without ``local_edges``, the trajectory's own step
+   (``chain_std_xy_m`` / ``chain_std_theta_rad``).
 2. *Loop edges*: for each scan j, up to ``candidates_per_scan`` earlier scans i, at least ``loop_gap_scans``
-   before it, within ``candidate_radius_m`` of it in the current estimate and ``candidate_spacing_scans`` apart
-   from each other.  Scan j's query points are matched (``matcher``, an exhaustive multi-resolution search)
-   against the submap of scans i - ``submap_half_scans`` .. i + ``submap_half_scans`` placed at their current
-   poses, in a window of ``window_xy_m`` / ``window_theta_rad`` around j's current pose, which is wider than any
-   particle's.  A match is kept if it scores at least ``min_score_per_point`` per point with at least
-   ``min_inlier_fraction`` of the points near the submap; the edge is the relative pose from i to the match,
-   with standard deviations ``loop_std_xy_m`` / ``loop_std_theta_rad``.  An edge is then kept only if at least
-   ``consistency_min`` other edges of the same return (nearby i and j) ask for the same correction of the
-   current poses (:func:`consistent_loops`): on Intel, whose rooms repeat, lone false matches otherwise bend
-   the map (ATE 0.10 -> 0.54 m).
-3. *Least squares* over every pose but the first (``scipy.optimize.least_squares``, trust-region reflective,
-   a sparse Jacobian): the whitened residuals of all edges under a soft-L1 loss of scale ``robust_scale``
-   standard deviations, so that a wrong loop edge is pulled on less than a right one.
+   before it, within ``candidate_radius_m`` and ``candidate_spacing_scans`` apart; j's query matched
+   (``matcher``) against the submap of scans i +- ``submap_half_scans`` at their current poses, in a window
+   of ``window_xy_m`` / ``window_theta_rad``; kept with at least ``min_score_per_point`` and
+   ``min_inlier_fraction``, standard deviations ``loop_std_xy_m`` / ``loop_std_theta_rad``, and only if
+   ``consistency_min`` other edges of the same return ask for the same correction (:func:`consistent_loops`:
+   lone false matches in repeated structure otherwise bend the map).
+3. *Least squares* over every pose but the first (trust-region reflective, sparse Jacobian) of the whitened
+   residuals under a soft-L1 loss of scale ``robust_scale`` standard deviations, so that a wrong loop edge
+   pulls less than a right one.
 
-Steps 2 and 3 run up to ``rounds`` times: after the first, loops are searched again around the refined poses,
-where a loop too far off to be found before can now be; the rounds stop early when a search finds the same
-pairs as the one before.  :func:`refine_trajectory` is the stage; its
-input is a trajectory and the scans' points in the sensor frame (:meth:`hoverfly.mapping.rbpf.Rbpf.reference_scans`).
+Steps 2 and 3 run up to ``rounds`` times, searching again around the refined poses, and stop early when a
+search finds the same pairs as the one before.  :func:`refine_trajectory` is the stage; its input is a
+trajectory and the scans in their sensor frame (:meth:`hoverfly.mapping.rbpf.Rbpf.reference_scans`).
 """
 
 from __future__ import annotations
@@ -62,11 +51,9 @@ IntArray = NDArray[np.int64]
 
 
 def default_loop_matcher() -> MatchConfig:
-    """The loop search's matcher: the particle filter's proposal matcher
-    (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`: 5 cm table and steps, 0.5°, beams to 30 m) in a
-    +-2 m, +-25° window, accepting a heading uncertain by up to 10°.  A match whose position is uncertain by more
-    than the proposal's 30 cm (standard deviation along its worst axis: a corridor, where the match slides along
-    the walls) is refused: on Seattle such matches put edges 0.5-2 m off along the corridor."""
+    """The loop search's matcher: the proposal's (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`) in a
+    +-2 m, +-25° window, accepting a heading uncertain by up to 10° but, like the proposal, refusing a position
+    uncertain by more than 30 cm (a corridor, where the match slides along the walls)."""
     return dataclasses.replace(
         default_proposal_matcher(),
         window_xy_m=2.0,
@@ -76,10 +63,9 @@ def default_loop_matcher() -> MatchConfig:
 
 
 def default_local_matcher() -> MatchConfig:
-    """The chain's matcher (:func:`local_edges`): the proposal's matcher
+    """The chain's matcher (:func:`local_edges`): the proposal's
     (:func:`~hoverfly.mapping.rbpf.default_proposal_matcher`) in a +-1 m, +-15° window, wide enough for the
-    metre-long jumps a sliding particle match leaves in the filter's trajectory and for the one-scan heading
-    glitches of 15° on Belgioioso with odometry (at +-5° those steps matched 9-11° off, 0.7 m away)."""
+    metre-long jumps of a sliding particle match and for one-scan heading glitches."""
     return dataclasses.replace(default_proposal_matcher(), window_xy_m=1.0, window_theta_rad=math.radians(15.0))
 
 

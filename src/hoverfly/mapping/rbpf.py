@@ -1,120 +1,19 @@
-"""Rao-Blackwellized particle filter SLAM on laser scans, after Grisetti, Stachniss and Burgard,
-"Improved techniques for grid mapping with Rao-Blackwellized particle filters", IEEE Transactions
-on Robotics 23(1), 2007 (GMapping), with the changes of Bachrach, He and Roy (§5.3) for a vehicle
-without wheel odometry.
+"""Rao-Blackwellized particle filter SLAM on laser scans: GMapping (Grisetti, Stachniss and Burgard, "Improved
+techniques for grid mapping with Rao-Blackwellized particle filters", IEEE Transactions on Robotics 23(1), 2007)
+with the changes of Bachrach, He and Roy 2009 (§5.3) for a vehicle without wheel odometry.
 
-Each particle is a trajectory hypothesis; its map is the map of the scans along that trajectory
-(the Rao-Blackwellization p(x_1:t, m | z, u) = p(m | x_1:t, z) p(x_1:t | z, u)).
+Each particle is a trajectory; its map is the scans placed along it.  For each processed scan
+(:meth:`Rbpf._step`) every particle is predicted by the motion (wheel odometry, or laser odometry: the scan
+matched against the previous one), its scan matched against its recent scans and, to close loops, against its
+old scans near the best particle; the new pose is drawn from the Gaussian product of match and prediction
+(the improved proposal, Grisetti 2007 §III), the weight grows by the match's likelihood counted as
+``weight_effective_points`` independent points, and the particles are resampled when N_eff drops
+(Grisetti 2007 §IV).
 
-Per scan (processed once the motion since the last processed scan exceeds ``linear_update_m``
-or ``angular_update_rad``):
-
-1. Motion model.  The motion d (3,) since the last processed scan, in its frame, with
-   covariance Sigma_d (3, 3): from wheel odometry when given (``odometry_delta_xyt``, with
-   ``odometry_cov`` or the odometry noise model of the config), otherwise -- the flying case
-   -- from laser odometry (below).  Sigma_d is scaled by ``motion_cov_scale`` and floored by
-   ``motion_floor_*``.
-2. Improved proposal (Grisetti 2007 §III).  For each particle i at pose x_i: predicted pose
-   x_i (+) d; the new scan is matched against the particle's own local map around it (see
-   below) with :func:`~hoverfly.scan_matching.matcher.match_table`, in a window of 3 sigma
-   of the motion (clipped to ``window_xy_min_m``..``window_xy_max_m`` and likewise in
-   angle).  The proposal is the Gaussian product of the match (mean and covariance from
-   the matcher) and the motion prediction, and the new pose is sampled from it.
-   A match whose covariance is degenerate (``accept_degenerate_matches``: the matcher's
-   ``max_std_*`` exceeded but still finite and positive definite -- a corridor, where the
-   along-track position is unknown) is used the same way: the Gaussian product takes the
-   along-track position from the motion and the rest from the match.
-3. Weights.  log w_i += (n_eff / n) L_i + log N(mu_match; mu_pred, Sigma_match + Sigma_pred),
-   with L_i the match's log-likelihood (nats, n thinned points) and n_eff =
-   ``weight_effective_points``: the points of one scan are far from independent, and
-   counting every one of them would make the weights collapse onto one particle after each
-   scan (GMapping's ``lsigma``/``ogain`` smoothing plays the same role).  The second term is
-   the Gaussian approximation of the proposal's normaliser (Grisetti 2007 eq. 19).  A failed
-   match samples from the motion model and adds the score floor of every point.
-4. Selective resampling (Grisetti 2007 §IV): when N_eff / N = 1 / (N sum w^2) falls below
-   ``resample_threshold``, low-variance (systematic) resampling.
-
-Laser odometry (no wheel odometry).  Each scan is matched against the previous one with
-``cfg.laser_odometry`` (:func:`default_laser_odometry_matcher`: +-1.6 m, +-80°, for logs with a
-metre between scans), in a window centred on no motion.  The causes of failure found on the
-real logs, and what is done about each:
-
-* corridors (ACES, 19 of 440 scans): the covariance is degenerate along the corridor and the
-  matcher rejects the match, which used to lose the whole step and, with the proposal's
-  matches also rejected, break the map.  Such a match is kept (``accept_degenerate_matches``)
-  unless it lies at the window's edge, and fused with a constant-velocity prior: the
-  component-wise median of the last ``motion_prior_scans`` motions, with standard deviations
-  ``motion_prior_std_xy_m`` / ``motion_prior_std_theta_rad`` (the median, so that one wrong
-  match does not become the next prior; 0.5 m / 30°: the step-to-step change of motion on the
-  ten logs has a median of 0.10-0.20 m but a 90th percentile of 0.3-1.3 m);
-* steps longer than the window (Örebro: up to 3 m) or weak scores: when the prior lies
-  beyond half the window, or the first match failed, the scan is also matched around the
-  prior, and that match is taken when the first lies at its window's edge (truncated) and this
-  one does not, when it scores ``lo_alt_score_ratio`` times better per point, or when the
-  first is degenerate and this one scores at least 1 / ``lo_alt_score_ratio`` as well: along a
-  corridor every shift scores about the same except that the walls' ends, cut at the range
-  limit, overlap best with no shift at all, so a degenerate match drifts towards its window's
-  centre, which should then be the prior rather than no motion;
-* clutter at a turn (Seattle: a metre and 25° score 0.27 at the right pose): matches are
-  accepted down to a score per point of 0.2;
-* no usable match: the prior alone, and the proposal searches the wide window.
-The fused motion's covariance then sets the proposal window as above.
-
-Far beams.  A scan with fewer than ``far_below_points`` query points within the proposal's
-``range_max_m`` is matched and stored with its beams up to ``far_range_m``: with a proposal reaching
-12 m (the flight's, :func:`hoverfly.runtime.slam.flight_rbpf_config`), outdoors, 19 % of the Freiburg
-campus scans have fewer.  With the default 30 m it equals ``far_range_m`` and does nothing.
-
-Range-limit bias.  Where walls run beyond the range limit (a corridor), the scan and its
-reference both end at that limit; shifting the scan forward moves its far ends past the
-reference's, which costs score, so the match prefers no motion (a 60 m corridor at 1 m per
-scan: the filter stalled after 12 m).  The query points are therefore taken only up to
-``query_range_margin_m`` short of the reference's range (proposal and laser odometry alike).
-
-The local map of a particle.  GMapping scan-matches against the particle's occupancy grid.
-Here the same map is represented by what determines it: the particle's poses of the scans
-processed so far (one (K, 3) array per particle; resampling copies these few kilobytes, not
-grids: memory is bounded by particles x scans x 24 bytes) and the scans themselves, shared by
-all particles.  The matching is done in two stages, both with the scan matcher's likelihood
-table (piece-wise linear contours, Olson's exp(-d / sigma) likelihood, §5.1), the reference
-points cropped to the bounding box of the new scan at the search centre:
-
-* local: the particle's last ``ref_recent_scans`` scans, window from the motion covariance;
-  if the motion itself failed (laser odometry without a match) the window is the wide one of
-  ``cfg.laser_odometry``.  With ``local_map_old_scans`` (off by default) the reference also holds
-  the particle's old scans near its own prediction (the same choice as the loop stage's, at least
-  ``loop_min_old_scans``), closer to GMapping, which matches each particle against its whole map;
-* loop closing: the particle's scans older than ``loop_gap_scans`` whose pose lies within
-  ``ref_radius_m`` of the best particle's prediction (the ``ref_max_old_scans`` nearest, at
-  least ``loop_min_old_scans``), matched in a window of ``loop_window_xy_m`` /
-  ``loop_window_theta_rad`` around the local match.  It replaces the local match when it
-  scores at least ``loop_accept_ratio`` times the local score per point with an inlier
-  fraction of at least ``loop_min_inlier_fraction``; the proposal is then the loop match's
-  Gaussian alone (the motion model would pull the pose back to the drifted prediction).
-  Particles with the same history of those old scans (copies made by resampling) share one
-  table, which keeps this stage cheap.  With ``loop_motion_penalty`` (default) the weight of a
-  particle that closed a loop also pays for the jump from its prediction, -0.5 j^T S^-1 j
-  with S = Sigma_pred + diag((window / 3)^2), and neither case adds the Gaussian normaliser's
-  log-determinant (the two cases' covariances differ by orders of magnitude, which would
-  otherwise decide between them): a particle that jumps where the others do not loses weight.
-  On Intel (10 particles, 3 runs) this took the relation error from 0.088-0.32 m to 0.071-0.075 m.
-
-Deviation from GMapping: the per-particle map used for matching is this scan-based map rather
-than the grid; the occupancy grid (:mod:`hoverfly.mapping.grid`, capped log-odds, §5.3) of the
-best particle is built on demand by :meth:`Rbpf.best_map` from the scans along its trajectory.
-The two-stage match is ours: with proposals as narrow as a scan matcher's, particles alone do
-not spread enough to cover the drift accumulated around a loop.
-
-Speed (the same numbers bit for bit as the plain path; the tests compare them).  The particles' matches
-are independent: each step matches all particles first, on ``threads`` threads (the numba kernels release
-the GIL), and only then draws the proposals, weights and resampling in particle order, so the random
-draws, and with them the result for a seed, do not depend on the threads.  Each particle's table is
-built by one kernel (:func:`~hoverfly.scan_matching.batch.cropped_table`: crop, contours, a rasterizer whose
-inner loop vectorizes, max-tables, segment index) and matched by another
-(:func:`~hoverfly.scan_matching.batch.match_query`: search, refinement, covariance),
-so little Python runs per particle.  Each particle keeps its recent scans placed in the world (placed
-once, read ``ref_recent_scans`` times); copies made by resampling share one table and one match; the
-laser-odometry table of a scan, first needed by the next scan, is built on a thread meanwhile.
+Deviations from GMapping: a particle's map for matching is its scans, not a grid (resampling copies poses,
+not grids; :meth:`Rbpf.best_map` builds the best particle's grid on demand), and the match has a second,
+loop-closing stage, because proposals as narrow as a scan matcher's do not spread enough to cover the drift
+around a loop.  The reasons for each choice, with the measurements: docs/slam.md.
 """
 
 from __future__ import annotations
@@ -165,9 +64,7 @@ def default_threads() -> int:
 
 def default_proposal_matcher() -> MatchConfig:
     """The matcher of the proposal: 5 cm table and steps (the grid's cells), sigma 5 cm, 0.5° steps, 20 effective
-    points, beams to 30 m (a UTM-30LX's range, and the laser odometry's).  In a long corridor the along-track
-    position and the heading are in the far beams: on ACES (laser only, 30 particles, 15 seeds) the near-pair
-    error is 0.48 m with beams to 30 m against 0.95 m with beams to 12 m, on Intel the same (0.066 m, 3 seeds)."""
+    points, beams to 30 m (in a long corridor the along-track position and the heading are in the far beams)."""
     return dataclasses.replace(
         wide_window_config(),
         table_resolution_m=0.05,
@@ -188,8 +85,7 @@ def default_proposal_matcher() -> MatchConfig:
 
 def default_laser_odometry_matcher() -> MatchConfig:
     """The laser odometry without wheel odometry: :func:`~hoverfly.scan_matching.matcher.wide_window_config`
-    (+-1.6 m, +-80°, each scan against the previous one) accepting a score per point down to 0.2 (a metre and
-    25° between scans in clutter scores 0.27 on Seattle at the right pose)."""
+    (+-1.6 m, +-80°) accepting a score per point down to 0.2 (clutter at a turn scores low at the right pose)."""
     return dataclasses.replace(wide_window_config(), min_score_per_point=0.2)
 
 
@@ -203,13 +99,15 @@ def _positive(name: str, v: float, lo: float = 0.0, hi: float = math.inf, closed
 
 @dataclass(frozen=True)
 class RbpfConfig:
-    """The particle filter (see the module docstring for what each group of fields does).
+    """The particle filter; docs/slam.md says what each group of fields does.
 
-    Odometry noise model (used when odometry is given without a covariance, GMapping's
-    srr/srt/str/stt): sigma_xy = ``odom_trans_per_m`` |d_xy| + ``odom_trans_per_rad`` |d_theta|,
-    sigma_theta = ``odom_rot_per_rad`` |d_theta| + ``odom_rot_per_m`` |d_xy|, plus the floors.
-    The defaults cover the raw odometry of the Intel and ACES logs against their corrected
-    poses (per scan step of 0.7-1 m: median 5 cm / 0.7-2.6°, 95th percentile 13 cm / 5-7°).
+    Odometry noise model (odometry given without a covariance; GMapping's srr/srt/str/stt):
+    sigma_xy = ``odom_trans_per_m`` |d_xy| + ``odom_trans_per_rad`` |d_theta|, sigma_theta =
+    ``odom_rot_per_rad`` |d_theta| + ``odom_rot_per_m`` |d_xy|, plus the floors ``motion_floor_*``.
+    The proposal's window is ``proposal_window_sigmas`` standard deviations of the predicted motion
+    (clipped to ``window_*_min``..``window_*_max``); a closed loop's jump is weighed against a drift of
+    the loop window over ``loop_window_sigmas``; the references are cropped to the query's box grown by
+    the window, the saturation distance and ``local_box_margin_m`` / ``loop_box_margin_m``.
     """
 
     particles: int = 30
@@ -491,7 +389,7 @@ def _rot_cov(cov: FloatArray, theta: float) -> FloatArray:
 
 
 class Rbpf:
-    """GMapping-style SLAM: feed scans in time order to :meth:`process` (see the module docstring)."""
+    """GMapping-style SLAM: feed scans in time order to :meth:`process`."""
 
     def __init__(self, cfg: RbpfConfig | None = None, initial_pose_xyt: ArrayLike | None = None) -> None:
         self.cfg = cfg or RbpfConfig()
@@ -710,7 +608,7 @@ class Rbpf:
 
     def _laser_motion(self, scan: LaserScan) -> tuple[FloatArray, FloatArray, bool]:
         """The motion (3,) from the previous scan to ``scan``, its covariance (3, 3) in the previous scan's frame,
-        and whether a match measured it (see "Laser odometry" in the module docstring)."""
+        and whether a match measured it (docs/slam.md, "Laser odometry without wheel odometry")."""
         c = self.cfg
         lc = c.laser_odometry
         pts = scan_points(scan, lc.range_max_m)

@@ -4,42 +4,16 @@ scan matching", ICRA 2009).
 :func:`match` aligns one scan with a reference (a pure function: table, search,
 covariance, failure checks); :class:`ScanMatcher` holds the little state laser odometry
 needs: the pose so far, the last motion, and a local map of recent keyframe scans that
-each new scan is matched against (matching against a map of several scans rather than
-only the previous one limits drift: while the vehicle hovers, every scan is matched to
-the same keyframe, so the estimate does not random-walk).
+each new scan is matched against (a map of several scans rather than the previous one
+limits drift: while the vehicle hovers every scan meets the same keyframe).
 
-Search centre: the pose predicted from ``prediction_delta_xyt`` (e.g. from the EKF or
-integrated IMU) when given, else the last motion repeated (``prediction``
-"constant_velocity") or no motion ("zero").  The default window (+-0.3 m, +-10°) covers
-the motion between 40 Hz scans of a vehicle at several m/s and rad/s.  Logs that keep
-one scan per metre (the corrected CARMEN logs: up to 1.5 m and 78° between scans) need
-:func:`wide_window_config`, which widens the window and coarsens the steps so that the
-search stays fast, or ``retry_window_scale`` > 1, which retries a low-score match once
-in a wider window.
-
-Keyframes (``keyframe_policy`` "local_map"): a new keyframe is taken after moving
-``keyframe_distance_m`` or turning ``keyframe_angle_rad`` from the last one, or, with
-``keyframe_min_inlier_fraction`` > 0, when too few of the scan's points lie near the map
-(:attr:`MatchResult.inlier_fraction`: the scan sees geometry the map lacks).  Every new
-keyframe is placed at its match's pose, so its error stays in the map: taking few
-keyframes, for as long as they explain the scans, limits drift (in ``room``: 3 keyframes
-in 60 s instead of ~100 at 0.25 m).
-
-Thinning bias: plain along-scan thinning of noisy points biases the yaw by ~0.05°
-(:func:`thin_points_debiased` says why); ``thinning_smoothing_points`` > 0 removes it.
-
-3D effects (paper §3.3): given the vehicle's roll and pitch, each scan is levelled
-(hits projected onto the horizontal plane), so a scan tilted by 15° is not stretched by
-1 / cos(15°) = 3.5%.  Sweep motion: the UTM-30LX sweeps for 18.75 ms, 1.9 cm at 1 m/s;
-with ``deskew`` each scan is corrected by the predicted motion, or by the velocity of
-the last few estimates (a 4-scan baseline: de-skewing with the last single motion feeds
-one match's error into the next and oscillates).
-
-Failure (``ok`` False, ``failure`` says why): too few query or reference points, a best
-score per point below ``min_score_per_point`` (e.g. the scans show different places), a
-covariance that is not finite or positive definite, or whose largest xy standard
-deviation exceeds ``max_std_xy_m`` or theta standard deviation ``max_std_theta_rad``
-(e.g. a featureless corridor).  :class:`ScanMatcher` then holds the prediction.
+The search is centred on the given prediction (e.g. the EKF's), else on the last motion
+repeated or on no motion (:class:`~hoverfly.scan_matching.config.OdometryConfig`); logs with
+a metre between scans need :func:`wide_window_config`.  Keyframes are few and kept while they
+explain the scans, since each new one keeps its placement error.  Scans are levelled with the
+vehicle's roll and pitch (paper §3.3) and de-skewed by the motion during the sweep.  A failed
+match (:class:`~hoverfly.messages.MatchFailure`) leaves the pose at the prediction.  The
+measurements behind these choices: docs/slam.md, "Scan matcher".
 """
 
 from __future__ import annotations
@@ -116,11 +90,9 @@ def thin_points_debiased(points: ArrayLike, min_spacing_m: float, half_width: in
     smoothed by a centred moving average of up to ``half_width`` neighbours each side (shrinking at the
     scan's ends); the kept points (M, 2) are the original ones.  ``half_width`` 0 is plain thinning.
 
-    Why: plain thinning keeps the first point at least ``min_spacing_m`` beyond the last kept one, so it
-    prefers points that their range noise pushed forward along the sweep; on a wall seen obliquely that
-    noise also moves them across the wall, to a side that flips with the sign of the incidence, which
-    tilts every wall the same way: a yaw bias of ~0.05° for 1 cm noise (measured in ``room``).  Deciding
-    on the smoothed points makes the choice nearly independent of each point's own noise."""
+    Why: plain thinning prefers the points that range noise pushed forward along the sweep, which on
+    oblique walls tilts every wall the same way (a yaw bias; docs/slam.md); deciding on smoothed points
+    makes the choice nearly independent of each point's own noise."""
     p = np.ascontiguousarray(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2:
         raise ValueError(f"thin_points_debiased: points must have shape (N, 2), got {p.shape}")
@@ -157,8 +129,8 @@ def likelihood_covariance(
     edge_fraction: float = 0.02,
 ) -> tuple[FloatArray, int]:
     """The covariance (3, 3) of :func:`estimate_covariance` (the same grid, growth and floor, bit for bit)
-    and the candidates it scored, without the sub-grid peak fit that function also makes: when the
-    continuous refinement gives the pose, that fit is not used (0.3 ms of 1.5 ms per flight match)."""
+    and the candidates it scored, without the sub-grid peak fit, which is not needed when the continuous
+    refinement gives the pose."""
     est = estimate_covariance(table, points, window, best, half_steps, effective_points, edge_fraction, fit_peak=False)
     return est.covariance, est.n_candidates
 
