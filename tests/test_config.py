@@ -107,13 +107,13 @@ def _rerun(tmp_path: Path, args: list[str], files: list[str], positional: int = 
 
 
 def test_fly_repeats_from_its_own_config(tmp_path: Path) -> None:
-    first, _ = _rerun(tmp_path, ["fly", "--world", "room", "--seed", "3", "--duration", "4"], ["estimate.tum"])
+    first, _ = _rerun(tmp_path, ["fly", "--world", "room", "--seed", "3", "--duration", "2"], ["estimate.tum"])
     run = yaml.safe_load((first / "config.yaml").read_text())["run"]
-    assert run["seed"] == 3 and run["world"] == "room" and run["duration_s"] == 4.0 and run["preset"] == "flight"
+    assert run["seed"] == 3 and run["world"] == "room" and run["duration_s"] == 2.0 and run["preset"] == "flight"
 
 
 def test_explore_repeats_from_its_own_config(tmp_path: Path) -> None:
-    args = ["explore", "--world", "room", "--seed", "2", "--max-duration", "12", "--strategy", "nearest"]
+    args = ["explore", "--world", "room", "--seed", "2", "--max-duration", "8", "--strategy", "nearest"]
     first, _ = _rerun(tmp_path, args, ["estimate.tum", "map.pgm"])
     assert yaml.safe_load((first / "config.yaml").read_text())["exploration"]["strategy"] == "nearest"
 
