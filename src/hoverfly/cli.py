@@ -226,13 +226,28 @@ def scanmatch(
         ),
     ] = None,
     sets: SetOpt = None,
+    adapt: Annotated[
+        bool | None,
+        typer.Option(
+            "--adapt/--no-adapt",
+            help="Fit the search window to the log's motion, probed on a sample of scan pairs (default: on "
+            "unless --preset or --config is given).",
+        ),
+    ] = None,
 ) -> None:
     """Laser-only odometry over a log, ignoring every pose in it; scored against the log's reference."""
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.flightlog import FlightLogError
     from hoverfly.pipelines.scanmatch import run_scanmatch
 
-    flags = {"onboard.match.strategy": strategy, "run.max_scans": max_scans, "run.fov_deg": fov_deg}
+    if adapt is None and (preset is not None or config_file):
+        adapt = False
+    flags = {
+        "onboard.match.strategy": strategy,
+        "run.max_scans": max_scans,
+        "run.fov_deg": fov_deg,
+        "run.adapt": adapt,
+    }
     cfg = _config("scanmatch", preset, config_file, sets, flags)
     run = _run_dir("scanmatch", out)
     try:

@@ -48,8 +48,9 @@ class RunConfig:
     ``command`` the pipeline; ``preset`` the preset the config was built on (for the record:
     its values are already in the other sections); ``world`` a built-in name, a world file or
     a floor plan (``resolution_m_per_px`` for a plain image); ``log`` a recorded log (any
-    supported format); the rest as the command's flags of the same name say.  None: the
-    command's default.
+    supported format); ``adapt`` lets ``scanmatch`` fit its search to the log (the choice is then
+    written into the other sections and ``adapt`` turned off, so the written config repeats the run);
+    the rest as the command's flags of the same name say.  None: the command's default.
     """
 
     command: str = ""
@@ -72,6 +73,7 @@ class RunConfig:
     max_scans: int | None = None
     fov_deg: float | None = None
     write_log: bool = True
+    adapt: bool = True
 
     def __post_init__(self) -> None:
         n = type(self).__name__

@@ -23,6 +23,7 @@ wheel odometry: then the "errors" compare two estimates, not an estimate with th
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
@@ -39,6 +40,7 @@ from hoverfly.io.logs import load_scan_log
 from hoverfly.io.tum import write_tum_xyt
 from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
+from hoverfly.scan_matching.adapt import adapt_odometry, profile_scans
 
 FloatArray = NDArray[np.float64]
 
@@ -103,6 +105,23 @@ def run_scanmatch(
     )
     if not quiet:
         print(f"hoverfly: laser odometry over {n} scans of {log.path} -> {out}", file=sys.stderr)
+    if cfg.run.adapt and n > 1:
+        profile = profile_scans(scans)
+        match_cfg, odometry, why = adapt_odometry(cfg.onboard.match, cfg.onboard.odometry, profile)
+        kind = "configured" if match_cfg == cfg.onboard.match else "wide"
+        onboard = dataclasses.replace(cfg.onboard, match=match_cfg, odometry=odometry)
+        cfg = dataclasses.replace(cfg, onboard=onboard, run=dataclasses.replace(cfg.run, adapt=False))
+        dump_config(cfg, out / "config.yaml")
+        metrics.update(
+            {
+                "adapted_matcher": kind,
+                "probe_pairs_matched": profile.matched_pairs,
+                "probe_step_p95_m": profile.step_p95_m,
+                "probe_turn_p95_deg": profile.turn_p95_deg,
+            }
+        )
+        if not quiet:
+            print(f"hoverfly: {profile.line()}\nhoverfly: chose {why}", file=sys.stderr)
     matcher = ScanMatcher(cfg.onboard.match, cfg.onboard.odometry)
     poses: list[FloatArray] = []
     ok: list[bool] = []
