@@ -128,3 +128,18 @@ def test_replay_repeats_from_its_own_config(tmp_path: Path) -> None:
     )
     cfg = yaml.safe_load((first / "config.yaml").read_text())
     assert cfg["slam"]["rbpf"]["particles"] == 3 and cfg["slam"]["rbpf"]["seed"] == 4 and cfg["run"]["seed"] == 4
+
+
+def test_a_flag_wins_over_set_and_a_repeated_run_keeps_its_preset(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    args = ["fly", "--world", "room", "--duration", "1", "--seed", "2", "--set", "run.seed=5", "--out", str(out)]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert yaml.safe_load((out / "config.yaml").read_text())["run"]["seed"] == 2
+    f = tmp_path / "wide.yaml"
+    f.write_text(config_yaml_of(build_config("wide")))
+    assert build_config("flight", [f]).run.preset == "wide"
+
+
+def config_yaml_of(cfg: HoverflyConfig) -> str:
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)

@@ -1,4 +1,4 @@
-"""``hoverfly fly`` and the onboard stack (runtime/onboard.py, commands/fly.py): a short mission meets loose
+"""``hoverfly fly`` and the onboard stack (runtime/onboard.py, pipelines/fly.py): a short mission meets loose
 bounds, the CLI writes its run folder, a delayed correction moves the present estimate as re-propagation
 predicts while the controller keeps its rate, and the stack's parts (attitude smoothing, configs)."""
 

@@ -31,7 +31,7 @@ WorldArg = Annotated[
 ]
 WorldOpt = Annotated[
     str | None,
-    typer.Option("--world", help="World: built-in name, world file or floor plan (default: the config's, else {d})."),
+    typer.Option("--world", help="World: built-in name, world file or floor plan (default: the config's)."),
 ]
 ResolutionOpt = Annotated[
     float | None, typer.Option("--resolution", help="Metres per pixel of a plain floor-plan image.")
@@ -85,8 +85,8 @@ def _config(
     flags: dict[str, Any],
 ) -> HoverflyConfig:
     """defaults -> preset -> files -> --set -> the command's own flags (those given: not None)."""
-    overrides = {k: v for k, v in flags.items() if v is not None}
-    overrides.update(_sets(sets))
+    overrides = _sets(sets)
+    overrides.update({k: v for k, v in flags.items() if v is not None})
     overrides["run.command"] = command
     try:
         return build_config(preset or DEFAULT_PRESET.get(command), files or (), overrides)
@@ -279,7 +279,7 @@ def replay(
         typer.Option("--gfs-json", help="GMapping JSON export with raw odometry and exact stamps per scan."),
     ] = None,
     particles: Annotated[
-        int | None, typer.Option("--particles", help="Number of particles (default: the preset's, 30).")
+        int | None, typer.Option("--particles", help="Number of particles (default: slam.rbpf.particles, 30).")
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
     pose_graph: Annotated[
@@ -517,9 +517,15 @@ def explore(
 
 
 @app.command()
-def demo(out: OutOpt = None, seed: SeedOpt = None) -> None:
+def demo(
+    out: OutOpt = None,
+    seed: SeedOpt = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
+) -> None:
     """What a newcomer should see first: the vehicle exploring `hallways` on its own (every level flying)."""
-    cfg = _config("demo", None, None, None, {"run.world": "hallways", "run.seed": seed})
+    cfg = _config("demo", preset, config_file, sets, {"run.world": "hallways", "run.seed": seed})
     _explore(cfg, out, "explore")
 
 

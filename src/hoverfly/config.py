@@ -241,7 +241,7 @@ def read_yaml_file(path: str | Path) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as e:
-        raise ConfigError(f"{p}: not valid YAML: {e}") from None
+        raise ConfigError(f"{p}: not valid YAML: {' '.join(str(e).split())}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -273,7 +273,8 @@ def build_config(
     data = to_dict(HoverflyConfig())
     layers: list[tuple[str, dict[str, Any]]] = []
     if preset:
-        layers.append((f"preset {preset!r}", preset_data(preset)))
+        # The preset's name goes into its own layer, so a later file (a run's config.yaml) keeps its record.
+        layers.append((f"preset {preset!r}", _merge(preset_data(preset), {"run": {"preset": preset}})))
     for f in files:
         layers.append((str(f), read_yaml_file(f)))
     if overrides:
@@ -287,8 +288,6 @@ def build_config(
             cfg = from_dict(HoverflyConfig, data, "")
         except ConfigError as e:
             raise ConfigError(f"{name}: {e}") from None
-    if preset:
-        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, preset=preset))
     return cfg
 
 

@@ -109,7 +109,7 @@ class EkfConfig:
     off.  ``pose_covariance_scale`` multiplies the matcher's covariance.  The defaults
     are an odometry that does not drift, with the matcher's covariance as it is; the
     values calibrated for hoverfly's matcher in flight are
-    :func:`hoverfly.runtime.onboard.flight_ekf_config` (docs/estimation.md).
+    the ``flight`` preset's ``onboard.ekf`` (hoverfly/presets/flight.yaml; docs/estimation.md).
     """
 
     gravity_mps2: float = 9.81

@@ -102,6 +102,7 @@ def run_explore(
             f"up to {max_duration_s:.0f} s, seed {seed} -> {out}",
             file=sys.stderr,
         )
+    out.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, out / "config.yaml")
     coverage = CoverageRecorder(world, s0, cfg.sim.vehicle.radius_m)
     t0 = time.perf_counter()

@@ -139,6 +139,7 @@ def run_fly(
     seed, controller = cfg.run.seed, cfg.onboard.controller
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "controller": controller, "ended": "crashed"}
     duration = cfg.run.duration_s or 60.0
+    out.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, out / "config.yaml")
     if not quiet:
         print(

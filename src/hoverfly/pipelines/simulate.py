@@ -72,6 +72,7 @@ def run_scripted_flight(
     seed, duration_s, waypoints_text = r.seed, r.duration_s, r.waypoints
     commands_path = Path(r.commands_csv) if r.commands_csv else None
     height_m, speed_mps = r.height_m or 1.0, r.speed_mps or 0.6
+    out.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, out / "config.yaml")
     sim = cfg.sim
     if world.start_xyz_yaw is None:

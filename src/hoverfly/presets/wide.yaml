@@ -13,3 +13,5 @@ onboard:
   odometry:
     keyframe_policy: previous               # each scan against the one before, centred on no motion
     prediction: zero
+    reset_after_failures: 1                 # a failed scan restarts the chain at once
+    retry_window_scale: 1.5                 # a low-score match is retried in a 1.5x window

@@ -321,7 +321,15 @@ def wide_window_config(base: MatchConfig | None = None) -> MatchConfig:
 def wide_window_odometry(base: OdometryConfig | None = None) -> OdometryConfig:
     """The odometry of the :func:`wide_window_config` preset: each scan matched against the previous one, the
     search centred on no motion."""
-    return dataclasses.replace(base or OdometryConfig(), keyframe_policy="previous", prediction="zero")
+    # A failed scan restarts the chain at once (reset_after_failures 1): the next scan is matched against it,
+    # not against the scan before the gap, which the vehicle has left further behind still.
+    return dataclasses.replace(
+        base or OdometryConfig(),
+        keyframe_policy="previous",
+        prediction="zero",
+        reset_after_failures=1,
+        retry_window_scale=1.5,
+    )
 
 
 def _as_pose(p: ArrayLike) -> FloatArray:

@@ -1,1 +1,1 @@
-"""The simulator: quadrotor truth dynamics and sensors.  Only sim/ and eval/ import sim/."""
+"""The simulator: quadrotor truth dynamics and sensors.  runtime/ never imports it; hoverfly.harness wires the two."""
