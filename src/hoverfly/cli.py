@@ -11,6 +11,7 @@ from typing import Annotated, Any, NoReturn
 import typer
 import yaml
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig, build_config, config_yaml, measured_latencies, preset_names
 from hoverfly.validation import ConfigError
 
@@ -94,16 +95,31 @@ def _config(
         _fail(str(e))
 
 
+# Exit codes: how a run ended, for scripts and campaign runners.
+EXIT_ENDED = {"complete": 0, "timeout": 0, "crashed": 1, "collision": 3, "lost": 3, **signals.EXIT_CODES}
+EXIT_DISK = 4
+
+
 def _summary(run: Path, keys: list[str]) -> None:
+    """Print the run's headline metrics and its folder; exit with the code its ``ended`` calls for."""
     written = json.loads((run / "metrics.json").read_text())  # non-finite numbers are null there
     typer.echo(json.dumps({k: written[k] for k in keys if k in written}))
     typer.echo(f"run folder: {run}")
+    ended = str(written.get("ended", "complete"))
+    code = EXIT_ENDED.get(ended, 0)
+    if code:
+        why = written.get("ended_reason") or written.get("collision_what") or ""
+        typer.echo(f"hoverfly: the run ended: {ended}{': ' + str(why) if why else ''}", err=True)
+        raise typer.Exit(code)
 
 
 def _run_dir(command: str, out: Path | None) -> Path:
-    from hoverfly.rundir import make_run_dir
+    from hoverfly.rundir import RunDirError, make_run_dir
 
-    return make_run_dir(command, out)
+    try:
+        return make_run_dir(command, out)
+    except RunDirError as e:
+        _fail(str(e))
 
 
 @app.command()
@@ -191,12 +207,10 @@ def simulate(
     w = _load_world(cfg.run.world or "hallways", cfg.run.resolution_m_per_px)
     run = _run_dir("simulate", out)
     try:
-        m = run_scripted_flight(w, run, cfg)
+        run_scripted_flight(w, run, cfg)
     except (ValueError, ScriptError, RouteError, FlightLogError) as e:
         _fail(str(e))
     _summary(run, ["ended", "duration_s", "distance_m", "scans", "collisions", "reached_waypoints", "realtime_factor"])
-    if m.get("collisions"):
-        typer.echo(f"collision: {m.get('collision_what')}", err=True)
 
 
 @app.command()
@@ -251,12 +265,12 @@ def scanmatch(
     cfg = _config("scanmatch", preset, config_file, sets, flags)
     run = _run_dir("scanmatch", out)
     try:
-        m = run_scanmatch(log, run, cfg)
+        run_scanmatch(log, run, cfg)
     except (CarmenFormatError, FlightLogError, FileNotFoundError, IsADirectoryError, ConfigError, ValueError) as e:
         _fail(str(e))
+    except EOFError:
+        _fail(f"{log}: the compressed file ends early (truncated?)")
     _summary(run, ["ended", "scans", "failed_scans", "ms_per_scan_median", "rel_trans_error_mean_m", "drift_per_10m_m"])
-    if m.get("ended") == "interrupted":
-        raise typer.Exit(130)
 
 
 @app.command()
@@ -312,7 +326,7 @@ def replay(
     cfg = _config("replay", preset, config_file, sets, flags)
     run = _run_dir("replay", out)
     try:
-        m = run_replay(log, run, cfg)
+        run_replay(log, run, cfg)
     except (
         CarmenFormatError,
         RelationsFormatError,
@@ -322,9 +336,9 @@ def replay(
         ValueError,
     ) as e:
         _fail(str(e))
+    except EOFError:
+        _fail(f"{log}: the compressed file ends early (truncated?)")
     _summary(run, ["ended", "scans", "trans_error_mean_m", "rot_error_mean_deg", "relations_used", "realtime_factor"])
-    if m.get("ended") == "interrupted":
-        raise typer.Exit(130)
 
 
 @app.command()
@@ -530,11 +544,32 @@ def demo(
 
 
 def main() -> None:
+    """The ``hoverfly`` entry point: Ctrl-C and SIGTERM stop at the next safe point, errors are one line."""
+    import errno
+    import os
+
+    signals.install()
     try:
         app()
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("hoverfly: interrupted", file=sys.stderr)
         sys.exit(130)
+    except OSError as e:
+        if e.errno in (errno.ENOSPC, errno.EDQUOT):
+            print(
+                f"hoverfly: error: no space left on the device writing {e.filename or 'the run folder'}",
+                file=sys.stderr,
+            )
+            sys.exit(EXIT_DISK)
+        if os.environ.get("HOVERFLY_DEBUG"):
+            raise
+        print(f"hoverfly: error: {e}", file=sys.stderr)
+        sys.exit(1)
+    except Exception as e:
+        if os.environ.get("HOVERFLY_DEBUG"):
+            raise
+        print(f"hoverfly: crashed: {type(e).__name__}: {e} (HOVERFLY_DEBUG=1 shows the traceback)", file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig
 from hoverfly.control.model import LinearModel
 from hoverfly.runtime.mission import Mission
@@ -55,7 +56,7 @@ def run_mission(
             log_path=log_path,
             onboard=m,
             progress=tick if (progress is not None or observer is not None) else None,
-            stop_when=m.stop,
+            stop_when=lambda: signals.stop_or(m.stop),
         )
     finally:
         if m.slam is not None:
@@ -64,7 +65,8 @@ def run_mission(
         if res.collision is not None:
             m.ended, m.reason = "collision", f"collided with {res.collision.what}"
         elif res.interrupted:
-            m.ended, m.reason = "interrupted", "stopped by the user"
+            m.ended = signals.ended()
+            m.reason = "stopped by SIGTERM" if m.ended == signals.TERMINATED else "stopped by the user"
         else:
             m.ended, m.reason = "timeout", f"the mission reached its maximum duration of {max_duration_s:.0f} s"
     elif res.collision is not None:

@@ -15,10 +15,19 @@ from pathlib import Path
 from typing import Any
 
 
+class RunDirError(ValueError):
+    """A run folder that cannot be made: the path is a file, or not writable."""
+
+
 def make_run_dir(command: str, out: str | Path | None) -> Path:
     """``out`` if given, else ``runs/<command>-<YYYYmmdd-HHMMSS>``; created if missing."""
     path = Path(out) if out is not None else Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
-    path.mkdir(parents=True, exist_ok=True)
+    if path.exists() and not path.is_dir():
+        raise RunDirError(f"--out {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RunDirError(f"--out {path}: cannot create the run folder ({e.strerror})") from None
     return path
 
 

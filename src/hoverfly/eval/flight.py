@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from hoverfly import signals
 from hoverfly.eval.estimation import interpolate_truth, score_estimates
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.sim.simulate import FlightResult
@@ -19,7 +20,7 @@ def flight_metrics(res: FlightResult, stack: OnboardStack, waypoints: int, reach
     at each control tick, against the truth at its stamp; NEES of (p, v) against its 95% chi-square bounds."""
     log = stack.log
     n = len(log.t_s)
-    ended = "collision" if res.collision else ("interrupted" if res.interrupted else "complete")
+    ended = "collision" if res.collision else (signals.ended() if res.interrupted else "complete")
     m: dict[str, Any] = {
         "ended": ended,
         "duration_s": res.duration_s,

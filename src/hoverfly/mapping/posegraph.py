@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 from scipy.sparse import coo_matrix
 
+from hoverfly import signals
 from hoverfly.mapping.rbpf import default_proposal_matcher
 from hoverfly.messages import ScanReference
 from hoverfly.scan_matching.batch import Query, match_query
@@ -327,6 +328,7 @@ def refine_trajectory(
     # own loop closures, and where no loop edge is found the input comes back unchanged.
     cur = x.copy()
     for _ in range(cfg.rounds):
+        signals.checkpoint()
         prev = pairs
         pairs, rel = find_loops(cur, scans, cfg)
         ok = consistent_loops(cur, pairs, rel, cfg)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.model import LinearModel, load_model
 from hoverfly.control.reference import PathReference, PathReferenceConfig
@@ -114,7 +115,7 @@ def fly_mission(
         log_path=log_path,
         onboard=stack,
         progress=progress,
-        stop_when=lambda: reference.done and bool(r.waypoints),
+        stop_when=lambda: signals.stop_or(reference.done and bool(r.waypoints)),
     )
     return FlyResult(res, stack, wp, reference)
 

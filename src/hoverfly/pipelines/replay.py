@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
@@ -165,7 +166,7 @@ def run_replay(
         if odometry and increments is None:
             increments = odometry_increments(log)
     except BaseException as e:
-        metrics["ended"] = "interrupted" if isinstance(e, KeyboardInterrupt) else "crashed"
+        metrics["ended"] = signals.ended() if isinstance(e, KeyboardInterrupt) else "crashed"
         write_metrics(out, metrics)
         raise
     n = len(log) if max_scans is None else min(len(log), max_scans)
@@ -193,12 +194,13 @@ def run_replay(
     t_wall = time.perf_counter()
     try:
         for i in range(n):
+            signals.checkpoint()
             d = increments[i] if (increments is not None and i > 0) else None
             if f.process(log.scans[i], d):
                 processed.append(i)
             bar.update(i + 1, f"N_eff {f.neff:5.1f}  resampled {f.resamples}")
     except KeyboardInterrupt:
-        ended = "interrupted"
+        ended = signals.ended()
     except Exception:
         (out / "error.txt").write_text(traceback.format_exc())
         metrics["scans"] = f.n_processed
@@ -220,7 +222,7 @@ def run_replay(
         try:
             pg = refine_trajectory(est, f.reference_scans()[:k], pose_graph)
         except KeyboardInterrupt:
-            ended = "interrupted"
+            ended = signals.ended()
         else:
             est = pg.poses_xyt
             if not quiet:

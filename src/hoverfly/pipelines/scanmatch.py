@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.eval.trajectory import score_odometry
 from hoverfly.io.logs import load_scan_log
@@ -89,7 +90,7 @@ def run_scanmatch(
     try:
         log = load_scan_log(log_path, fov_deg)
     except BaseException as e:
-        metrics["ended"] = "interrupted" if isinstance(e, KeyboardInterrupt) else "crashed"
+        metrics["ended"] = signals.ended() if isinstance(e, KeyboardInterrupt) else "crashed"
         write_metrics(out, metrics)
         raise
     scans = log.scans if max_scans is None else log.scans[:max_scans]
@@ -134,6 +135,7 @@ def run_scanmatch(
     t_wall = time.perf_counter()
     try:
         for scan in scans:
+            signals.checkpoint()
             t0 = time.perf_counter()
             est = matcher.process(scan)
             ms.append((time.perf_counter() - t0) * 1e3)
@@ -144,7 +146,7 @@ def run_scanmatch(
             scores.append(float(est.score))
             bar.update(len(poses), f"failed {ok.count(False)}")
     except KeyboardInterrupt:
-        ended = "interrupted"
+        ended = signals.ended()
     except Exception:
         (out / "error.txt").write_text(traceback.format_exc())
         metrics["scans"] = len(poses)

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.progress import Progress
@@ -117,7 +118,7 @@ def run_scripted_flight(
             start,
             log_path=out / "flight.log",
             progress=None if bar is None else progress_callback(bar),
-            stop_when=(lambda: autopilot.done) if autopilot is not None else None,
+            stop_when=lambda: signals.stop_or(autopilot is not None and autopilot.done),
         )
     except Exception:
         (out / "error.txt").write_text(traceback.format_exc())
@@ -125,7 +126,7 @@ def run_scripted_flight(
         raise
     if bar is not None:
         bar.close()
-    ended = "collision" if res.collision else ("interrupted" if res.interrupted else "complete")
+    ended = "collision" if res.collision else (signals.ended() if res.interrupted else "complete")
     write_tum(out / "truth.tum", Trajectory(res.stamps_s, res.positions_m, res.rpy_rad))
     metrics.update(
         {

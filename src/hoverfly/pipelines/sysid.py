@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly import signals
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.controller import Controller, DelayedTruthPilot
 from hoverfly.control.model import AXES, save_model, true_small_angle_model
@@ -61,7 +62,15 @@ def fly_excitation(
     start = np.array([x, y, cfg.hover_height_m])
     exc = Excitation(cfg, duration_s, seed)
     pilot = ExcitationPilot(cfg, sim.vehicle, start, yaw, exc)
-    res = simulate_flight(world, mocap_only(sim), pilot, duration_s, seed, (x, y, cfg.hover_height_m, yaw))
+    res = simulate_flight(
+        world,
+        mocap_only(sim),
+        pilot,
+        duration_s,
+        seed,
+        (x, y, cfg.hover_height_m, yaw),
+        stop_when=lambda: signals.stop_or(False),
+    )
     if res.collision is not None:
         raise RuntimeError(
             f"sysid excitation flight hit {res.collision.what} at t = {res.collision.stamp_s:.1f} s in {world.name!r}; "
@@ -154,7 +163,7 @@ def run_sysid(
     metrics.update(sysid_metrics(result, cfg.sim.vehicle))
     metrics.update(
         {
-            "ended": "interrupted" if res.interrupted else "complete",
+            "ended": signals.ended() if res.interrupted else "complete",
             "duration_s": res.duration_s,
             "flight_wall_s": res.wall_s,
         }

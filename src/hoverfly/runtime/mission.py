@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
-ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted")
+ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted", "terminated")
 
 
 @dataclass(frozen=True)
