@@ -96,13 +96,46 @@ def test_sigterm_during_a_mission_stops_the_slam_worker_and_keeps_the_map(tmp_pa
 
 def test_a_collision_is_not_exit_code_0(tmp_path: Path) -> None:
     out = tmp_path / "hit"
-    # Straight through the room's wall: the truth autopilot flies into it.
+    script = tmp_path / "pitch.csv"  # hover, then pitch forward until the wall
+    script.write_text("t_s,pitch_rad,roll_rad,thrust,yaw_rate_radps\n0,0,0,0.5,0\n2,0.15,0,0.52,0\n20,0.15,0,0.52,0\n")
     r = subprocess.run(
-        [sys.executable, "-m", "hoverfly.cli", "simulate", "--world", "room", "--waypoints", "-5,2", "--out", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "hoverfly.cli",
+            "simulate",
+            "--world",
+            "room",
+            "--commands",
+            str(script),
+            "--out",
+            str(out),
+        ],
         capture_output=True,
         text=True,
         timeout=120,
     )
     assert r.returncode == 3, r.stderr
     assert json.loads((out / "metrics.json").read_text())["ended"] == "collision"
-    assert "the run ended: collision" in r.stderr
+    assert "the run ended: collision: prism" in r.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["fly", "--world", "room", "--waypoints", "-5,2"], "--waypoints: point 1 (-5, 2) is outside the world"),
+        (["fly", "--world", "room", "--waypoints", "4,3;4.0,-0.1"], "--waypoints: point 2 (4, -0.1)"),
+        (["fly", "--world", "room", "--goals", "40,2"], "--goals: goal 1 (40, 2) is outside the world"),
+        (["explore", "--world", "room", "--start", "-3,0"], "--start '-3,0': (-3, 0) is outside the world"),
+    ],
+)
+def test_points_outside_the_world_or_in_walls_are_refused_up_front(
+    tmp_path: Path, args: list[str], message: str
+) -> None:
+    from typer.testing import CliRunner
+
+    from hoverfly.cli import app
+
+    r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and message in r.output, r.output
+    assert not (tmp_path / "run" / "metrics.json").exists()

@@ -49,6 +49,22 @@ def parse_goals(text: str) -> np.ndarray:
     return np.array(out)
 
 
+def check_goals(world: World, goals_xy: np.ndarray, height_m: float, radius_m: float, snap_m: float) -> None:
+    """Refuse, with the reason, a goal outside the world or farther than ``snap_m`` from any point the vehicle
+    fits (a goal just inside an obstacle is flown to the nearest free point, as the mission snaps it)."""
+    from hoverfly.world.placement import Clearance
+
+    c = Clearance(world, height_m)
+    for i, (x, y) in enumerate(goals_xy):
+        why = c.problem(float(x), float(y), radius_m)
+        if why is None:
+            continue
+        if "outside the world" in why:
+            raise ValueError(f"--goals: goal {i + 1} {why}")
+        if c.nearest_free_m(float(x), float(y), radius_m) > snap_m:
+            raise ValueError(f"--goals: goal {i + 1} {why}, and no free point lies within {snap_m:g} m")
+
+
 def start_pose(world: World, start: str | None, height_m: float) -> tuple[float, float, float, float]:
     """``--start x,y[,yaw]``, else the world's declared start, else the free cell nearest the map origin."""
     if start:
@@ -58,6 +74,11 @@ def start_pose(world: World, start: str | None, height_m: float) -> tuple[float,
             raise ValueError(f"--start {start!r}: expected 'x,y' or 'x,y,yaw' (m, m, rad)") from None
         if len(v) not in (2, 3) or not all(math.isfinite(a) for a in v):
             raise ValueError(f"--start {start!r}: expected 'x,y' or 'x,y,yaw' (m, m, rad)")
+        from hoverfly.world.placement import Clearance
+
+        why = Clearance(world, height_m).problem(v[0], v[1], 0.3)
+        if why is not None:
+            raise ValueError(f"--start {start!r}: {why}")
         return (v[0], v[1], height_m, v[2] if len(v) == 3 else 0.0)
     if world.start_xyz_yaw is not None:
         sx, sy, _, syaw = world.start_xyz_yaw
@@ -94,6 +115,8 @@ def run_explore(
     max_duration_s = r.duration_s or 600.0
     goals = parse_goals(r.goals) if r.goals else None
     s0 = start_pose(world, r.start, cfg.mission.height_m)
+    if goals is not None:
+        check_goals(world, goals, cfg.mission.height_m, cfg.sim.vehicle.radius_m, cfg.mission.goal_snap_m)
     what = f"flying to {len(goals)} goals" if goals is not None else f"exploring ({strategy})"
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "strategy": strategy, "ended": "crashed"}
     if not quiet:

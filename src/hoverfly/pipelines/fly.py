@@ -25,7 +25,7 @@ from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.flight import flight_metrics
 from hoverfly.io.tum import Trajectory, write_tum
-from hoverfly.pipelines.simulate import parse_waypoints, progress_callback, sim_progress
+from hoverfly.pipelines.simulate import check_waypoints, parse_waypoints, progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.sim.route import default_route
@@ -98,7 +98,9 @@ def fly_mission(
     sx, sy, _, syaw = world.start_xyz_yaw
     duration = r.duration_s or 60.0
     if r.waypoints:
-        wp = np.vstack([[sx, sy, height_m], parse_waypoints(r.waypoints, height_m)])
+        given = parse_waypoints(r.waypoints, height_m)
+        check_waypoints(world, given, sim.vehicle.radius_m)
+        wp = np.vstack([[sx, sy, height_m], given])
     else:
         wp = default_pattern(world, (sx, sy), height_m, duration, speed_mps, sim.vehicle.radius_m + 0.45)
         sx, sy = float(wp[0, 0]), float(wp[0, 1])
@@ -140,6 +142,8 @@ def run_fly(
     seed, controller = cfg.run.seed, cfg.onboard.controller
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "controller": controller, "ended": "crashed"}
     duration = cfg.run.duration_s or 60.0
+    if cfg.run.waypoints:  # bad waypoints are refused before the run folder holds anything
+        check_waypoints(world, parse_waypoints(cfg.run.waypoints, cfg.run.height_m or 1.0), cfg.sim.vehicle.radius_m)
     out.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, out / "config.yaml")
     if not quiet:

@@ -26,6 +26,18 @@ from hoverfly.world.model import World
 FloatArray = NDArray[np.float64]
 
 
+def check_waypoints(world: World, waypoints_m: FloatArray, radius_m: float, what: str = "--waypoints") -> None:
+    """Refuse, with the reason, a waypoint outside the world or where the vehicle of ``radius_m`` does not fit."""
+    from hoverfly.world.placement import Clearance
+
+    slices: dict[float, Clearance] = {}
+    for i, (x, y, z) in enumerate(np.asarray(waypoints_m, dtype=np.float64).reshape(-1, 3)):
+        c = slices.setdefault(float(z), Clearance(world, float(z)))
+        why = c.problem(float(x), float(y), radius_m)
+        if why is not None:
+            raise ValueError(f"{what}: point {i + 1} {why}")
+
+
 def parse_waypoints(text: str, default_z_m: float) -> FloatArray:
     """'x,y[,z];x,y[,z];...' -> (K, 3); a missing z takes ``default_z_m``."""
     pts: list[list[float]] = []
@@ -73,6 +85,8 @@ def run_scripted_flight(
     seed, duration_s, waypoints_text = r.seed, r.duration_s, r.waypoints
     commands_path = Path(r.commands_csv) if r.commands_csv else None
     height_m, speed_mps = r.height_m or 1.0, r.speed_mps or 0.6
+    if waypoints_text and commands_path is None:  # refused before the run folder holds anything
+        check_waypoints(world, parse_waypoints(waypoints_text, height_m), cfg.sim.vehicle.radius_m)
     out.mkdir(parents=True, exist_ok=True)
     dump_config(cfg, out / "config.yaml")
     sim = cfg.sim
@@ -89,6 +103,7 @@ def run_scripted_flight(
     else:
         if waypoints_text:
             waypoints = parse_waypoints(waypoints_text, height_m)
+            check_waypoints(world, waypoints, sim.vehicle.radius_m)
             waypoints = np.vstack([np.array(start[:3]), waypoints])
         else:
             xy = default_route(world, (start[0], start[1]), height_m, clearance_m=sim.vehicle.radius_m + 0.45)
