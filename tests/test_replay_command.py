@@ -213,3 +213,29 @@ def test_cli_replay_smoke_and_errors(tmp_path: Path) -> None:
     assert res.exit_code == 2 and "particles" in res.output
     with pytest.raises(ValueError, match="max_scans"):
         run_replay(p, tmp_path / "r4", _cfg(), max_scans=0, quiet=True)
+
+
+def test_a_scan_with_no_returns_is_skipped_and_counted(tmp_path: Path) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+    lines = p.read_text().splitlines()
+    k = [i for i, ln in enumerate(lines) if ln.startswith("FLASER")][6]
+    parts = lines[k].split()
+    n = int(parts[1])
+    parts[2 : 2 + n] = ["0.0"] * n  # every beam without a return
+    lines[k] = " ".join(parts)
+    p.write_text("\n".join(lines) + "\n")
+    m = run_replay(p, tmp_path / "run", _cfg(), quiet=True)
+    assert m["scans_skipped_no_returns"] == 1 and m["scans"] == 13 and m["failed_matches"] == 0
+    assert m["trans_error_mean_m"] < 0.1
+
+
+def test_relations_that_match_no_scan_are_reported_not_scored(tmp_path: Path) -> None:
+    p = tmp_path / "syn-corrected.log"
+    _write_log(p)
+    rel = tmp_path / "r.relations"
+    rel.write_text("5000 5002 0.6 0 0 0 0 0.03\n5002 5004 0.6 0 0 0 0 0.0\n")  # a forgotten --time-offset
+    m = run_replay(p, tmp_path / "run", _cfg(), relations=str(rel), quiet=True)
+    assert m["relations_used"] == 0 and math.isnan(m["trans_error_mean_m"])
+    assert "none of the 2 relations joins two processed scans" in m["scoring_problem"]
+    assert json.loads((tmp_path / "run" / "metrics.json").read_text())["trans_error_mean_m"] is None

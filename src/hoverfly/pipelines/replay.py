@@ -59,7 +59,7 @@ from hoverfly.mapping.posegraph import refine_trajectory
 from hoverfly.mapping.rbpf import Rbpf
 from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
-from hoverfly.transform import se2_relative
+from hoverfly.transform import se2_compose, se2_relative
 
 FloatArray = NDArray[np.float64]
 
@@ -190,12 +190,19 @@ def run_replay(
     f = Rbpf(cfg)
     bar = Progress(n, "scans", quiet)
     processed: list[int] = []
+    no_returns = 0
     ended = "complete"
     t_wall = time.perf_counter()
     try:
         for i in range(n):
             signals.checkpoint()
             d = increments[i] if (increments is not None and i > 0) else None
+            if int(np.count_nonzero(np.isfinite(log.scans[i].ranges_m))) < cfg.proposal.min_points:
+                # A scan with (almost) no returns carries no information; matched, it would move the trajectory.
+                no_returns += 1
+                if d is not None and increments is not None and i + 1 < n:
+                    increments[i + 1] = se2_compose(d, increments[i + 1])  # carry its motion to the next scan
+                continue
             if f.process(log.scans[i], d):
                 processed.append(i)
             bar.update(i + 1, f"N_eff {f.neff:5.1f}  resampled {f.resamples}")
@@ -247,6 +254,7 @@ def run_replay(
             "scans": k,
             "scans_seen": f.scans_seen,
             "resamples": f.resamples,
+            "scans_skipped_no_returns": no_returns,
             "failed_matches": f.failed_matches,
             "matches": f.matches,
             "final_neff": f.neff,
@@ -271,7 +279,18 @@ def run_replay(
     if k > 1:
         if rels is not None:
             tol = 1e-4 if exact else 0.005
-            metrics.update(relation_errors(stamps, est, rels, match_tolerance_s=tol).summary())
+            scored = relation_errors(stamps, est, rels, match_tolerance_s=tol).summary()
+            metrics.update(scored)
+            if scored["relations_used"] == 0:
+                # No relation joins two processed scans: an error over nothing would be meaningless.
+                t_lo, t_hi = float(np.min(stamps)), float(np.max(stamps))
+                r_lo, r_hi = float(np.min(rels.t1_s)), float(np.max(rels.t2_s))
+                metrics["scoring_problem"] = (
+                    f"none of the {len(rels.t1_s)} relations joins two processed scans (scan stamps {t_lo:.3f}-"
+                    f"{t_hi:.3f} s, relation stamps {r_lo:.3f}-{r_hi:.3f} s after --time-offset {time_offset_s:g} s)"
+                )
+                if not quiet:
+                    print(f"hoverfly: warning: {metrics['scoring_problem']}; check --time-offset", file=sys.stderr)
             interp = relation_errors(stamps, est, rels).summary()
             for key in ("trans_error_mean_m", "trans_error_std_m", "rot_error_mean_deg", "rot_error_std_deg"):
                 metrics["interp_" + key] = interp[key]
