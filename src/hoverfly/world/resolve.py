@@ -14,6 +14,22 @@ from hoverfly.world.files import load_world_file
 from hoverfly.world.floorplan import IMAGE_SUFFIXES, load_floorplan
 from hoverfly.world.model import World, WorldError
 
+# The largest world side: the truth grids of evaluation and planning are 5 cm cells over the whole world
+# (10,000 x 10,000 cells at this bound, about 1 GB with their distance transform).
+MAX_EXTENT_M = 500.0
+
+
+def check_extent(world: World, where: str) -> World:
+    """``world``, or a WorldError if it is larger than :data:`MAX_EXTENT_M` on a side."""
+    x0, y0, x1, y1 = world.bounds_xy_m()
+    w, h = x1 - x0, y1 - y0
+    if max(w, h) > MAX_EXTENT_M:
+        raise WorldError(
+            f"{where}: the world is {w:.0f} x {h:.0f} m, larger than the {MAX_EXTENT_M:.0f} m a side hoverfly "
+            "simulates (check a floor plan's resolution, in metres per pixel)"
+        )
+    return world
+
 
 def resolve_world(spec: str | Path, *, resolution_m_per_px: float | None = None, wall_height_m: float = 2.8) -> World:
     """The world named by ``spec``.
@@ -27,6 +43,10 @@ def resolve_world(spec: str | Path, *, resolution_m_per_px: float | None = None,
     text = str(spec)
     if text in BUILTIN_WORLDS:
         return builtin_world(text)
+    return check_extent(_load(text, resolution_m_per_px, wall_height_m), text)
+
+
+def _load(text: str, resolution_m_per_px: float | None, wall_height_m: float) -> World:
     path = Path(text)
     if not path.is_file():
         raise WorldError(f"unknown world {text!r}: not a built-in world ({', '.join(BUILTIN_WORLDS)}) and no such file")
