@@ -106,10 +106,21 @@ def _rerun(tmp_path: Path, args: list[str], files: list[str], positional: int = 
     return first, second
 
 
-def test_fly_repeats_from_its_own_config(tmp_path: Path) -> None:
+def test_fly_writes_its_run_folder_and_repeats_from_its_own_config(tmp_path: Path) -> None:
+    from test_fly import METRIC_KEYS
+
     first, _ = _rerun(tmp_path, ["fly", "--world", "room", "--seed", "3", "--duration", "2"], ["estimate.tum"])
-    run = yaml.safe_load((first / "config.yaml").read_text())["run"]
+    for name in ("metrics.json", "estimate.tum", "truth.tum", "estimate_vs_truth.png", "config.yaml", "flight.log"):
+        assert (first / name).is_file() and (first / name).stat().st_size > 0, name
+    m = json.loads((first / "metrics.json").read_text())
+    assert all(k in m and m[k] is not None for k in METRIC_KEYS), sorted(set(METRIC_KEYS) - set(m))
+    assert m["duration_s"] == pytest.approx(2.0, abs=0.02) and m["collisions"] == 0
+    cfg = yaml.safe_load((first / "config.yaml").read_text())
+    run = cfg["run"]
     assert run["seed"] == 3 and run["world"] == "room" and run["duration_s"] == 2.0 and run["preset"] == "flight"
+    # The config written is the one flown: the scan matcher with its flight settings.
+    assert cfg["onboard"]["odometry"]["keyframe_min_inlier_fraction"] == 0.8
+    assert cfg["onboard"]["match"]["window_xy_m"] == 0.05
 
 
 def test_explore_repeats_from_its_own_config(tmp_path: Path) -> None:

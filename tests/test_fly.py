@@ -5,7 +5,6 @@ predicts while the controller keeps its rate, and the stack's parts (attitude sm
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 
@@ -54,19 +53,8 @@ def test_a_short_mission_in_room_meets_loose_bounds(tmp_path: Path) -> None:
     assert m["commands"] == round(9.0 * CFG.sim.mocap.rate_hz) + 1
 
 
-def test_the_cli_writes_the_run_folder(tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    r = CliRunner().invoke(app, ["fly", "--world", "room", "--duration", "5", "--seed", "1", "--out", str(out)])
-    assert r.exit_code == 0, r.output
-    for name in ("metrics.json", "estimate.tum", "truth.tum", "estimate_vs_truth.png", "config.yaml", "flight.log"):
-        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
-    m = json.loads((out / "metrics.json").read_text())
-    assert all(k in m and m[k] is not None for k in METRIC_KEYS), sorted(set(METRIC_KEYS) - set(m))
-    assert m["duration_s"] == pytest.approx(5.0, abs=0.02) and m["collisions"] == 0
-    assert json.loads(r.stdout.splitlines()[0])["duration_s"] == m["duration_s"]
-    # The config written is the one flown: the scan matcher with its flight settings.
-    text = (out / "config.yaml").read_text()
-    assert "keyframe_min_inlier_fraction: 0.8" in text and "window_xy_m: 0.05" in text
+def test_the_cli_refuses_an_unknown_controller(tmp_path: Path) -> None:
+    # The CLI's run folder and its repeat from config.yaml: tests/test_config.py.
     bad = CliRunner().invoke(app, ["fly", "--controller", "pid", "--out", str(tmp_path / "bad")])
     assert bad.exit_code == 2 and "onboard.controller = 'pid': must be one of ['lqr', 'proportional']" in bad.output
 
