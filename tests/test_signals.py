@@ -139,3 +139,30 @@ def test_points_outside_the_world_or_in_walls_are_refused_up_front(
     r = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "run")])
     assert r.exit_code == 2 and message in r.output, r.output
     assert not (tmp_path / "run" / "metrics.json").exists()
+
+
+def test_a_full_disk_leaves_no_half_file_and_exits_4(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import errno
+
+    import hoverfly.io.atomic
+    from hoverfly.cli import main
+    from test_replay_command import _write_log
+
+    log = tmp_path / "syn-corrected.log"
+    _write_log(log)
+    real_replace = os.replace
+
+    def full(src: str, dst: str) -> None:
+        if str(dst).endswith(".pgm"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(dst))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(hoverfly.io.atomic.os, "replace", full)
+    monkeypatch.setattr("hoverfly.signals.install", lambda: None)  # keep pytest's own Ctrl-C
+    out = tmp_path / "run"
+    monkeypatch.setattr(sys, "argv", ["hoverfly", "replay", str(log), "--particles", "2", "--out", str(out)])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 4
+    assert not (out / "map.pgm").exists() and not list(out.glob(".*.tmp"))
+    assert (out / "config.yaml").exists() and (out / "trajectory.tum").exists()

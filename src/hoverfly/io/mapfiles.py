@@ -26,6 +26,7 @@ import yaml
 from numpy.typing import ArrayLike, NDArray
 from PIL import Image, ImageDraw
 
+from hoverfly.io.atomic import atomic_path
 from hoverfly.mapping.grid import OccupancyGrid
 
 FloatArray = NDArray[np.float64]
@@ -111,7 +112,7 @@ def write_pgm(path: str | Path, image: NDArray[np.uint8]) -> None:
     img = np.ascontiguousarray(image, dtype=np.uint8)
     if img.ndim != 2 or img.size == 0:
         raise MapFileError(f"{path}: image must be a non-empty 2-D array, got shape {img.shape}")
-    with open(path, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         f.write(f"P5\n# hoverfly map\n{img.shape[1]} {img.shape[0]}\n255\n".encode("ascii"))
         f.write(img.tobytes())
 
@@ -143,7 +144,8 @@ def write_map_server_masks(
         "free_thresh": YAML_FREE_THRESH,
         "mode": "trinary",
     }
-    yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
+    with atomic_path(yaml_path) as tmp:
+        tmp.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path, pgm_path
 
 
@@ -277,5 +279,6 @@ def write_map_png(
         grid.occupied_mask(), grid.free_mask(), grid.origin_xy_m, grid.resolution_m, trajectory_xy_m, scale
     )
     p = Path(path)
-    pic.save(p, format="PNG")
+    with atomic_path(p) as tmp:
+        pic.save(tmp, format="PNG")
     return p

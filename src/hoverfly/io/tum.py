@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly.io.atomic import atomic_path
 from hoverfly.transform import quat_from_rpy, rpy_from_quat
 
 FloatArray = NDArray[np.float64]
@@ -41,7 +42,7 @@ def write_tum(path: str | Path, traj: Trajectory) -> None:
     """Write a trajectory in TUM format (quaternion as qx qy qz qw)."""
     q = quat_from_rpy(traj.rpy_rad)
     data = np.column_stack([traj.stamps_s, traj.positions_m, q])
-    with open(path, "w") as f:
+    with atomic_path(path) as tmp, open(tmp, "w") as f:
         f.write("# timestamp tx ty tz qx qy qz qw\n")
         np.savetxt(f, data, fmt=["%.6f"] + ["%.6f"] * 3 + ["%.9f"] * 4)
 
