@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from hoverfly.mapping.rbpf import default_laser_odometry_matcher, default_proposal_matcher
-from hoverfly.messages import LaserScan
 from hoverfly.scan_matching import _kernels
 from hoverfly.scan_matching.batch import Query, crop_chains, crop_chains_reference, cropped_table, match_query
 from hoverfly.scan_matching.likelihood import (
@@ -22,32 +21,7 @@ from hoverfly.scan_matching.likelihood import (
 )
 from hoverfly.scan_matching.matcher import match_table
 from hoverfly.scan_matching.points import scan_points
-
-
-def _segments() -> np.ndarray:
-    def box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
-        return [[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]]
-
-    segs = box(-6, -6, 6, 6) + box(-2, -2, 2, 2) + box(-5, 3.5, -4.5, 4) + box(4.2, -5, 4.8, -4.4)
-    segs += box(3.0, 4.6, 3.6, 5.4) + box(-5.2, -4.0, -4.6, -3.6) + [[-6, 0.5, -5, 1.5], [5, -1, 6, 0]]
-    return np.array(segs, dtype=float)
-
-
-def _scan(pose: np.ndarray, segs: np.ndarray, stamp: float, n: int = 360) -> LaserScan:
-    a = pose[2] + np.linspace(-math.pi, math.pi, n, endpoint=False)
-    d = np.column_stack([np.cos(a), np.sin(a)])
-    p = segs[:, 0:2]
-    e = segs[:, 2:4] - p
-    o = pose[:2]
-    # Solve o + t d = p + u e for every ray x segment.
-    den = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
-    w = p[None, :, :] - o[None, None, :]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
-        u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
-    t = np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
-    r = t.min(axis=1)
-    return LaserScan(stamp, -math.pi, 2 * math.pi / n, 0.0, 20.0, r, np.zeros(n, dtype=bool))
+from test_rbpf import _scan, _segments
 
 
 def _world_scans(poses: np.ndarray, range_m: float = 12.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
