@@ -208,7 +208,7 @@ def test_cli_replay_smoke_and_errors(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert '"scans": 6' in res.output
     res = runner.invoke(app, ["replay", str(tmp_path / "missing.log"), "--out", str(tmp_path / "r2")])
-    assert res.exit_code == 2 and "no such CARMEN log" in res.output
+    assert res.exit_code == 2 and "missing.log: no such log" in res.output
     res = runner.invoke(app, ["replay", str(p), "--out", str(tmp_path / "r3"), "--particles", "0"])
     assert res.exit_code == 2 and "particles" in res.output
     with pytest.raises(ValueError, match="max_scans"):

@@ -283,13 +283,13 @@ def test_short_or_long_message_body(tmp_path: Path) -> None:
 def test_load_scan_log_reads_a_bag(tmp_path: Path) -> None:
     bag = sample_bag(tmp_path / "s.bag", "bz2")
     log = load_scan_log(bag)
-    assert log.log_format == "ROS bag /scan (sensor_msgs/LaserScan)"
+    assert log.log_format == "ROS 1 bag /scan (sensor_msgs/LaserScan)"
     assert (log.reference_xyt, log.reference_kind, log.stamps_from_log) == (None, "none", True)
     assert len(log.scans) == 5 and log.duration_s == pytest.approx(0.1, abs=1e-6)
     with pytest.raises(ValueError, match=r"s\.bag: fov_deg = 180.0: a ROS bag's scans carry their own geometry"):
         load_scan_log(bag, fov_deg=180.0)
     empty = write_bag(tmp_path / "empty.bag", [SCAN], [])
-    with pytest.raises(ValueError, match=r"empty\.bag: ROS bag holds no laser scan"):
+    with pytest.raises(ValueError, match=r"empty\.bag: topic '/scan' holds no message"):
         load_scan_log(empty)
 
 

@@ -45,6 +45,22 @@ SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override one value: --set slam.rbpf.particles=60 (YAML value; repeatable)."),
 ]
+ScanTopicOpt = Annotated[
+    str | None, typer.Option("--scan-topic", help="A ROS bag's sensor_msgs/LaserScan topic (default: its only one).")
+]
+ImuTopicOpt = Annotated[
+    str | None, typer.Option("--imu-topic", help="A ROS bag's sensor_msgs/Imu topic (default: its only one).")
+]
+OdomTopicOpt = Annotated[
+    str | None, typer.Option("--odom-topic", help="A ROS bag's nav_msgs/Odometry topic (default: its only one).")
+]
+LogArg = Annotated[
+    Path,
+    typer.Argument(
+        help="A log, its format read from its content: CARMEN (plain or .gz), GMapping .gfs, a hoverfly flight log, "
+        "a ROS 1 bag, a ROS 2 bag (directory, .mcap or .db3)."
+    ),
+]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<command>-<time>).")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed: same seed, same run (default 0).")]
 
@@ -201,11 +217,11 @@ def simulate(
 
 @app.command()
 def scanmatch(
-    log: Annotated[
-        Path,
-        typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz), a hoverfly flight log or a ROS 1 bag."),
-    ],
+    log: LogArg,
     out: OutOpt = None,
+    scan_topic: ScanTopicOpt = None,
+    imu_topic: ImuTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
     fov_deg: Annotated[
         float | None,
         typer.Option(
@@ -233,6 +249,7 @@ def scanmatch(
     from hoverfly.pipelines.scanmatch import run_scanmatch
 
     flags = {"onboard.match.strategy": strategy, "run.max_scans": max_scans, "run.fov_deg": fov_deg}
+    flags.update({"run.scan_topic": scan_topic, "run.imu_topic": imu_topic, "run.odom_topic": odom_topic})
     cfg = _config("scanmatch", preset, config_file, sets, flags)
     run = _run_dir("scanmatch", out)
     try:
@@ -246,8 +263,11 @@ def scanmatch(
 
 @app.command()
 def replay(
-    log: Annotated[Path, typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz).")],
+    log: LogArg,
     out: OutOpt = None,
+    scan_topic: ScanTopicOpt = None,
+    imu_topic: ImuTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
     seed: SeedOpt = None,
     odometry: Annotated[
         bool | None,
@@ -293,6 +313,9 @@ def replay(
         "slam.rbpf.particles": particles,
         "run.max_scans": max_scans,
         "replay.pose_graph": pose_graph,
+        "run.scan_topic": scan_topic,
+        "run.imu_topic": imu_topic,
+        "run.odom_topic": odom_topic,
     }
     cfg = _config("replay", preset, config_file, sets, flags)
     run = _run_dir("replay", out)

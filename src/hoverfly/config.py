@@ -48,8 +48,9 @@ class RunConfig:
     ``command`` the pipeline; ``preset`` the preset the config was built on (for the record:
     its values are already in the other sections); ``world`` a built-in name, a world file or
     a floor plan (``resolution_m_per_px`` for a plain image); ``log`` a recorded log (any
-    supported format); the rest as the command's flags of the same name say.  None: the
-    command's default.
+    supported format); ``scan_topic``, ``imu_topic``, ``odom_topic`` a ROS bag's topics (None: the
+    bag's only topic of the type); ``write_log`` writes the flight log (``flight.log.gz``) of a
+    simulated run; the rest as the command's flags of the same name say.  None: the command's default.
     """
 
     command: str = ""
@@ -71,6 +72,9 @@ class RunConfig:
     gfs_json: str | None = None
     max_scans: int | None = None
     fov_deg: float | None = None
+    scan_topic: str | None = None
+    imu_topic: str | None = None
+    odom_topic: str | None = None
     write_log: bool = True
 
     def __post_init__(self) -> None:

@@ -50,11 +50,20 @@ from numpy.typing import NDArray
 from hoverfly.io.carmen import CarmenFormatError, parse_flaser, parse_robotlaser1
 from hoverfly.io.text import open_text
 from hoverfly.messages import LaserScan
+from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
-__all__ = ["KNOWN_SKIPPED_TYPES", "CarmenFormatError", "CarmenLog", "infer_no_return_m", "read_carmen_log"]
+__all__ = [
+    "KNOWN_SKIPPED_TYPES",
+    "CarmenFormatError",
+    "CarmenLog",
+    "infer_no_return_m",
+    "odom_before_scans",
+    "odometry_increments",
+    "read_carmen_log",
+]
 
 KNOWN_SKIPPED_TYPES = frozenset(
     {
@@ -304,3 +313,43 @@ def read_carmen_log(
         skipped_lines=skipped,
         unknown_lines=unknown,
     )
+
+
+def odom_before_scans(path: str | Path) -> FloatArray:
+    """(N, 3) the pose of the last ODOM line before each laser line (NaN where there is none), file order."""
+    out: list[list[float]] = []
+    last = [math.nan, math.nan, math.nan]
+    with open_text(Path(path)) as f:
+        for line in f:
+            if line.startswith("ODOM"):
+                parts = line.split()
+                try:
+                    last = [float(parts[1]), float(parts[2]), float(parts[3])]
+                except (IndexError, ValueError):
+                    last = [math.nan, math.nan, math.nan]
+            elif line.startswith(("FLASER", "ROBOTLASER1")):
+                out.append(list(last))
+    return np.array(out, dtype=np.float64).reshape(-1, 3)
+
+
+def odometry_increments(log: CarmenLog) -> FloatArray:
+    """Raw odometry motion (N, 3) from scan i - 1 to scan i in scan i - 1's frame (row 0 zero).
+
+    For an ordinary log: the steps of the laser lines' odometry fields.  For a log GMapping corrected
+    (``log.corrected``) the laser lines' poses are corrected ones, but its ODOM lines restart from the
+    corrected pose right after each scan and then advance: the motion from scan i to scan i + 1 is
+    corrected_i^-1 (+) odom_before_(i+1), the raw odometry increment (checked on Intel against the JSON
+    export of its raw odometry: identical).  Raises ValueError when a corrected log lacks those lines.
+    """
+    n = len(log)
+    d = np.zeros((n, 3))
+    if n < 2:
+        return d
+    if log.corrected:
+        before = odom_before_scans(log.path)
+        if before.shape[0] != n or not np.all(np.isfinite(before[1:])):
+            raise ValueError(f"{log.path}: corrected log without an ODOM line before every scan: no raw odometry")
+        d[1:] = se2_relative(log.laser_pose_xyt[:-1], before[1:])
+    else:
+        d[1:] = se2_relative(log.odom_pose_xyt[:-1], log.odom_pose_xyt[1:])
+    return d

@@ -1,7 +1,12 @@
-"""``hoverfly replay``: particle-filter SLAM (:mod:`hoverfly.mapping.rbpf`) over a recorded CARMEN log.
+"""``hoverfly replay``: particle-filter SLAM (:mod:`hoverfly.mapping.rbpf`) over a recorded log.
+
+The log is any format :func:`hoverfly.io.logs.load_scan_log` reads (CARMEN, GMapping .gfs, a hoverfly
+flight log, ROS 1 and ROS 2 bags), detected from its content.
 
 Inputs.  Laser-only (``odometry=False``, the flying case): every pose in the log is ignored;
-the motion between scans comes from scan matching.  With odometry: the raw wheel odometry.
+the motion between scans comes from scan matching.  With odometry: the raw wheel odometry
+(a bag's nav_msgs/Odometry, interpolated at the scans and carried to the laser by its tf mounting;
+a .gfs log's reading poses; a CARMEN log's odometry, below).
 For GMapping's corrected logs (every FLASER pose is the corrected one) the raw odometry is
 
 * from a GMapping JSON export (``gfs_json``: ``intel_gfs.json.gz``, raw odometry pose per scan
@@ -51,8 +56,8 @@ from numpy.typing import NDArray
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
-from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
-from hoverfly.io.text import open_text
+from hoverfly.io.carmen_log import odom_before_scans, odometry_increments
+from hoverfly.io.logs import load_scan_log
 from hoverfly.io.tum import write_tum_xyt
 from hoverfly.mapping.posegraph import refine_trajectory
 from hoverfly.mapping.rbpf import Rbpf
@@ -62,38 +67,7 @@ from hoverfly.transform import se2_relative
 
 FloatArray = NDArray[np.float64]
 
-
-def odom_before_scans(path: str | Path) -> FloatArray:
-    """(N, 3) the pose of the last ODOM line before each laser line (NaN where there is none), file order."""
-    out: list[list[float]] = []
-    last = [math.nan, math.nan, math.nan]
-    with open_text(Path(path)) as f:
-        for line in f:
-            if line.startswith("ODOM"):
-                parts = line.split()
-                try:
-                    last = [float(parts[1]), float(parts[2]), float(parts[3])]
-                except (IndexError, ValueError):
-                    last = [math.nan, math.nan, math.nan]
-            elif line.startswith(("FLASER", "ROBOTLASER1")):
-                out.append(list(last))
-    return np.array(out, dtype=np.float64).reshape(-1, 3)
-
-
-def odometry_increments(log: CarmenLog) -> FloatArray:
-    """Raw odometry motion (N, 3) from scan i - 1 to scan i in scan i - 1's frame (row 0 zero); see the module doc."""
-    n = len(log)
-    d = np.zeros((n, 3))
-    if n < 2:
-        return d
-    if log.corrected:
-        before = odom_before_scans(log.path)
-        if before.shape[0] != n or not np.all(np.isfinite(before[1:])):
-            raise ValueError(f"{log.path}: corrected log without an ODOM line before every scan: no raw odometry")
-        d[1:] = se2_relative(log.laser_pose_xyt[:-1], before[1:])
-    else:
-        d[1:] = se2_relative(log.odom_pose_xyt[:-1], log.odom_pose_xyt[1:])
-    return d
+__all__ = ["dense_log", "odom_before_scans", "odometry_increments", "run_replay"]
 
 
 def _match_json(
@@ -149,10 +123,10 @@ def run_replay(
         "mode": "odometry" if odometry else "laser-only",
     }
     try:
-        log = read_carmen_log(log_path)
+        log = load_scan_log(log_path, r.fov_deg, r.scan_topic, r.imu_topic, r.odom_topic)
         rels = read_relations(relations_path).shifted(time_offset_s) if relations_path is not None else None
         exact = False
-        stamps_all = log.raw_stamps_s.copy() if log.stamps_from_log else np.arange(len(log), dtype=np.float64)
+        stamps_all = log.raw_stamps_s.copy() if log.stamps_from_log else np.arange(len(log.scans), dtype=np.float64)
         increments = None
         if gfs_json is not None:
             js = read_gfs_json(gfs_json)
@@ -160,15 +134,17 @@ def run_replay(
             stamps_all = js.stamps_s[j] - time_offset_s
             exact = True
             if odometry:
-                increments = np.zeros((len(log), 3))
+                increments = np.zeros((len(log.scans), 3))
                 increments[1:] = se2_relative(js.pose_xyt[j[:-1]], js.pose_xyt[j[1:]])
         if odometry and increments is None:
-            increments = odometry_increments(log)
+            if log.odometry_increments_xyt is None:
+                raise ValueError(f"--odometry: {log.odometry_note or f'{log.path}: no odometry in this log'}")
+            increments = log.odometry_increments_xyt
     except BaseException as e:
         metrics["ended"] = "interrupted" if isinstance(e, KeyboardInterrupt) else "crashed"
         write_metrics(out, metrics)
         raise
-    n = len(log) if max_scans is None else min(len(log), max_scans)
+    n = len(log.scans) if max_scans is None else min(len(log.scans), max_scans)
     rp = root.replay
     if dense_log(log.raw_stamps_s if log.stamps_from_log else None, rp.dense_period_s) and cfg.linear_update_m == 0.0:
         # A flight log (tens of scans a second, centimetres apart): SLAM as the RBPF runs in flight.
@@ -180,7 +156,16 @@ def run_replay(
         )
         root = dataclasses.replace(root, slam=dataclasses.replace(root.slam, rbpf=cfg))
         dump_config(root, out / "config.yaml")
-    metrics.update({"scans_in_log": len(log), "beams": log.scans[0].n_beams, "particles": cfg.particles})
+    metrics.update(
+        {
+            "log_format": log.log_format,
+            "reference_kind": log.reference_kind,
+            **{f"{k}_topic": v for k, v in log.topics.items()},
+            "scans_in_log": len(log.scans),
+            "beams": log.scans[0].n_beams,
+            "particles": cfg.particles,
+        }
+    )
     if not quiet:
         mode = "with odometry" if odometry else "laser-only"
         print(
@@ -263,7 +248,8 @@ def run_replay(
         write_tum_xyt(out / "trajectory.tum", stamps, est, sort=True)
         if pose_graph is not None:
             write_tum_xyt(out / "trajectory_filter.tum", stamps, est_filter, sort=True)
-    ref = log.laser_pose_xyt[idx] if log.corrected else None
+    has_ref = log.reference_xyt is not None and log.reference_kind in ("corrected", "truth")
+    ref = log.reference_xyt[idx] if has_ref and log.reference_xyt is not None else None
     if ref is not None and k > 0:
         write_tum_xyt(out / "reference.tum", stamps, ref, sort=True)
     if k > 1:

@@ -73,7 +73,8 @@ def run_scanmatch(
     """Run laser odometry (``cfg.onboard.match`` and ``cfg.onboard.odometry``) over every scan of ``log_path``,
     ignoring all its poses, into run folder ``out``.
 
-    ``run.max_scans`` stops after that many scans, ``run.fov_deg`` sets the field of view of FLASER scans.
+    ``run.max_scans`` stops after that many scans, ``run.fov_deg`` sets the field of view of FLASER scans,
+    ``run.scan_topic`` (and ``imu_topic``, ``odom_topic``) a ROS bag's topics.
     Returns the metrics written to ``out/metrics.json``; ``ended`` is "complete", "interrupted" (Ctrl-C:
     the folder holds the scans done so far) or, if it raised, "crashed".
     """
@@ -85,7 +86,7 @@ def run_scanmatch(
     dump_config(cfg, out / "config.yaml")
     metrics: dict[str, Any] = {"log": str(log_path), "ended": "crashed"}
     try:
-        log = load_scan_log(log_path, fov_deg)
+        log = load_scan_log(log_path, fov_deg, cfg.run.scan_topic, cfg.run.imu_topic, cfg.run.odom_topic)
     except BaseException as e:
         metrics["ended"] = "interrupted" if isinstance(e, KeyboardInterrupt) else "crashed"
         write_metrics(out, metrics)
@@ -96,6 +97,7 @@ def run_scanmatch(
         {
             "log_format": log.log_format,
             "reference_kind": log.reference_kind,
+            **{f"{k}_topic": v for k, v in log.topics.items()},
             "scans_in_log": len(log.scans),
             "beams": scans[0].n_beams,
             "strategy": cfg.onboard.match.strategy,
