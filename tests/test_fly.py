@@ -58,7 +58,7 @@ def test_the_cli_writes_the_run_folder(tmp_path: Path) -> None:
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["fly", "--world", "room", "--duration", "5", "--seed", "1", "--out", str(out)])
     assert r.exit_code == 0, r.output
-    for name in ("metrics.json", "estimate.tum", "truth.tum", "estimate_vs_truth.png", "config.yaml", "flight.log"):
+    for name in ("metrics.json", "estimate.tum", "truth.tum", "estimate_vs_truth.png", "config.yaml", "flight.log.gz"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     m = json.loads((out / "metrics.json").read_text())
     assert all(k in m and m[k] is not None for k in METRIC_KEYS), sorted(set(METRIC_KEYS) - set(m))

@@ -61,6 +61,9 @@ LogArg = Annotated[
         "a ROS 1 bag, a ROS 2 bag (directory, .mcap or .db3)."
     ),
 ]
+NoLogOpt = Annotated[
+    bool, typer.Option("--no-flight-log", help="Do not write the flight log (flight.log.gz, every sensor stream).")
+]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<command>-<time>).")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed: same seed, same run (default 0).")]
 
@@ -183,6 +186,7 @@ def simulate(
     height: Annotated[float | None, typer.Option("--height", help="Flight height (m, default 1).")] = None,
     speed: Annotated[float | None, typer.Option("--speed", help="Cruise speed (m/s, default 0.6).")] = None,
     resolution: ResolutionOpt = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
@@ -202,6 +206,7 @@ def simulate(
         "run.height_m": height,
         "run.speed_mps": speed,
         "run.resolution_m_per_px": resolution,
+        "run.write_log": False if no_flight_log else None,
     }
     cfg = _config("simulate", preset, config_file, sets, flags)
     w = _load_world(cfg.run.world or "hallways", cfg.run.resolution_m_per_px)
@@ -398,6 +403,7 @@ def fly(
             "--goals", help='Operator goals "x,y;x,y;..." (m): SLAM + planner fly to each in turn (paper §6.1).'
         ),
     ] = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
@@ -422,6 +428,7 @@ def fly(
         "run.resolution_m_per_px": resolution,
         "run.model": None if model is None else str(model),
         "onboard.controller": controller,
+        "run.write_log": False if no_flight_log else None,
     }
     if goals is not None and height is not None:
         flags["mission.height_m"] = height
@@ -506,6 +513,7 @@ def explore(
         str | None, typer.Option("--latency", help="SLAM and planning latency: fixed (1 s, 0.2 s) or measured.")
     ] = None,
     resolution: ResolutionOpt = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
@@ -519,16 +527,23 @@ def explore(
         "run.resolution_m_per_px": resolution,
         "exploration.strategy": strategy,
         "mission.height_m": height,
+        "run.write_log": False if no_flight_log else None,
     }
     cfg = _config("explore", preset, config_file, sets, flags)
     _explore(_latency(cfg, latency, onboard=False, high_level=True), out, "explore")
 
 
 @app.command()
-def demo(out: OutOpt = None, seed: SeedOpt = None) -> None:
+def demo(out: OutOpt = None, seed: SeedOpt = None, no_flight_log: NoLogOpt = False) -> None:
     """What a newcomer should see first: the vehicle exploring `hallways` on its own (every level flying)."""
-    cfg = _config("demo", None, None, None, {"run.world": "hallways", "run.seed": seed})
+    flags = {"run.world": "hallways", "run.seed": seed, "run.write_log": False if no_flight_log else None}
+    cfg = _config("demo", None, None, None, flags)
     _explore(cfg, out, "explore")
+
+
+from hoverfly.cli_export import register as _register_export  # noqa: E402  (after the commands above)
+
+_register_export(app)
 
 
 def main() -> None:

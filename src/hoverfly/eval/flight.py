@@ -13,6 +13,9 @@ from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.sim.simulate import FlightResult
 from hoverfly.transform import wrap_angle
 
+# The first control tick has seen no matched scan: estimates are scored from this time on.
+SCORED_FROM_S = 0.1
+
 
 def flight_metrics(res: FlightResult, stack: OnboardStack, waypoints: int, reached_waypoints: int) -> dict[str, Any]:
     """The metrics of a flown mission : errors of the estimate the controller used,
@@ -42,7 +45,7 @@ def flight_metrics(res: FlightResult, stack: OnboardStack, waypoints: int, reach
     }
     t = np.array(log.t_s)
     # Score from when the filter has had its first matched scan (the first tick has none).
-    skip = int(np.searchsorted(t, 0.1)) if n else 0
+    skip = int(np.searchsorted(t, SCORED_FROM_S)) if n else 0
     if n - skip > 1:
         est_p = np.array(log.position_m).reshape(-1, 3)[skip:]
         est_v = np.array(log.velocity_mps).reshape(-1, 3)[skip:]

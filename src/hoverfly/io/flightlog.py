@@ -19,10 +19,15 @@ Line types (all SI units, body frame x forward, y left, z up)::
 
 The writer flushes at least once per simulated second, so a killed run leaves a log
 that reads up to its last complete line; the reader drops an unterminated last line.
+A path ending in ``.gz`` is written gzip-compressed (the run folders' ``flight.log.gz``; each flush
+is a zlib sync point, so a killed run's file still decompresses up to it); the reader and every
+command that takes a log detect gzip by content.
 """
 
 from __future__ import annotations
 
+import gzip
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -32,13 +37,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.io.carmen import CarmenFormatError, format_robotlaser1, parse_robotlaser1
-from hoverfly.io.text import open_text
+from hoverfly.io.text import read_text_tolerant
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, MocapSample
 
 FloatArray = NDArray[np.float64]
 FLIGHT_LOG_MAGIC = "# hoverfly flight log"
 FORMAT_LINE = FLIGHT_LOG_MAGIC + " v1"
 HOSTNAME = "hoverfly-sim"
+FLIGHT_LOG_NAME = "flight.log.gz"
+# zlib level of flight.log.gz: 6 (gzip's default) gives 3.3x on a flight's text; 1 gives 2.7x in a seventh of
+# the time, 9 gives 3.4x in 3.5 times the time (measured on 20 s of hallways; docs/formats.md).
+GZIP_LEVEL = 6
 
 
 class FlightLogError(ValueError):
@@ -48,9 +57,20 @@ class FlightLogError(ValueError):
 class FlightLogWriter:
     """Writes a flight log incrementally.  Use as a context manager, or call close()."""
 
-    def __init__(self, path: str | Path, params: dict[str, str] | None = None, flush_every_s: float = 1.0) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        params: dict[str, str] | None = None,
+        flush_every_s: float = 1.0,
+        compresslevel: int = GZIP_LEVEL,
+    ) -> None:
         self.path = Path(path)
-        self._f: IO[str] = open(self.path, "w", buffering=1 << 16)
+        self._f: IO[str]
+        if self.path.name.endswith(".gz"):
+            raw = gzip.GzipFile(self.path, "wb", compresslevel=compresslevel)
+            self._f = io.TextIOWrapper(raw, encoding="utf-8", write_through=False)
+        else:
+            self._f = open(self.path, "w", buffering=1 << 16)
         self._f.write(FORMAT_LINE + "\n")
         for k, v in (params or {}).items():
             if any(c.isspace() for c in k):
@@ -160,8 +180,11 @@ def read_flight_log(path: str | Path) -> FlightLog:
     out = FlightLog()
     truth_rows: list[list[float]] = []
     truth_t: list[float] = []
-    with open_text(p, errors="strict") as f:
-        text = f.read()
+    try:
+        text, cut = read_text_tolerant(p)
+    except UnicodeDecodeError:
+        raise FlightLogError(f"{p}:1: not a hoverfly flight log (not UTF-8 text)") from None
+    out.truncated = cut
     lines = text.split("\n")
     if lines and lines[-1] == "":
         lines.pop()

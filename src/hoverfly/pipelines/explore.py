@@ -2,9 +2,10 @@
 
 Every level flies (:mod:`hoverfly.runtime.mission`): the simulator, the real-time loop on
 onboard sensors, SLAM with late corrections, the planner and the explorer.  The run folder:
-``config.yaml``, ``flight.log`` (read by ``hoverfly replay``), ``estimate.tum`` and
+``config.yaml``, ``flight.log.gz`` (read by ``hoverfly replay``; ``--no-flight-log`` skips it), ``estimate.tum`` and
 ``truth.tum``, ``map.pgm`` + ``map.yaml`` (map_server) and ``map.png``, ``exploration.png``
-(the paper's Figure 7: map, estimated path in red, goals in blue), ``metrics.json``.  A crash
+(the paper's Figure 7: map, estimated path in red, goals in blue), ``plans.csv`` and ``goals.csv``,
+``metrics.json``.  A crash
 or Ctrl-C still writes every file it can and ``metrics.json`` with ``ended``.
 """
 
@@ -23,11 +24,12 @@ from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.model import LinearModel
 from hoverfly.eval.mission import CoverageRecorder, mission_metrics
 from hoverfly.harness import run_mission
+from hoverfly.io.flightlog import FLIGHT_LOG_NAME
 from hoverfly.io.mapfiles import write_map_png, write_map_server
-from hoverfly.io.tum import Trajectory, write_tum
-from hoverfly.pipelines.fly import default_model
+from hoverfly.pipelines.fly import default_model, write_estimate_and_truth
 from hoverfly.pipelines.simulate import progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
+from hoverfly.runtime.mission import Mission
 from hoverfly.world.model import World
 from hoverfly.world.occupancy import true_occupancy
 
@@ -75,6 +77,20 @@ def start_pose(world: World, start: str | None, height_m: float) -> tuple[float,
     return (float(x[k]), float(y[k]), height_m, 0.0)
 
 
+def write_plans_and_goals(out: Path, m: Mission) -> None:
+    """``plans.csv`` (plan, t_s, x_m, y_m: each plan's waypoints, at the time it was made) and ``goals.csv``
+    (t_s, x_m, y_m, yaw_rad: each goal chosen, a frontier or an operator goal), for ``hoverfly export``."""
+    with (out / "plans.csv").open("w") as f:
+        f.write("plan,t_s,x_m,y_m\n")
+        for k, (t, p) in enumerate(zip(m.log.plan_t_s, m.log.plans, strict=True)):
+            for x, y in p.waypoints_xy:
+                f.write(f"{k},{t:.3f},{x:.3f},{y:.3f}\n")
+    with (out / "goals.csv").open("w") as f:
+        f.write("t_s,x_m,y_m,yaw_rad\n")
+        for t, g in zip(m.log.goal_t_s, m.log.goals_xyt, strict=True):
+            f.write(f"{t:.3f},{g[0]:.3f},{g[1]:.3f},{g[2]:.4f}\n")
+
+
 def run_explore(
     world: World,
     out: Path,
@@ -115,7 +131,7 @@ def run_explore(
             seed,
             max_duration_s,
             goals,
-            log_path=out / "flight.log" if r.write_log else None,
+            log_path=out / FLIGHT_LOG_NAME if r.write_log else None,
             progress=None if bar is None else progress_callback(bar),
             observer=coverage,
         )
@@ -130,14 +146,12 @@ def run_explore(
     t = np.array(log.t_s)
     est_p = np.array(log.position_m).reshape(-1, 3)
     n = len(t)
-    write_tum(out / "truth.tum", Trajectory(res.stamps_s, res.positions_m, res.rpy_rad))
-    write_tum(
-        out / "estimate.tum", Trajectory(t, est_p, np.column_stack([np.zeros(n), np.zeros(n), np.array(log.yaw_rad)]))
-    )
+    write_estimate_and_truth(out, res, log)
     metrics.update(mission_metrics(world, m, res, s0))
     metrics.update(coverage.metrics(m))
     write_metrics(out, metrics)
     coverage.write_csv(out / "coverage.csv")
+    write_plans_and_goals(out, m)
     grid = m.map.grid
     if grid.shape != (0, 0):
         write_map_server(out / "map", grid)

@@ -2,7 +2,7 @@
 
 The simulator flies the vehicle; the onboard stack (runtime/onboard.py) sees only the
 sensors.  The run folder holds the estimated and true trajectories (TUM), a figure in
-the style of the paper's Figure 5, the flight log and metrics.json.
+the style of the paper's Figure 5, the flight log (flight.log.gz) and metrics.json.
 """
 
 from __future__ import annotations
@@ -22,16 +22,39 @@ from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.model import LinearModel, load_model
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.eval.estimation import interpolate_truth
-from hoverfly.eval.flight import flight_metrics
+from hoverfly.eval.flight import SCORED_FROM_S, flight_metrics
+from hoverfly.io.flightlog import FLIGHT_LOG_NAME
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.pipelines.simulate import parse_waypoints, progress_callback, sim_progress
 from hoverfly.rundir import write_metrics
-from hoverfly.runtime.onboard import OnboardStack
+from hoverfly.runtime.onboard import EstimateLog, OnboardStack
 from hoverfly.sim.route import default_route
 from hoverfly.sim.simulate import FlightResult, simulate_flight
 from hoverfly.world.model import World
 
 FloatArray = NDArray[np.float64]
+
+
+def write_estimate_and_truth(out: Path, res: FlightResult, log: EstimateLog) -> None:
+    """``estimate.tum`` (the estimate the controller used: EKF position and yaw, the onboard roll and pitch)
+    and ``truth.tum`` (the simulator's truth interpolated at the estimate's stamps), both from the first tick
+    that :func:`hoverfly.eval.flight.flight_metrics` scores (0.1 s): ``evo_ape tum truth.tum estimate.tum``
+    then gives ``pos_error_mean_m`` / ``_rms_m`` / ``_max_m`` of metrics.json as its mean, rmse and max."""
+    t = np.array(log.t_s)
+    skip = int(np.searchsorted(t, SCORED_FROM_S)) if t.size else 0
+    t = t[skip:]
+    n = t.size
+    est_p = np.array(log.position_m).reshape(-1, 3)[skip:]
+    est_rpy = np.column_stack([log.roll_rad, log.pitch_rad, log.yaw_rad]).reshape(-1, 3)[skip:]
+    write_tum(out / "estimate.tum", Trajectory(t, est_p, est_rpy))
+    if n and res.stamps_s.size:
+        true_p = interpolate_truth(res.stamps_s, res.positions_m, t)
+        rpy = res.rpy_rad.copy()
+        rpy[:, 2] = np.unwrap(rpy[:, 2])
+        true_rpy = interpolate_truth(res.stamps_s, rpy, t)
+        write_tum(out / "truth.tum", Trajectory(t, true_p, true_rpy))
+    else:
+        write_tum(out / "truth.tum", Trajectory(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))))
 
 
 def default_model() -> LinearModel:
@@ -129,10 +152,10 @@ def run_fly(
 ) -> dict[str, Any]:
     """Fly waypoints on onboard sensors; write the run folder and return its metrics.
 
-    The folder: ``config.yaml`` (the configuration flown, written first), ``flight.log`` (unless
+    The folder: ``config.yaml`` (the configuration flown, written first), ``flight.log.gz`` (unless
     ``run.write_log`` is False: writing every scan
     as text costs ~10% of the run's wall time, which ``realtime_factor`` includes),
-    ``estimate.tum`` and ``truth.tum``, ``estimate_vs_truth.png`` (paper Figure 5),
+    ``estimate.tum`` and ``truth.tum`` (:func:`write_estimate_and_truth`), ``estimate_vs_truth.png`` (paper Figure 5),
     ``flight_top.png`` and ``metrics.json``.
     """
     cfg = with_run(cfg, command="fly", **run)
@@ -152,7 +175,7 @@ def run_fly(
             world,
             cfg,
             model,
-            log_path=out / "flight.log" if cfg.run.write_log else None,
+            log_path=out / FLIGHT_LOG_NAME if cfg.run.write_log else None,
             progress=None if bar is None else progress_callback(bar),
         )
     except Exception:
@@ -166,9 +189,7 @@ def run_fly(
     t = np.array(log.t_s)
     est_p = np.array(log.position_m).reshape(-1, 3)
     est_v = np.array(log.velocity_mps).reshape(-1, 3)
-    write_tum(out / "truth.tum", Trajectory(res.stamps_s, res.positions_m, res.rpy_rad))
-    est_rpy = np.column_stack([np.zeros(n), np.zeros(n), np.array(log.yaw_rad)])
-    write_tum(out / "estimate.tum", Trajectory(t, est_p, est_rpy))
+    write_estimate_and_truth(out, res, log)
     metrics.update(flight_metrics(r.flight, r.stack, len(r.waypoints_m), r.reference.reached))
     write_metrics(out, metrics)
     from hoverfly.viz.estimate_plot import plot_estimate_vs_truth

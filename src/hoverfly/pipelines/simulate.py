@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.config import HoverflyConfig, dump_config, with_run
+from hoverfly.io.flightlog import FLIGHT_LOG_NAME
 from hoverfly.io.tum import Trajectory, write_tum
 from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
@@ -65,8 +66,8 @@ def run_scripted_flight(
     **run: Any,
 ) -> dict[str, Any]:
     """Fly ``run.waypoints`` (or a default route that fits the world) or the command script
-    ``run.commands_csv`` at ``run.height_m`` (1 m) and ``run.speed_mps`` (0.6 m/s); write flight.log,
-    truth.tum, figures, config.yaml and metrics.json into ``out``."""
+    ``run.commands_csv`` at ``run.height_m`` (1 m) and ``run.speed_mps`` (0.6 m/s); write flight.log.gz
+    (unless ``run.write_log`` is False), truth.tum, figures, config.yaml and metrics.json into ``out``."""
     cfg = with_run(cfg, command="simulate", **run)
     r = cfg.run
     seed, duration_s, waypoints_text = r.seed, r.duration_s, r.waypoints
@@ -114,7 +115,7 @@ def run_scripted_flight(
             duration,
             seed,
             start,
-            log_path=out / "flight.log",
+            log_path=out / FLIGHT_LOG_NAME if r.write_log else None,
             progress=None if bar is None else progress_callback(bar),
             stop_when=(lambda: autopilot.done) if autopilot is not None else None,
         )

@@ -155,6 +155,7 @@ class MissionLog:
     goals_xyt: list[FloatArray] = field(default_factory=list)
     goal_t_s: list[float] = field(default_factory=list)
     plans: list[Plan] = field(default_factory=list)
+    plan_t_s: list[float] = field(default_factory=list)
     corrections: list[CorrectionResult] = field(default_factory=list)
     correction_t_s: list[float] = field(default_factory=list)
     planning_compute_s: list[float] = field(default_factory=list)
@@ -410,6 +411,7 @@ class Mission:
             self.log.goals_xyt.append(np.asarray(goal, dtype=np.float64))
             self.log.goal_t_s.append(t_made)
         self.log.plans.append(p)
+        self.log.plan_t_s.append(t_made)
         yaw = float(goal[2]) if goal is not None and math.isfinite(goal[2]) else None
         self._set_path(p.waypoints_xy, yaw)
 

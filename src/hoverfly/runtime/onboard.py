@@ -166,19 +166,24 @@ class AttitudeSmoother:
 
 @dataclass
 class EstimateLog:
-    """Estimates as the controller used them, one row per control tick."""
+    """Estimates as the controller used them, one row per control tick; ``roll_rad`` and ``pitch_rad`` the
+    onboard attitude (:class:`AttitudeSmoother`) at the tick, which the EKF does not estimate."""
 
     t_s: list[float] = field(default_factory=list)
     position_m: list[FloatArray] = field(default_factory=list)
     velocity_mps: list[FloatArray] = field(default_factory=list)
     yaw_rad: list[float] = field(default_factory=list)
     cov_posvel: list[FloatArray] = field(default_factory=list)
+    roll_rad: list[float] = field(default_factory=list)
+    pitch_rad: list[float] = field(default_factory=list)
 
     # (x, y, z, vx, vy, vz) of the estimate's (x, y, z, yaw, vx, vy, vz, yaw_rate) covariance.
     _ROWS = np.array([0, 1, 2, 4, 5, 6])[:, None]
     _COLS = np.array([0, 1, 2, 4, 5, 6])[None, :]
 
-    def add(self, e: StateEstimate) -> None:
+    def add(self, e: StateEstimate, roll_pitch_rad: tuple[float, float] = (0.0, 0.0)) -> None:
+        self.roll_rad.append(roll_pitch_rad[0])
+        self.pitch_rad.append(roll_pitch_rad[1])
         self.t_s.append(e.stamp_s)
         self.position_m.append(e.position_m)
         self.velocity_mps.append(e.velocity_mps)
@@ -328,7 +333,7 @@ class OnboardStack:
         est = self.estimator.estimate()
         sp = self.reference.update(t, est.position_m)
         cmd = self.controller.command(est, sp)
-        self.log.add(est)
+        self.log.add(est, self.attitude_smoother.at(t))
         self.counters.commands += 1
         if not all(math.isfinite(v) for v in (cmd.pitch_rad, cmd.roll_rad, cmd.thrust, cmd.yaw_rate_radps)):
             raise FloatingPointError(f"controller produced a non-finite command at t = {t:.3f} s: {cmd}")
