@@ -26,8 +26,6 @@ command that takes a log detect gzip by content.
 
 from __future__ import annotations
 
-import gzip
-import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -37,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.io.carmen import CarmenFormatError, format_robotlaser1, parse_robotlaser1
-from hoverfly.io.text import read_text_tolerant
+from hoverfly.io.text import GzipTextWriter, read_text_tolerant
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, MocapSample
 
 FloatArray = NDArray[np.float64]
@@ -45,8 +43,8 @@ FLIGHT_LOG_MAGIC = "# hoverfly flight log"
 FORMAT_LINE = FLIGHT_LOG_MAGIC + " v1"
 HOSTNAME = "hoverfly-sim"
 FLIGHT_LOG_NAME = "flight.log.gz"
-# zlib level of flight.log.gz: 6 (gzip's default) gives 3.3x on a flight's text; 1 gives 2.7x in a seventh of
-# the time, 9 gives 3.4x in 3.5 times the time (measured on 20 s of hallways; docs/formats.md).
+# zlib level of flight.log.gz: 6 (gzip's default) gives 3.3x on a flight's text; 1 gives 2.6x in a seventh of
+# the time, 9 gives 3.4x in 3.5 times the time (20 s of hallways; docs/formats.md).  A worker thread compresses.
 GZIP_LEVEL = 6
 
 
@@ -65,10 +63,9 @@ class FlightLogWriter:
         compresslevel: int = GZIP_LEVEL,
     ) -> None:
         self.path = Path(path)
-        self._f: IO[str]
+        self._f: IO[str] | GzipTextWriter
         if self.path.name.endswith(".gz"):
-            raw = gzip.GzipFile(self.path, "wb", compresslevel=compresslevel)
-            self._f = io.TextIOWrapper(raw, encoding="utf-8", write_through=False)
+            self._f = GzipTextWriter(self.path, compresslevel)
         else:
             self._f = open(self.path, "w", buffering=1 << 16)
         self._f.write(FORMAT_LINE + "\n")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import gzip
 import io
+import queue
+import threading
 import zlib
 from pathlib import Path
 from typing import IO
@@ -58,3 +60,74 @@ def read_text_tolerant(path: str | Path, errors: str = "strict") -> tuple[str, b
     except zlib.error:
         pass
     return b"".join(parts).decode("utf-8", errors=errors), not d.eof
+
+
+class GzipTextWriter:
+    """Text written gzip-compressed by a worker thread: zlib releases the GIL while it compresses, so the
+    compression runs beside the caller (a simulation) instead of inside its time.
+
+    ``write`` gathers text and hands it over every ``chunk_chars``; ``flush`` hands over what is gathered
+    and makes a zlib sync point (the file decompresses up to there even if the process dies after it);
+    ``close`` waits for the worker.  An error of the worker is raised by the next call.
+    """
+
+    _SYNC = b""
+
+    def __init__(self, path: str | Path, compresslevel: int = 6, chunk_chars: int = 1 << 20) -> None:
+        self._gz = gzip.GzipFile(Path(path), "wb", compresslevel=compresslevel)
+        self._parts: list[str] = []
+        self._size = 0
+        self._chunk = chunk_chars
+        self._queue: queue.Queue[bytes | None] = queue.Queue(maxsize=16)
+        self._error: BaseException | None = None
+        self.closed = False
+        self._thread = threading.Thread(target=self._work, name="gzip-writer", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is not None:
+                continue
+            try:
+                if item is self._SYNC:
+                    self._gz.flush()
+                else:
+                    self._gz.write(item)
+            except BaseException as e:  # handed to the caller's next call
+                self._error = e
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def _hand_over(self) -> None:
+        if self._parts:
+            self._queue.put("".join(self._parts).encode("utf-8"))
+            self._parts = []
+            self._size = 0
+
+    def write(self, text: str) -> int:
+        self._check()
+        self._parts.append(text)
+        self._size += len(text)
+        if self._size >= self._chunk:
+            self._hand_over()
+        return len(text)
+
+    def flush(self) -> None:
+        self._check()
+        self._hand_over()
+        self._queue.put(self._SYNC)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self._hand_over()
+        self._queue.put(None)
+        self._thread.join()
+        self._gz.close()
+        self._check()
