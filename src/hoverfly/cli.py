@@ -46,6 +46,25 @@ SetOpt = Annotated[
     list[str] | None,
     typer.Option("--set", help="Override one value: --set slam.rbpf.particles=60 (YAML value; repeatable)."),
 ]
+ScanTopicOpt = Annotated[
+    str | None, typer.Option("--scan-topic", help="A ROS bag's sensor_msgs/LaserScan topic (default: its only one).")
+]
+ImuTopicOpt = Annotated[
+    str | None, typer.Option("--imu-topic", help="A ROS bag's sensor_msgs/Imu topic (default: its only one).")
+]
+OdomTopicOpt = Annotated[
+    str | None, typer.Option("--odom-topic", help="A ROS bag's nav_msgs/Odometry topic (default: its only one).")
+]
+LogArg = Annotated[
+    Path,
+    typer.Argument(
+        help="A log, its format read from its content: CARMEN (plain or .gz), GMapping .gfs, a hoverfly flight log, "
+        "a ROS 1 bag, a ROS 2 bag (directory, .mcap or .db3)."
+    ),
+]
+NoLogOpt = Annotated[
+    bool, typer.Option("--no-flight-log", help="Do not write the flight log (flight.log.gz, every sensor stream).")
+]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<command>-<time>).")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed: same seed, same run (default 0).")]
 
@@ -183,6 +202,7 @@ def simulate(
     height: Annotated[float | None, typer.Option("--height", help="Flight height (m, default 1).")] = None,
     speed: Annotated[float | None, typer.Option("--speed", help="Cruise speed (m/s, default 0.6).")] = None,
     resolution: ResolutionOpt = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
@@ -202,6 +222,7 @@ def simulate(
         "run.height_m": height,
         "run.speed_mps": speed,
         "run.resolution_m_per_px": resolution,
+        "run.write_log": False if no_flight_log else None,
     }
     cfg = _config("simulate", preset, config_file, sets, flags)
     w = _load_world(cfg.run.world or "hallways", cfg.run.resolution_m_per_px)
@@ -215,11 +236,11 @@ def simulate(
 
 @app.command()
 def scanmatch(
-    log: Annotated[
-        Path,
-        typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz), a hoverfly flight log or a ROS 1 bag."),
-    ],
+    log: LogArg,
     out: OutOpt = None,
+    scan_topic: ScanTopicOpt = None,
+    imu_topic: ImuTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
     fov_deg: Annotated[
         float | None,
         typer.Option(
@@ -261,6 +282,9 @@ def scanmatch(
         "run.max_scans": max_scans,
         "run.fov_deg": fov_deg,
         "run.adapt": adapt,
+        "run.scan_topic": scan_topic,
+        "run.imu_topic": imu_topic,
+        "run.odom_topic": odom_topic,
     }
     cfg = _config("scanmatch", preset, config_file, sets, flags)
     run = _run_dir("scanmatch", out)
@@ -275,8 +299,11 @@ def scanmatch(
 
 @app.command()
 def replay(
-    log: Annotated[Path, typer.Argument(help="A CARMEN log (FLASER/ROBOTLASER1, plain or .gz).")],
+    log: LogArg,
     out: OutOpt = None,
+    scan_topic: ScanTopicOpt = None,
+    imu_topic: ImuTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
     seed: SeedOpt = None,
     odometry: Annotated[
         bool | None,
@@ -322,6 +349,9 @@ def replay(
         "slam.rbpf.particles": particles,
         "run.max_scans": max_scans,
         "replay.pose_graph": pose_graph,
+        "run.scan_topic": scan_topic,
+        "run.imu_topic": imu_topic,
+        "run.odom_topic": odom_topic,
     }
     cfg = _config("replay", preset, config_file, sets, flags)
     run = _run_dir("replay", out)
@@ -404,6 +434,7 @@ def fly(
             "--goals", help='Operator goals "x,y;x,y;..." (m): SLAM + planner fly to each in turn (paper §6.1).'
         ),
     ] = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
@@ -428,6 +459,7 @@ def fly(
         "run.resolution_m_per_px": resolution,
         "run.model": None if model is None else str(model),
         "onboard.controller": controller,
+        "run.write_log": False if no_flight_log else None,
     }
     if goals is not None and height is not None:
         flags["mission.height_m"] = height
@@ -512,6 +544,7 @@ def explore(
         str | None, typer.Option("--latency", help="SLAM and planning latency: fixed (1 s, 0.2 s) or measured.")
     ] = None,
     resolution: ResolutionOpt = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
@@ -525,6 +558,7 @@ def explore(
         "run.resolution_m_per_px": resolution,
         "exploration.strategy": strategy,
         "mission.height_m": height,
+        "run.write_log": False if no_flight_log else None,
     }
     cfg = _config("explore", preset, config_file, sets, flags)
     _explore(_latency(cfg, latency, onboard=False, high_level=True), out, "explore")
@@ -534,13 +568,20 @@ def explore(
 def demo(
     out: OutOpt = None,
     seed: SeedOpt = None,
+    no_flight_log: NoLogOpt = False,
     config_file: ConfigOpt = None,
     preset: PresetOpt = None,
     sets: SetOpt = None,
 ) -> None:
     """What a newcomer should see first: the vehicle exploring `hallways` on its own (every level flying)."""
-    cfg = _config("demo", preset, config_file, sets, {"run.world": "hallways", "run.seed": seed})
+    flags = {"run.world": "hallways", "run.seed": seed, "run.write_log": False if no_flight_log else None}
+    cfg = _config("demo", preset, config_file, sets, flags)
     _explore(cfg, out, "explore")
+
+
+from hoverfly.cli_export import register as _register_export  # noqa: E402  (after the commands above)
+
+_register_export(app)
 
 
 def main() -> None:

@@ -50,7 +50,9 @@ class RunConfig:
     a floor plan (``resolution_m_per_px`` for a plain image); ``log`` a recorded log (any
     supported format); ``adapt`` lets ``scanmatch`` fit its search to the log (the choice is then
     written into the other sections and ``adapt`` turned off, so the written config repeats the run);
-    the rest as the command's flags of the same name say.  None: the command's default.
+    ``scan_topic``, ``imu_topic``, ``odom_topic`` a ROS bag's topics (None: the bag's only topic of the
+    type); ``write_log`` writes the flight log (``flight.log.gz``) of a simulated run; the rest as the
+    command's flags of the same name say.  None: the command's default.
     """
 
     command: str = ""
@@ -72,6 +74,9 @@ class RunConfig:
     gfs_json: str | None = None
     max_scans: int | None = None
     fov_deg: float | None = None
+    scan_topic: str | None = None
+    imu_topic: str | None = None
+    odom_topic: str | None = None
     write_log: bool = True
     adapt: bool = True
 
