@@ -84,7 +84,8 @@ def test_gzipped_flight_log_reads_as_the_plain_one_even_cut_short(tmp_path: Path
         assert detect_log_format(tmp_path / name) is LogFormat.FLIGHT_LOG
         assert len(load_scan_log(tmp_path / name).scans) == 40
     plain, gz = logs["flight.log"], logs["flight.log.gz"]
-    assert (tmp_path / "flight.log.gz").stat().st_size < (tmp_path / "flight.log").stat().st_size / 2.5
+    # zlib level 1 (GZIP_LEVEL): about 2.2x on this short flight, 2.6x on longer ones.
+    assert (tmp_path / "flight.log.gz").stat().st_size < (tmp_path / "flight.log").stat().st_size / 2.0
     assert len(gz.scans) == len(plain.scans) == 40 and not gz.truncated
     for a, b in zip(plain.scans, gz.scans, strict=True):
         np.testing.assert_array_equal(a.ranges_m, b.ranges_m)

@@ -43,9 +43,9 @@ FLIGHT_LOG_MAGIC = "# hoverfly flight log"
 FORMAT_LINE = FLIGHT_LOG_MAGIC + " v1"
 HOSTNAME = "hoverfly-sim"
 FLIGHT_LOG_NAME = "flight.log.gz"
-# zlib level of flight.log.gz: 6 (gzip's default) gives 3.3x on a flight's text; 1 gives 2.6x in a seventh of
-# the time, 9 gives 3.4x in 3.5 times the time (20 s of hallways; docs/formats.md).  A worker thread compresses.
-GZIP_LEVEL = 6
+# zlib level of flight.log.gz: 1 gives 2.6x on a flight's text in a seventh of level 6's time (6: 3.3x, 9: 3.4x;
+# 20 s of hallways; docs/formats.md).  The flight and the test suite write many logs, so speed wins.
+GZIP_LEVEL = 1
 
 
 class FlightLogError(ValueError):
