@@ -176,6 +176,16 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
     if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        item = args[0] if len(args) == 2 and args[1] is Ellipsis else None
+        if isinstance(item, type) and dataclasses.is_dataclass(item):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f"{where}: expected a list of mappings, got {value!r}")
+            return tuple(from_dict(item, v, f"{where}[{i}]") for i, v in enumerate(value))
+        if item is str:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{where}: expected a list of strings, got {value!r}")
+            return tuple(value)
         if not isinstance(value, (list, tuple)) or not all(_number(v) for v in value):
             raise ConfigError(f"{where}: expected a list of numbers, got {value!r}")
         return tuple(float(v) for v in value)
@@ -193,6 +203,13 @@ def from_dict(cls: type[T], data: Any, where: str = "") -> T:
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ConfigError(f"{prefix}: unknown field(s) {unknown}; allowed: {names}")
+    required = [
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in data
+    ]
+    if required:
+        raise ConfigError(f"{prefix}: missing required field(s) {required}")
     kwargs = {k: _convert(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
     try:
         return cls(**kwargs)

@@ -21,6 +21,18 @@ IMU: specific force f_body = R_body_world (a_world + g e_z) plus bias plus white
 gyro = omega_body + bias + white noise.  Noise follows Kalibr's continuous-time
 convention (white std per sample = density sqrt(rate); the bias random-walks with
 per-sample increment std random_walk / sqrt(rate)); biases start from N(0, initial std).
+
+The truer model (``LaserConfig`` and ``ImuConfig`` say what each field does; all off by
+default) draws from its own generator (``effects_rng``), so the ideal model's draws, and
+with them every flight made with the defaults, are exactly as they were.  Laser, in this
+order: ranges through the world's materials (:func:`hoverfly.world.raycast.cast_rays_detailed`)
+and people; range noise growing with range and incidence (Pomerleau et al., "Noise
+characterization of depth sensors for surface inspections", 2012, and Kneip et al.,
+"Characterization of the compact Hokuyo URG-04LX 2D laser range scan finder", 2009, measure
+both); mixed pixels at depth edges, where a beam's footprint straddles two surfaces (Tuley,
+Vandapel, Hebert, "Analysis and removal of artifacts in 3-D LADAR data", ICRA 2005);
+grazing-angle and random dropouts; then the range window.  The stamp jitter and lost scans
+are drawn per scan.  IMU: vibration noise scaled by thrust, Poisson bias jumps, clipping.
 """
 
 from __future__ import annotations
@@ -32,9 +44,10 @@ from numpy.typing import NDArray
 
 from hoverfly.messages import AttitudeSample, ImuSample, LaserScan, MocapSample
 from hoverfly.sim.config import AttitudeSensorConfig, ImuConfig, LaserConfig, MocapConfig
+from hoverfly.sim.people import People
 from hoverfly.sim.vehicle import VehicleState
 from hoverfly.transform import wrap_angle
-from hoverfly.world.raycast import RaycastIndex, cast_rays
+from hoverfly.world.raycast import RaycastIndex, cast_rays_detailed
 
 FloatArray = NDArray[np.float64]
 
@@ -62,16 +75,33 @@ def rotation_log(R: FloatArray) -> FloatArray:
     return k * t
 
 
+_COS_FLOOR = 0.1
+"""Incidence cosines below this count as this in the noise model (a 1/cos blow-up at grazing angles)."""
+_JITTER_BOUND_STD = 3.0
+
+
 class Laser:
     """A planar scanning laser on the body, ranging into a 3D world through ``index``.
 
-    ``rng`` draws the range noise.  Use :meth:`scan` once per 1 / cfg.rate_hz.
+    ``rng`` draws the range noise; ``effects_rng`` the truer model's draws (default: a
+    generator seeded 0, used only if the config turns a part of it on); ``people`` walk in
+    the beams.  Use :meth:`scan` once per 1 / cfg.rate_hz, and :meth:`delivered` to draw
+    whether a scan arrives.
     """
 
-    def __init__(self, cfg: LaserConfig, index: RaycastIndex, rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        cfg: LaserConfig,
+        index: RaycastIndex,
+        rng: np.random.Generator,
+        effects_rng: np.random.Generator | None = None,
+        people: People | None = None,
+    ) -> None:
         self.cfg = cfg
         self._index = index
         self._rng = rng
+        self._fx = effects_rng if effects_rng is not None else np.random.default_rng(0)
+        self.people = people
         n = cfg.beams
         angles = cfg.angle_min_rad + cfg.angle_increment_rad * np.arange(n)
         planar = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(n)])
@@ -150,16 +180,44 @@ class Laser:
         W[:, :n] += np.multiply.outer(state_end.position_m - p0, frac)
         return W[:, :n].T, W[:, n:].T
 
+    def delivered(self) -> bool:
+        """Whether the next scan arrives (False with ``cfg.scan_loss_probability``)."""
+        p = self.cfg.scan_loss_probability
+        return not (p > 0.0 and self._fx.random() < p)
+
     def scan(self, state_start: VehicleState, state_end: VehicleState | None = None) -> LaserScan:
-        """One scan starting at ``state_start`` (its stamp is the scan's); see the module docstring."""
+        """One scan starting at ``state_start`` (its stamp is the scan's, plus any jitter); see the module docstring."""
         cfg = self.cfg
         origins, dirs = self.beam_rays_world(state_start, state_end)
-        true_m = cast_rays(self._index, origins, dirs, cfg.range_max_m) + self._leg_m
+        hits = cast_rays_detailed(
+            self._index, origins, dirs, cfg.range_max_m, cfg.specular_return_cos_min, cfg.max_surfaces
+        )
+        ranges = hits.range_m
+        cos_i = hits.cos_incidence
+        if self.people is not None and self.people.count:
+            t_people = self.people.cast(origins, dirs)
+            seen = t_people < hits.leg_m
+            if seen.any():
+                ranges = np.where(seen, t_people, ranges)
+                cos_i = np.where(seen, 1.0, cos_i)  # a person is round: about square-on at the centre
+        true_m = ranges + self._leg_m
         std = np.where(true_m <= cfg.noise_near_limit_m, cfg.noise_std_near_m, cfg.noise_std_far_m)
+        if cfg.noise_std_slope_m_per_m > 0.0:
+            std = std + cfg.noise_std_slope_m_per_m * np.where(np.isfinite(true_m), true_m, 0.0)
+        if cfg.noise_incidence_gain > 0.0:
+            c = np.maximum(np.nan_to_num(cos_i, nan=1.0), _COS_FLOOR)
+            std = std * (1.0 + cfg.noise_incidence_gain * (1.0 / c - 1.0))
         meas = true_m + std * self._rng.standard_normal(cfg.beams)
+        if cfg.truer:
+            meas = self._beam_effects(true_m, meas, cos_i)
         meas[~((meas >= cfg.range_min_m) & (meas <= cfg.range_max_m))] = np.inf
+        stamp = state_start.stamp_s
+        if cfg.stamp_jitter_std_s > 0.0:
+            j = cfg.stamp_jitter_std_s * float(self._fx.standard_normal())
+            bound = _JITTER_BOUND_STD * cfg.stamp_jitter_std_s
+            stamp += min(max(j, -bound), bound)
         return LaserScan(
-            stamp_s=state_start.stamp_s,
+            stamp_s=stamp,
             angle_min_rad=cfg.angle_min_rad,
             angle_increment_rad=cfg.angle_increment_rad,
             range_min_m=cfg.range_min_m,
@@ -169,16 +227,54 @@ class Laser:
             time_increment_s=self._time_increment_s if cfg.sweep_motion else 0.0,
         )
 
+    def _beam_effects(self, true_m: FloatArray, meas: FloatArray, cos_i: FloatArray) -> FloatArray:
+        """Mixed pixels, grazing and random dropouts on the noisy ranges ``meas`` (beams,)."""
+        cfg = self.cfg
+        n = cfg.beams
+        meas = meas.copy()
+        u = self._fx.random((3, n))
+        if cfg.mixed_pixel_probability > 0.0:
+            # Planar neighbours i, i+1 on either side of a depth edge: the far one reads a mix.
+            planar = ~self._deflected_mask
+            a, b = true_m[:-1], true_m[1:]
+            edge = planar[:-1] & planar[1:] & np.isfinite(a) & np.isfinite(b)
+            with np.errstate(invalid="ignore"):
+                edge &= np.abs(a - b) > cfg.mixed_pixel_min_jump_m
+            edge &= u[0, :-1] < cfg.mixed_pixel_probability
+            i = np.flatnonzero(edge)
+            far = np.where(a[i] > b[i], i, i + 1)
+            near_r = np.minimum(a[i], b[i])
+            far_r = np.maximum(a[i], b[i])
+            meas[far] = near_r + u[1, i] * (far_r - near_r)
+        if cfg.dropout_grazing_cos_max > 0.0:
+            with np.errstate(invalid="ignore"):
+                meas[cos_i < cfg.dropout_grazing_cos_max] = np.inf
+        if cfg.dropout_probability > 0.0:
+            meas[u[2] < cfg.dropout_probability] = np.inf
+        return meas
+
 
 class Imu:
     """MEMS accelerometer + gyro in the body frame; call :meth:`sample` once per 1 / cfg.rate_hz.
 
-    ``gravity_mps2`` must match the vehicle's (VehicleConfig.gravity_mps2).
+    ``gravity_mps2`` must match the vehicle's (VehicleConfig.gravity_mps2); ``hover_thrust_n``
+    (the vehicle's m g) scales the vibration noise with the thrust; ``effects_rng`` draws the
+    truer model (vibration, bias jumps), only if the config turns it on.
     """
 
-    def __init__(self, cfg: ImuConfig, rng: np.random.Generator, gravity_mps2: float = 9.81) -> None:
+    def __init__(
+        self,
+        cfg: ImuConfig,
+        rng: np.random.Generator,
+        gravity_mps2: float = 9.81,
+        effects_rng: np.random.Generator | None = None,
+        hover_thrust_n: float | None = None,
+    ) -> None:
         self.cfg = cfg
         self._rng = rng
+        self._fx = effects_rng if effects_rng is not None else np.random.default_rng(0)
+        self._hover_thrust_n = hover_thrust_n
+        self._p_jump = 1.0 - math.exp(-cfg.bias_jump_rate_per_s / cfg.rate_hz)
         self._gravity = np.array([0.0, 0.0, float(gravity_mps2)])
         self._bias_a = cfg.accel_bias_initial_std_mps2 * rng.standard_normal(3)
         self._bias_g = cfg.gyro_bias_initial_std_radps * rng.standard_normal(3)
@@ -215,10 +311,24 @@ class Imu:
         white = self._white * n[0:6]
         R = state.rotation_world_body()
         f_body = (state.accel_world_mps2 + self._gravity) @ R
+        if not self.cfg.truer:
+            return ImuSample(
+                stamp_s=state.stamp_s,
+                accel_mps2=f_body + self._bias_a + white[0:3],
+                gyro_radps=state.omega_body_radps + self._bias_g + white[3:6],
+            )
+        cfg = self.cfg
+        fx = self._fx.standard_normal(12)
+        if self._p_jump > 0.0 and self._fx.random() < self._p_jump:
+            self._bias_a = self._bias_a + cfg.accel_bias_jump_std_mps2 * fx[6:9]
+            self._bias_g = self._bias_g + cfg.gyro_bias_jump_std_radps * fx[9:12]
+        scale = state.thrust_n / self._hover_thrust_n if self._hover_thrust_n else 1.0
+        accel = f_body + self._bias_a + white[0:3] + (cfg.vibration_accel_std_mps2 * scale) * fx[0:3]
+        gyro = state.omega_body_radps + self._bias_g + white[3:6] + (cfg.vibration_gyro_std_radps * scale) * fx[3:6]
         return ImuSample(
             stamp_s=state.stamp_s,
-            accel_mps2=f_body + self._bias_a + white[0:3],
-            gyro_radps=state.omega_body_radps + self._bias_g + white[3:6],
+            accel_mps2=np.clip(accel, -cfg.accel_range_mps2, cfg.accel_range_mps2),
+            gyro_radps=np.clip(gyro, -cfg.gyro_range_radps, cfg.gyro_range_radps),
         )
 
 

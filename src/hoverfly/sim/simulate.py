@@ -5,6 +5,14 @@ sample time has come (so sample times are quantized to the vehicle step).  The l
 emits a scan at the end of its sweep, interpolating the pose across the sweep.  The
 pilot is called at the motion-capture rate.  Collision with the world ends the flight
 with a :class:`~hoverfly.messages.CollisionEvent`.  Ctrl-C ends it early but cleanly.
+
+The truer model (``SimConfig`` fields that default to off) joins in here: the world's
+materials (``SimConfig.materials`` over the world file's), people walking
+(:mod:`hoverfly.sim.people`, moved at the motion-capture rate, checked for collisions),
+lost scans, and the scheduled faults (:mod:`hoverfly.sim.faults`), whose starts and ends
+go into the log as events.  Their random draws come from generators of their own, spawned
+after the five the ideal model uses, so a flight with the defaults is bit-identical to one
+before they existed.
 """
 
 from __future__ import annotations
@@ -23,6 +31,8 @@ from hoverfly.io.flightlog import FlightLogWriter
 from hoverfly.messages import AttitudeSample, CollisionEvent, Command, ImuSample, LaserScan
 from hoverfly.sim.autopilot import CommandScript, WaypointAutopilot
 from hoverfly.sim.config import SimConfig
+from hoverfly.sim.faults import FaultSchedule, attitude_faults, imu_faults, scan_faults, vehicle_faults
+from hoverfly.sim.people import People
 from hoverfly.sim.sensors import AttitudeSensor, Imu, Laser, Mocap
 from hoverfly.sim.vehicle import Vehicle, VehicleState
 from hoverfly.world.model import World
@@ -87,6 +97,9 @@ class FlightResult:
     interrupted: bool = False
     wall_s: float = 0.0
     snapshot_scans: list[tuple[LaserScan, FloatArray]] = field(default_factory=list)
+    scans_lost: int = 0
+    fault_events: list[tuple[float, str, str]] = field(default_factory=list)
+    people_paths_xy_m: list[FloatArray] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -127,15 +140,18 @@ def simulate_flight(
         raise ValueError(f"duration_s = {duration_s}: must be a positive number of seconds")
     t_wall = time.perf_counter()
     index = index or RaycastIndex.build(world, cfg.raycast)
+    laser_index = index.with_materials(cfg.material_rules)
     start = start_xyz_yaw or world.start_xyz_yaw
     if start is None:
         raise ValueError(f"world {world.name!r} declares no start pose: give start_xyz_yaw")
-    streams = np.random.SeedSequence(seed).spawn(5)
+    # The first five are the ideal model's; the truer model's come after, so they change none of those.
+    streams = np.random.SeedSequence(seed).spawn(9)
     rngs = [np.random.default_rng(s) for s in streams]
     vcfg = cfg.vehicle
-    vehicle = Vehicle(vcfg, VehicleState.hovering(vcfg, np.array(start[:3]), start[3]), rngs[0])
-    laser = Laser(cfg.laser, index, rngs[1])
-    imu = Imu(cfg.imu, rngs[2], vcfg.gravity_mps2)
+    vehicle = Vehicle(vcfg, VehicleState.hovering(vcfg, np.array(start[:3]), start[3]), rngs[0], gust_rng=rngs[7])
+    people = People.generate(cfg.people, index, (start[0], start[1]), rngs[8]) if cfg.people.count else None
+    laser = Laser(cfg.laser, laser_index, rngs[1], effects_rng=rngs[5], people=people)
+    imu = Imu(cfg.imu, rngs[2], vcfg.gravity_mps2, effects_rng=rngs[6], hover_thrust_n=vcfg.mass_kg * vcfg.gravity_mps2)
     att = AttitudeSensor(cfg.attitude, rngs[3])
     mocap = Mocap(cfg.mocap, rngs[4])
 
@@ -173,6 +189,9 @@ def simulate_flight(
     vs: list[FloatArray] = []
     rs: list[FloatArray] = []
     res = FlightResult(world.name, seed, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
+    if people is not None:
+        res.people_paths_xy_m = [p.copy() for p in people.paths_xy_m]
+    faults = FaultSchedule(cfg.faults, t0)
     cmd = vehicle.hover_command()
     next_progress = t0 + 1.0
     next_snapshot = t0
@@ -180,6 +199,12 @@ def simulate_flight(
         for _k in range(n_steps + 1):
             # The truth state is built only on the steps where something samples it.
             t = vehicle.stamp_s
+            if faults:
+                for ev in faults.transitions(t + eps):
+                    res.fault_events.append(ev)
+                    if log:
+                        log.event(*ev)
+                vehicle.set_faults(*vehicle_faults(t, faults))
             if t + eps >= next_moc:
                 state = vehicle.state
                 next_moc += p_moc
@@ -190,6 +215,9 @@ def simulate_flight(
                 vs.append(state.velocity_mps)
                 rs.append(state.rpy_rad)
                 hit = collides(index, state.position_m, vcfg.radius_m, 0.5 * vcfg.height_m)
+                if people is not None:
+                    people.advance(t, state.position_m, vcfg.radius_m)
+                    hit = hit or people.collides(state.position_m, vcfg.radius_m, 0.5 * vcfg.height_m)
                 if hit is not None:
                     res.collision = CollisionEvent(t, state.position_m.copy(), hit)
                     if log:
@@ -206,6 +234,8 @@ def simulate_flight(
                 next_imu += p_imu
                 state = vehicle.state
                 s = imu.sample(state)
+                if faults:
+                    s = imu_faults(s, faults)
                 res.imu_samples += 1
                 if onboard is not None:
                     onboard.on_imu(s)
@@ -215,6 +245,8 @@ def simulate_flight(
                 next_att += p_att
                 state = vehicle.state
                 a = att.sample(state)
+                if faults:
+                    a = attitude_faults(a, faults)
                 res.attitude_samples += 1
                 if onboard is not None:
                     onboard.on_attitude(a)
@@ -224,20 +256,27 @@ def simulate_flight(
                 sweep_start = vehicle.state
                 next_las += p_las
             if sweep_start is not None and t + eps >= sweep_start.stamp_s + sweep_s:
-                scan = laser.scan(sweep_start, vehicle.state)
-                res.scans += 1
-                if onboard is not None:
-                    onboard.on_scan(scan)
-                pose = (
-                    float(sweep_start.position_m[0]),
-                    float(sweep_start.position_m[1]),
-                    float(sweep_start.rpy_rad[2]),
-                )
-                if log:
-                    log.scan(scan, pose, cfg.laser.noise_std_near_m)
-                if t >= next_snapshot:
-                    res.snapshot_scans.append((scan, np.concatenate([sweep_start.position_m, sweep_start.rpy_rad])))
-                    next_snapshot += snapshot_every_s
+                scan: LaserScan | None = laser.scan(sweep_start, vehicle.state)
+                if scan is not None and faults:
+                    scan = scan_faults(scan, faults, sweep_start.stamp_s)
+                if scan is not None and not laser.delivered():
+                    scan = None
+                if scan is None:
+                    res.scans_lost += 1
+                else:
+                    res.scans += 1
+                    if onboard is not None:
+                        onboard.on_scan(scan)
+                    pose = (
+                        float(sweep_start.position_m[0]),
+                        float(sweep_start.position_m[1]),
+                        float(sweep_start.rpy_rad[2]),
+                    )
+                    if log:
+                        log.scan(scan, pose, cfg.laser.noise_std_near_m)
+                    if t >= next_snapshot:
+                        res.snapshot_scans.append((scan, np.concatenate([sweep_start.position_m, sweep_start.rpy_rad])))
+                        next_snapshot += snapshot_every_s
                 sweep_start = None
             if progress is not None and t >= next_progress:
                 progress(t - t0)

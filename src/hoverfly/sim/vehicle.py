@@ -18,7 +18,11 @@ not flown: the truth is
 * translation: m a = R_world_body [0, 0, T] - m g e_z - m drag v + m d(t), with d an
   Ornstein-Uhlenbeck air disturbance (std ``disturbance_accel_std_mps2`` in x and y,
   ``_Z_DISTURBANCE_RATIO`` times that in z, correlation time ``disturbance_correlation_s``),
-  drawn at its stationary distribution at the start.
+  drawn at its stationary distribution at the start;
+* gusts (``gust_rate_per_s`` > 0, off by default): horizontal "1 - cos" pulses added to d,
+  drawn from their own generator (``gust_rng``) so the other draws stay as they were; and
+  whatever the simulator's faults push (:meth:`Vehicle.set_faults`: an extra world
+  acceleration, a fraction of the thrust lost).
 
 R_world_body = Rz(yaw) Ry(pitch) Rx(roll) (FLU body), so the thrust axis is
 [cos(yaw) sin(pitch) cos(roll) + sin(yaw) sin(roll), sin(yaw) sin(pitch) cos(roll) - cos(yaw) sin(roll),
@@ -159,14 +163,30 @@ class Vehicle:
 
     ``initial`` is the starting state (default: hovering level at the origin); the delay
     line starts full of the command that holds it (its attitude, thrust and yaw rate).
-    ``rng`` draws the air disturbance.
+    ``rng`` draws the air disturbance, ``gust_rng`` the gusts (if cfg has any).
     """
 
     def __init__(
-        self, cfg: VehicleConfig, initial: VehicleState | None = None, rng: np.random.Generator | None = None
+        self,
+        cfg: VehicleConfig,
+        initial: VehicleState | None = None,
+        rng: np.random.Generator | None = None,
+        gust_rng: np.random.Generator | None = None,
     ) -> None:
         self.cfg = cfg
         self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._gust_rng = gust_rng if gust_rng is not None else np.random.default_rng(0)
+        # Gusts: the next one's start (s after the start), the current one's peak (x, y) and start.
+        self._gusts = cfg.gust_rate_per_s > 0.0 and cfg.gust_peak_accel_mps2 > 0.0
+        self._gust_next_s = self._gust_rng.exponential(1.0 / cfg.gust_rate_per_s) if self._gusts else math.inf
+        self._gust_peak = (0.0, 0.0)
+        self._gust_start_s = -math.inf
+        self._gust_x = 0.0
+        self._gust_y = 0.0
+        # Faults (set_faults): extra world acceleration and the fraction of thrust produced.
+        self._fault = False
+        self._fault_accel = (0.0, 0.0, 0.0)
+        self._thrust_fraction = 1.0
         s = initial if initial is not None else VehicleState.hovering(cfg, np.zeros(3))
         dt = 1.0 / cfg.rate_hz
         self.dt_s = dt
@@ -212,6 +232,35 @@ class Vehicle:
         self._buf: list[tuple[float, float, float, float]] = [hold] * self._n_delay
         self._buf_i = 0
         self._state: VehicleState | None = s
+
+    def set_faults(self, accel_world_mps2: tuple[float, float, float], thrust_fraction: float) -> None:
+        """From the next step on: add ``accel_world_mps2`` (world, m/s^2), produce ``thrust_fraction`` of the thrust."""
+        self._fault_accel = (float(accel_world_mps2[0]), float(accel_world_mps2[1]), float(accel_world_mps2[2]))
+        self._thrust_fraction = float(thrust_fraction)
+        self._fault = any(a != 0.0 for a in self._fault_accel) or self._thrust_fraction != 1.0
+
+    def _gust_step(self, t: float) -> None:
+        """The gust acceleration at time t (s after the start): start the next one when it is due."""
+        cfg = self.cfg
+        T = cfg.gust_duration_s
+        if t >= self._gust_next_s:
+            a = self._gust_rng.uniform(0.0, 2.0 * math.pi)
+            peak = cfg.gust_peak_accel_mps2 * self._gust_rng.uniform(0.5, 1.0)
+            self._gust_peak = (peak * math.cos(a), peak * math.sin(a))
+            self._gust_start_s = self._gust_next_s
+            self._gust_next_s += T + self._gust_rng.exponential(1.0 / cfg.gust_rate_per_s)
+        tau = t - self._gust_start_s
+        if 0.0 <= tau < T:
+            w = 0.5 * (1.0 - math.cos(2.0 * math.pi * tau / T))
+            self._gust_x = w * self._gust_peak[0]
+            self._gust_y = w * self._gust_peak[1]
+        else:
+            self._gust_x = self._gust_y = 0.0
+
+    @property
+    def gust_accel_mps2(self) -> tuple[float, float]:
+        """The current gust acceleration (x, y), world m/s^2 (0 between gusts)."""
+        return (self._gust_x, self._gust_y)
 
     @property
     def effective_delay_s(self) -> float:
@@ -285,9 +334,19 @@ class Vehicle:
         cy, sy = math.cos(self._yaw), math.sin(self._yaw)
         t_m = self._thrust_n / cfg.mass_kg
         drag = cfg.drag_per_s
+        if self._fault:
+            t_m *= self._thrust_fraction
         ax = t_m * (cy * sp * cr + sy * sr) - drag * self._vx + self._dx
         ay_ = t_m * (sy * sp * cr - cy * sr) - drag * self._vy + self._dy
         az = t_m * (cp * cr) - cfg.gravity_mps2 - drag * self._vz + self._dz
+        if self._gusts:
+            self._gust_step(self._k * dt)
+            ax += self._gust_x
+            ay_ += self._gust_y
+        if self._fault:
+            ax += self._fault_accel[0]
+            ay_ += self._fault_accel[1]
+            az += self._fault_accel[2]
         h = 0.5 * dt * dt
         self._px += self._vx * dt + ax * h
         self._py += self._vy * dt + ay_ * h

@@ -16,6 +16,8 @@ Array layout (built by ``RaycastIndex.build``), all C-contiguous:
 * ``cell_prism_offsets`` (nx*ny+1,) int64 and ``cell_prism_ids`` (L,) int64: prisms whose
   footprint bounding box overlaps the cell (for the caps and the inside test).
 * ``prism_z`` (P, 2) float64: z_min, z_max; ``prism_bbox`` (P, 4): x_min, y_min, x_max, y_max.
+* ``prism_material`` (P,) int64: the prism's material code (``MAT_*``, the index in
+  ``hoverfly.world.model.MATERIALS``).
 * ``poly_offsets`` (P+1,) int64 and ``poly_xy`` (V, 2) float64: footprint vertices per prism.
 
 Only faces a ray *enters* are tested (a face whose outward normal opposes the ray, a top
@@ -43,6 +45,12 @@ _DIR_ZERO = 1e-12
 NO_HIT = -1
 HIT_FLOOR = -2
 HIT_CEILING = -3
+
+# Material codes: the index in hoverfly.world.model.MATERIALS.
+MAT_OPAQUE = 0
+MAT_GLASS = 1
+MAT_MIRROR = 2
+MAT_ABSORBER = 3
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -72,19 +80,36 @@ def cast_rays(
     grid: np.ndarray,
     cell_edge_offsets: np.ndarray,
     cell_edge_geom: np.ndarray,
+    cell_edge_prism: np.ndarray,
     cell_prism_offsets: np.ndarray,
     cell_prism_ids: np.ndarray,
     prism_z: np.ndarray,
     prism_bbox: np.ndarray,
+    prism_material: np.ndarray,
     poly_offsets: np.ndarray,
     poly_xy: np.ndarray,
+    specular_cos_min: float,
+    max_surfaces: int,
     out: np.ndarray,
+    out_hit: np.ndarray,
+    out_cos: np.ndarray,
+    out_leg: np.ndarray,
 ) -> int:
-    """Fill out (N,) with first-hit distances (m, +inf for none) of N rays.
+    """Fill out (N,) with the range (m, +inf for none) of N laser beams, following materials.
 
     origins (M, 3) world m with M == 1 (shared) or M == N; directions (N, 3), any non-zero
-    length (normalised here).  Returns -1, or the index of the first ray whose origin or
-    direction is non-finite or whose direction has zero length (out is then incomplete).
+    length (normalised here).  A beam meets surfaces in order: an opaque one (and the floor,
+    the ceiling) returns it; an absorber ends it with no return; glass and mirrors return it
+    when |cos(incidence)| > specular_cos_min, otherwise glass passes it on unchanged and a
+    mirror reflects it (d - 2 (d.n) n).  The range is the whole path, up to max_range_m,
+    over at most max_surfaces surfaces (none returned: +inf).  The leg after glass or a
+    mirror ignores that prism (exact for convex ones).
+
+    Per beam also: out_hit the returning (or absorbing) prism, HIT_FLOOR, HIT_CEILING or
+    NO_HIT; out_cos |cos(incidence)| there (nan for none); out_leg the distance travelled
+    along the original direction before the first mirror, or to the end of the beam (m; +inf
+    if nothing ended it).  Returns -1, or the index of the first ray whose origin or direction
+    is non-finite or whose direction has zero length (the outputs are then incomplete).
     """
     # One flat function on purpose: passing arrays to a non-inlined helper per ray costs
     # NRT reference-count atomics that dominated the run time (~80 ns per ray).
@@ -138,138 +163,204 @@ def cast_rays(
                         break
         if blocked:
             out[i] = 0.0
+            out_hit[i] = NO_HIT
+            out_cos[i] = math.nan
+            out_leg[i] = 0.0
             continue
 
-        best = inf
-        if dz < 0.0:
-            best = (floor_z_m - oz) / dz
-        elif dz > 0.0:
-            best = (ceiling_z_m - oz) / dz
+        travelled = 0.0
+        skip = NO_HIT  # the prism a continued leg ignores (the glass or mirror it left)
+        result = inf
+        result_hit = NO_HIT
+        result_cos = math.nan
+        leg = -1.0
+        for _surface in range(max_surfaces):
+            remaining = max_range_m - travelled
+            best = inf
+            best_hit = NO_HIT
+            # The surface's unit normal (any sign: only |cos| and the mirror image use it).
+            bnx = 0.0
+            bny = 0.0
+            bnz = 0.0
+            if dz < 0.0:
+                best = (floor_z_m - oz) / dz
+                best_hit = HIT_FLOOR
+                bnz = 1.0
+            elif dz > 0.0:
+                best = (ceiling_z_m - oz) / dz
+                best_hit = HIT_CEILING
+                bnz = 1.0
 
-        # Clip the ray's xy projection to the grid box (slab method).
-        t0 = 0.0
-        t1 = min(best, max_range_m)
-        step_x = 0
-        step_y = 0
-        inv_dx = 0.0
-        inv_dy = 0.0
-        if abs(dx) > _DIR_ZERO:
-            inv_dx = 1.0 / dx
-            ta = (gx0 - ox) * inv_dx
-            tb = (gx1 - ox) * inv_dx
-            if ta > tb:
-                ta, tb = tb, ta
-            t0 = max(t0, ta)
-            t1 = min(t1, tb)
-            step_x = 1 if dx > 0.0 else -1
-        elif ox < gx0 or ox > gx1:
-            t1 = -1.0
-        if abs(dy) > _DIR_ZERO:
-            inv_dy = 1.0 / dy
-            ta = (gy0 - oy) * inv_dy
-            tb = (gy1 - oy) * inv_dy
-            if ta > tb:
-                ta, tb = tb, ta
-            t0 = max(t0, ta)
-            t1 = min(t1, tb)
-            step_y = 1 if dy > 0.0 else -1
-        elif oy < gy0 or oy > gy1:
-            t1 = -1.0
+            # Clip the ray's xy projection to the grid box (slab method).
+            t0 = 0.0
+            t1 = min(best, remaining)
+            step_x = 0
+            step_y = 0
+            inv_dx = 0.0
+            inv_dy = 0.0
+            if abs(dx) > _DIR_ZERO:
+                inv_dx = 1.0 / dx
+                ta = (gx0 - ox) * inv_dx
+                tb = (gx1 - ox) * inv_dx
+                if ta > tb:
+                    ta, tb = tb, ta
+                t0 = max(t0, ta)
+                t1 = min(t1, tb)
+                step_x = 1 if dx > 0.0 else -1
+            elif ox < gx0 or ox > gx1:
+                t1 = -1.0
+            if abs(dy) > _DIR_ZERO:
+                inv_dy = 1.0 / dy
+                ta = (gy0 - oy) * inv_dy
+                tb = (gy1 - oy) * inv_dy
+                if ta > tb:
+                    ta, tb = tb, ta
+                t0 = max(t0, ta)
+                t1 = min(t1, tb)
+                step_y = 1 if dy > 0.0 else -1
+            elif oy < gy0 or oy > gy1:
+                t1 = -1.0
 
-        if t0 <= t1:
-            ix = min(max(math.floor((ox + t0 * dx - gx0) / cell), 0), nx - 1)
-            iy = min(max(math.floor((oy + t0 * dy - gy0) / cell), 0), ny - 1)
-            t_enter = t0
-            # 2D grid traversal after Amanatides & Woo (1987): visit the cells along the ray's
-            # xy projection in order and stop at the first cell that holds the nearest hit.
-            while True:
-                if step_x > 0:
-                    tx = (gx0 + (ix + 1) * cell - ox) * inv_dx
-                elif step_x < 0:
-                    tx = (gx0 + ix * cell - ox) * inv_dx
-                else:
-                    tx = inf
-                if step_y > 0:
-                    ty = (gy0 + (iy + 1) * cell - oy) * inv_dy
-                elif step_y < 0:
-                    ty = (gy0 + iy * cell - oy) * inv_dy
-                else:
-                    ty = inf
-                t_exit = min(tx, ty, t1)
-                lo = t_enter - T_EPS_M
-                hi = t_exit + T_EPS_M
-                c = iy * nx + ix
-                # z span of the ray inside this cell's window: a cheap reject for faces above
-                # or below it (desk tops under a level scan, say).
-                za = oz + lo * dz
-                zb = oz + hi * dz
-                if za > zb:
-                    za, zb = zb, za
+            if t0 <= t1:
+                ix = min(max(math.floor((ox + t0 * dx - gx0) / cell), 0), nx - 1)
+                iy = min(max(math.floor((oy + t0 * dy - gy0) / cell), 0), ny - 1)
+                t_enter = t0
+                # 2D grid traversal after Amanatides & Woo (1987): visit the cells along the ray's
+                # xy projection in order and stop at the first cell that holds the nearest hit.
+                while True:
+                    if step_x > 0:
+                        tx = (gx0 + (ix + 1) * cell - ox) * inv_dx
+                    elif step_x < 0:
+                        tx = (gx0 + ix * cell - ox) * inv_dx
+                    else:
+                        tx = inf
+                    if step_y > 0:
+                        ty = (gy0 + (iy + 1) * cell - oy) * inv_dy
+                    elif step_y < 0:
+                        ty = (gy0 + iy * cell - oy) * inv_dy
+                    else:
+                        ty = inf
+                    t_exit = min(tx, ty, t1)
+                    lo = t_enter - T_EPS_M
+                    hi = t_exit + T_EPS_M
+                    c = iy * nx + ix
+                    # z span of the ray inside this cell's window: a cheap reject for faces above
+                    # or below it (desk tops under a level scan, say).
+                    za = oz + lo * dz
+                    zb = oz + hi * dz
+                    if za > zb:
+                        za, zb = zb, za
 
-                for k in range(cell_edge_offsets[c], cell_edge_offsets[c + 1]):
-                    if cell_edge_geom[k, 5] < za or cell_edge_geom[k, 4] > zb:
-                        continue
-                    ex = cell_edge_geom[k, 2]
-                    ey = cell_edge_geom[k, 3]
-                    denom = dx * ey - dy * ex
-                    if denom >= 0.0:  # leaving through this face, or parallel to it
-                        continue
-                    wx = cell_edge_geom[k, 0] - ox
-                    wy = cell_edge_geom[k, 1] - oy
-                    num_t = wx * ey - wy * ex
-                    if num_t > 0.0:  # behind the origin
-                        continue
-                    num_u = wx * dy - wy * dx
-                    if num_u > 0.0 or num_u < denom:  # outside the segment
-                        continue
-                    t = num_t / denom
-                    if t >= best or t < lo or t > hi:
-                        continue
-                    z = oz + t * dz
-                    if z < cell_edge_geom[k, 4] or z > cell_edge_geom[k, 5]:
-                        continue
-                    best = t
-
-                if dz != 0.0:
-                    for k in range(cell_prism_offsets[c], cell_prism_offsets[c + 1]):
-                        p = cell_prism_ids[k]
-                        if dz < 0.0:
-                            zc = prism_z[p, 1]
-                            if oz < zc:
-                                continue
-                        else:
-                            zc = prism_z[p, 0]
-                            if oz > zc:
-                                continue
-                        t = (zc - oz) / dz
+                    for k in range(cell_edge_offsets[c], cell_edge_offsets[c + 1]):
+                        if cell_edge_geom[k, 5] < za or cell_edge_geom[k, 4] > zb:
+                            continue
+                        ex = cell_edge_geom[k, 2]
+                        ey = cell_edge_geom[k, 3]
+                        denom = dx * ey - dy * ex
+                        if denom >= 0.0:  # leaving through this face, or parallel to it
+                            continue
+                        wx = cell_edge_geom[k, 0] - ox
+                        wy = cell_edge_geom[k, 1] - oy
+                        num_t = wx * ey - wy * ex
+                        if num_t > 0.0:  # behind the origin
+                            continue
+                        num_u = wx * dy - wy * dx
+                        if num_u > 0.0 or num_u < denom:  # outside the segment
+                            continue
+                        t = num_t / denom
                         if t >= best or t < lo or t > hi:
                             continue
-                        hx = ox + t * dx
-                        hy = oy + t * dy
-                        if (
-                            hx < prism_bbox[p, 0]
-                            or hx > prism_bbox[p, 2]
-                            or hy < prism_bbox[p, 1]
-                            or hy > prism_bbox[p, 3]
-                        ):
+                        z = oz + t * dz
+                        if z < cell_edge_geom[k, 4] or z > cell_edge_geom[k, 5]:
                             continue
-                        if point_in_polygon(hx, hy, poly_xy, poly_offsets[p], poly_offsets[p + 1]):
-                            best = t
+                        if cell_edge_prism[k] == skip:
+                            continue
+                        best = t
+                        best_hit = cell_edge_prism[k]
+                        el = math.sqrt(ex * ex + ey * ey)
+                        bnx = ey / el
+                        bny = -ex / el
+                        bnz = 0.0
 
-                if best <= hi or t_exit >= t1:
-                    break
-                if tx <= ty:
-                    ix += step_x
-                    t_enter = tx
-                    if ix < 0 or ix >= nx:
-                        break
-                else:
-                    iy += step_y
-                    t_enter = ty
-                    if iy < 0 or iy >= ny:
-                        break
+                    if dz != 0.0:
+                        for k in range(cell_prism_offsets[c], cell_prism_offsets[c + 1]):
+                            p = cell_prism_ids[k]
+                            if dz < 0.0:
+                                zc = prism_z[p, 1]
+                                if oz < zc:
+                                    continue
+                            else:
+                                zc = prism_z[p, 0]
+                                if oz > zc:
+                                    continue
+                            t = (zc - oz) / dz
+                            if t >= best or t < lo or t > hi:
+                                continue
+                            hx = ox + t * dx
+                            hy = oy + t * dy
+                            if (
+                                hx < prism_bbox[p, 0]
+                                or hx > prism_bbox[p, 2]
+                                or hy < prism_bbox[p, 1]
+                                or hy > prism_bbox[p, 3]
+                            ):
+                                continue
+                            if p == skip:
+                                continue
+                            if point_in_polygon(hx, hy, poly_xy, poly_offsets[p], poly_offsets[p + 1]):
+                                best = t
+                                best_hit = p
+                                bnx = 0.0
+                                bny = 0.0
+                                bnz = 1.0
 
-        out[i] = best if best <= max_range_m else inf
+                    if best <= hi or t_exit >= t1:
+                        break
+                    if tx <= ty:
+                        ix += step_x
+                        t_enter = tx
+                        if ix < 0 or ix >= nx:
+                            break
+                    else:
+                        iy += step_y
+                        t_enter = ty
+                        if iy < 0 or iy >= ny:
+                            break
+
+            if not best <= remaining:
+                break  # nothing within range: no return
+            cos_i = abs(dx * bnx + dy * bny + dz * bnz)
+            mat = MAT_OPAQUE if best_hit < 0 else prism_material[best_hit]
+            if mat == MAT_OPAQUE or ((mat == MAT_GLASS or mat == MAT_MIRROR) and cos_i > specular_cos_min):
+                result = travelled + best
+                result_hit = best_hit
+                result_cos = cos_i
+                break
+            if mat == MAT_ABSORBER:
+                result_hit = best_hit
+                result_cos = cos_i
+                if leg < 0.0:
+                    leg = travelled + best
+                break
+            # Glass passes the beam on, a mirror reflects it: a new leg from the hit point.
+            ox = ox + best * dx
+            oy = oy + best * dy
+            oz = oz + best * dz
+            travelled += best
+            skip = best_hit
+            if mat == MAT_MIRROR:
+                if leg < 0.0:
+                    leg = travelled
+                dn = dx * bnx + dy * bny + dz * bnz
+                dx -= 2.0 * dn * bnx
+                dy -= 2.0 * dn * bny
+                dz -= 2.0 * dn * bnz
+        out[i] = result
+        out_hit[i] = result_hit
+        out_cos[i] = result_cos
+        if leg < 0.0:
+            leg = result
+        out_leg[i] = leg
     return -1
 
 

@@ -10,6 +10,7 @@ Schema (documented with an example in docs/worlds.md)::
     prisms:                     # required, a list (may be empty)
       - kind: wall              # optional, any string, default "wall"
         name: north             # optional string
+        material: glass         # optional: opaque (default), glass, mirror or absorber (what the laser sees)
         z: [z_min, z_max]       # required, metres
         # exactly one shape:
         footprint: [[x, y], [x, y], [x, y], ...]   # a simple polygon, >= 3 points
@@ -31,11 +32,11 @@ from typing import Any
 import numpy as np
 import yaml
 
-from hoverfly.world.model import Prism, World, WorldError
+from hoverfly.world.model import MATERIALS, Prism, World, WorldError
 
 TOP_KEYS = ("name", "description", "floor_z_m", "ceiling_z_m", "start", "prisms")
 SHAPE_KEYS = ("footprint", "box", "segment", "circle")
-PRISM_KEYS = ("kind", "name", "z", *SHAPE_KEYS, "thickness_m", "sides")
+PRISM_KEYS = ("kind", "name", "z", *SHAPE_KEYS, "thickness_m", "sides", "material")
 
 
 def _number(value: Any, where: str) -> float:
@@ -81,6 +82,9 @@ def _prism_from_entry(entry: Any, where: str) -> Prism:
     if unknown:
         raise WorldError(f"{where}: unknown key {unknown[0]!r}; allowed: {', '.join(PRISM_KEYS)}")
     kind = _string(entry.get("kind", "wall"), f"{where}: kind")
+    material = _string(entry.get("material", "opaque"), f"{where}: material")
+    if material not in MATERIALS:
+        raise WorldError(f"{where}: material: {material!r} is not one of {', '.join(MATERIALS)}")
     if "z" not in entry:
         raise WorldError(f"{where}: missing required key 'z' ([z_min, z_max] in metres)")
     z_min, z_max = _numbers(entry["z"], 2, f"{where}: z", "[z_min, z_max]")
@@ -103,12 +107,12 @@ def _prism_from_entry(entry: Any, where: str) -> Prism:
             if len(value) < 3:
                 raise WorldError(f"{where}: footprint: expected at least 3 [x, y] pairs, got {len(value)}")
             xy = np.array([[_number(c, f"{where}: footprint[{i}]") for c in p] for i, p in enumerate(value)])
-            return Prism(xy, z_min, z_max, kind, name)
+            return Prism(xy, z_min, z_max, kind, name, material)
         if shape == "box":
             x0, y0, x1, y1 = _numbers(value, 4, f"{where}: box", "[x_min, y_min, x_max, y_max]")
             if not (x1 > x0 and y1 > y0):
                 raise WorldError(f"{where}: box: need x_max > x_min and y_max > y_min, got {value!r}")
-            return Prism.box(x0, y0, x1, y1, z_min, z_max, kind, name)
+            return Prism.box(x0, y0, x1, y1, z_min, z_max, kind, name, material)
         if shape == "segment":
             x0, y0, x1, y1 = _numbers(value, 4, f"{where}: segment", "[x0, y0, x1, y1]")
             if "thickness_m" not in entry:
@@ -118,14 +122,14 @@ def _prism_from_entry(entry: Any, where: str) -> Prism:
                 raise WorldError(f"{where}: thickness_m ({thickness}) must be > 0")
             if x0 == x1 and y0 == y1:
                 raise WorldError(f"{where}: segment: the two end points are equal, got {value!r}")
-            return Prism.segment_wall(x0, y0, x1, y1, thickness, z_min, z_max, kind, name)
+            return Prism.segment_wall(x0, y0, x1, y1, thickness, z_min, z_max, kind, name, material)
         cx, cy, r = _numbers(value, 3, f"{where}: circle", "[cx, cy, r]")
         if r <= 0:
             raise WorldError(f"{where}: circle: radius ({r}) must be > 0")
         sides = entry.get("sides", 16)
         if isinstance(sides, bool) or not isinstance(sides, int) or sides < 3:
             raise WorldError(f"{where}: sides: expected an integer >= 3, got {sides!r}")
-        return Prism.cylinder(cx, cy, r, z_min, z_max, kind, name, sides=sides)
+        return Prism.cylinder(cx, cy, r, z_min, z_max, kind, name, sides=sides, material=material)
     except WorldError as e:
         if str(e).startswith(where):
             raise
@@ -219,6 +223,8 @@ def world_to_dict(world: World) -> dict[str, Any]:
         entry: dict[str, Any] = {"kind": pr.kind}
         if pr.name:
             entry["name"] = pr.name
+        if pr.material != "opaque":
+            entry["material"] = pr.material
         entry["footprint"] = _Flow(_Flow([float(a), float(b)]) for a, b in pr.footprint_xy_m)
         entry["z"] = _Flow([pr.z_min_m, pr.z_max_m])
         prisms.append(entry)

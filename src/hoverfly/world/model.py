@@ -7,6 +7,13 @@ passes under it and one at 1.5 m passes over it.
 
 Frames: the world frame has z up; heights are above the world origin, the floor
 at ``floor_z_m`` and the ceiling at ``ceiling_z_m``.
+
+Each prism has a ``material`` (:data:`MATERIALS`) that only the laser sees; collisions treat
+every prism as solid.  ``opaque`` returns the beam diffusely where it hits (every built-in
+world); ``absorber`` returns nothing (black felt, dark glossy paint); ``glass`` and ``mirror``
+return the beam only near normal incidence, otherwise glass lets it through to whatever is
+behind and a mirror reflects it specularly (the range is then the whole folded path).  The
+laser's ``specular_return_cos_min`` sets "near normal"; :mod:`hoverfly.world.raycast` casts it.
 """
 
 from __future__ import annotations
@@ -17,6 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
+
+MATERIALS = ("opaque", "glass", "mirror", "absorber")
+"""What a surface does to a laser beam; the index of each is its code in the ray caster's kernel."""
 
 
 class WorldError(ValueError):
@@ -32,15 +42,23 @@ def polygon_signed_area(xy: FloatArray) -> float:
 
 @dataclass(frozen=True)
 class Prism:
-    """A vertical prism: footprint polygon (N, 2) in metres, counter-clockwise, from z_min_m to z_max_m."""
+    """A vertical prism: footprint polygon (N, 2) in metres, counter-clockwise, from z_min_m to z_max_m.
+
+    ``material`` is one of :data:`MATERIALS` (what the laser sees; see the module docstring).
+    """
 
     footprint_xy_m: FloatArray
     z_min_m: float
     z_max_m: float
     kind: str = "wall"
     name: str = ""
+    material: str = "opaque"
 
     def __post_init__(self) -> None:
+        if self.material not in MATERIALS:
+            raise WorldError(
+                f"prism {self.name or self.kind!r}: material {self.material!r}: must be one of {list(MATERIALS)}"
+            )
         xy = np.asarray(self.footprint_xy_m, dtype=np.float64)
         if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 3:
             raise WorldError(
@@ -73,10 +91,11 @@ class Prism:
         z_max_m: float,
         kind: str = "wall",
         name: str = "",
+        material: str = "opaque",
     ) -> Prism:
         """An axis-aligned box prism."""
         xy = np.array([[x_min, y_min], [x_max, y_min], [x_max, y_max], [x_min, y_max]], dtype=np.float64)
-        return Prism(xy, z_min_m, z_max_m, kind, name)
+        return Prism(xy, z_min_m, z_max_m, kind, name, material)
 
     @staticmethod
     def segment_wall(
@@ -89,6 +108,7 @@ class Prism:
         z_max_m: float,
         kind: str = "wall",
         name: str = "",
+        material: str = "opaque",
     ) -> Prism:
         """A straight wall of the given thickness centred on the segment (x0, y0)-(x1, y1)."""
         d = np.array([x1 - x0, y1 - y0], dtype=np.float64)
@@ -99,7 +119,7 @@ class Prism:
         p0 = np.array([x0, y0])
         p1 = np.array([x1, y1])
         xy = np.array([p0 - n, p1 - n, p1 + n, p0 + n])
-        return Prism(xy, z_min_m, z_max_m, kind, name)
+        return Prism(xy, z_min_m, z_max_m, kind, name, material)
 
     @staticmethod
     def cylinder(
@@ -111,11 +131,12 @@ class Prism:
         kind: str = "column",
         name: str = "",
         sides: int = 16,
+        material: str = "opaque",
     ) -> Prism:
         """A vertical cylinder approximated by a regular polygon with `sides` sides."""
         a = np.linspace(0.0, 2.0 * np.pi, sides, endpoint=False)
         xy = np.column_stack([cx + radius_m * np.cos(a), cy + radius_m * np.sin(a)])
-        return Prism(xy, z_min_m, z_max_m, kind, name)
+        return Prism(xy, z_min_m, z_max_m, kind, name, material)
 
 
 @dataclass(frozen=True)
@@ -148,3 +169,28 @@ class World:
         lo = allxy.min(axis=0)
         hi = allxy.max(axis=0)
         return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+
+def with_materials(world: World, rules: tuple[tuple[str, str], ...]) -> World:
+    """``world`` with each prism's material set by the last of ``rules`` whose pattern matches it.
+
+    A rule is (pattern, material): a shell pattern (``fnmatch``: ``*``, ``?``, ``[...]``) matched
+    against the prism's name, or against ``kind:<kind>`` (so ``kind:cabinet`` names every cabinet).
+    Prisms no rule matches keep their material; the geometry is untouched.
+    """
+    import dataclasses
+    from fnmatch import fnmatchcase
+
+    for pattern, material in rules:
+        if material not in MATERIALS:
+            raise WorldError(f"material rule {pattern!r}: material {material!r}: must be one of {list(MATERIALS)}")
+    if not rules:
+        return world
+    prisms = []
+    for p in world.prisms:
+        m = p.material
+        for pattern, material in rules:
+            if fnmatchcase(p.name, pattern) or fnmatchcase(f"kind:{p.kind}", pattern):
+                m = material
+        prisms.append(p if m == p.material else dataclasses.replace(p, material=m))
+    return dataclasses.replace(world, prisms=tuple(prisms))

@@ -14,14 +14,24 @@ cell whose [t_enter, t_exit] window holds it, so the first cell with a hit gives
 exact nearest hit and traversal stops there.  Caps use the even-odd crossing-number
 point-in-polygon test (Haines, "Point in Polygon Strategies", Graphics Gems IV, 1994).
 
-:func:`cast_rays_reference` and :func:`collides_reference` are plain-numpy brute-force
-versions with the same semantics, used by the tests to check the kernels.
+Materials (:data:`hoverfly.world.model.MATERIALS`): :func:`cast_rays_detailed` follows a
+beam through glass (passed on unless near normal incidence) and off mirrors (reflected,
+the range is the folded path), ends it at an absorber, and reports what returned it, the
+incidence angle there and the first straight leg; :func:`cast_rays` is its range alone.
+With only opaque prisms (every built-in world) the first leg is the whole answer, computed
+exactly as before materials existed.  :func:`cast_rays_cylinders` casts against a few
+moving vertical cylinders (people) in closed form, without an index.
+
+:func:`cast_rays_reference`, :func:`cast_rays_detailed_reference` and
+:func:`collides_reference` are plain-numpy brute-force versions with the same semantics,
+used by the tests to check the kernels.
 
 Frames: everything is in the world frame (z up), metres.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TypeVar
@@ -31,7 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.sim.config import RaycastConfig
 from hoverfly.world import _kernels
-from hoverfly.world.model import World
+from hoverfly.world.model import MATERIALS, World, with_materials
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -65,9 +75,14 @@ class _Flat:
     edge_prism: IntArray  # (E,)
     prism_z: FloatArray  # (P, 2): z_min, z_max
     prism_bbox: FloatArray  # (P, 4): x_min, y_min, x_max, y_max
+    prism_material: IntArray  # (P,): the index in MATERIALS
     poly_offsets: IntArray  # (P+1,)
     poly_xy: FloatArray  # (V, 2)
     poly_prev: IntArray  # (V,): index of the previous vertex of the same polygon
+
+
+def _materials(world: World) -> IntArray:
+    return _readonly(np.array([MATERIALS.index(p.material) for p in world.prisms], dtype=np.int64))
 
 
 def _flatten(world: World) -> _Flat:
@@ -93,6 +108,7 @@ def _flatten(world: World) -> _Flat:
         edge_prism=_readonly(edge_prism),
         prism_z=_readonly(prism_z),
         prism_bbox=_readonly(bbox),
+        prism_material=_materials(world),
         poly_offsets=_readonly(offsets),
         poly_xy=_readonly(poly_xy),
         poly_prev=_readonly(prev),
@@ -124,6 +140,17 @@ class RaycastIndex:
     cell_prism_offsets: IntArray
     cell_prism_ids: IntArray
     flat: _Flat
+
+    def with_materials(self, rules: tuple[tuple[str, str], ...]) -> RaycastIndex:
+        """This index with prism materials set by ``rules`` (:func:`hoverfly.world.model.with_materials`).
+
+        The geometry and the grid are shared, not rebuilt; only the material codes change.
+        """
+        if not rules:
+            return self
+        world = with_materials(self.world, rules)
+        flat = dataclasses.replace(self.flat, prism_material=_materials(world))
+        return dataclasses.replace(self, world=world, flat=flat)
 
     @property
     def grid_shape(self) -> tuple[int, int]:
@@ -252,18 +279,67 @@ def _bad_ray_error(o: FloatArray, d: FloatArray, i: int) -> ValueError:
 # ---------------------------------------------------------------------------------------
 # Ray casting
 
+DEFAULT_SPECULAR_COS_MIN = 1.0
+"""Glass and mirrors return a beam only when |cos(incidence)| exceeds this: 1.0 is never."""
+DEFAULT_MAX_SURFACES = 8
+"""Surfaces (glass passes, mirror bounces, the last hit) one beam may meet before it counts as lost."""
 
-def cast_rays(
-    index: RaycastIndex, origins_world_m: ArrayLike, directions_world: ArrayLike, max_range_m: float
-) -> FloatArray:
-    """Distance (m) along each ray to the first surface, +inf if none within max_range_m.
 
-    origins_world_m (3,) or (1, 3) shared by all rays, or (N, 3); directions_world (N, 3), any non-zero
-    length (normalised here), world frame.  Returns (N,) float64; 0.0 for a ray whose origin
-    is inside a prism, below the floor or above the ceiling.
+@dataclass(frozen=True)
+class RayHits:
+    """What each of N laser beams met; see :func:`cast_rays_detailed`.
+
+    range_m (N,) the whole path to the returning surface (m; +inf for no return, 0 for an
+    origin inside solid); hit (N,) int64 the returning or absorbing prism's index, or
+    ``HIT_FLOOR`` (-2), ``HIT_CEILING`` (-3), ``NO_HIT`` (-1); cos_incidence (N,) |cos| of the
+    angle between the beam and that surface's normal (nan for none); leg_m (N,) the distance
+    along the original direction before the first mirror, or to the beam's end (+inf if none).
+    """
+
+    range_m: FloatArray
+    hit: IntArray
+    cos_incidence: FloatArray
+    leg_m: FloatArray
+
+
+HIT_FLOOR = _kernels.HIT_FLOOR
+HIT_CEILING = _kernels.HIT_CEILING
+NO_HIT = _kernels.NO_HIT
+
+
+def _check_surfaces(specular_cos_min: float, max_surfaces: int) -> tuple[float, int]:
+    c = float(specular_cos_min)
+    if not (0.0 <= c <= 1.0):
+        raise ValueError(f"specular_cos_min must be in [0, 1], got {specular_cos_min!r}")
+    if isinstance(max_surfaces, bool) or not isinstance(max_surfaces, (int, np.integer)) or max_surfaces < 1:
+        raise ValueError(f"max_surfaces must be an integer >= 1, got {max_surfaces!r}")
+    return c, int(max_surfaces)
+
+
+def cast_rays_detailed(
+    index: RaycastIndex,
+    origins_world_m: ArrayLike,
+    directions_world: ArrayLike,
+    max_range_m: float,
+    specular_cos_min: float = DEFAULT_SPECULAR_COS_MIN,
+    max_surfaces: int = DEFAULT_MAX_SURFACES,
+) -> RayHits:
+    """Laser beams through the world's materials: ranges, what returned them, incidence and first leg.
+
+    origins_world_m (3,) or (1, 3) shared by all rays, or (N, 3); directions_world (N, 3), any
+    non-zero length (normalised here), world frame.  Opaque surfaces, the floor and the ceiling
+    return a beam; an absorber ends it with no return; glass and mirrors return it when
+    |cos(incidence)| > ``specular_cos_min`` and otherwise pass it on (glass) or reflect it
+    (mirror).  The range is the whole folded path, within ``max_range_m`` and at most
+    ``max_surfaces`` surfaces.  With only opaque prisms this is :func:`cast_rays` exactly.
     """
     o, d, r = _as_rays(origins_world_m, directions_world, max_range_m)
-    out = np.empty(d.shape[0], dtype=np.float64)
+    c, m = _check_surfaces(specular_cos_min, max_surfaces)
+    n = d.shape[0]
+    out = np.empty(n, dtype=np.float64)
+    hit = np.empty(n, dtype=np.int64)
+    cos_i = np.empty(n, dtype=np.float64)
+    leg = np.empty(n, dtype=np.float64)
     f = index.flat
     bad = _kernels.cast_rays(
         o,
@@ -274,17 +350,37 @@ def cast_rays(
         index.grid,
         index.cell_edge_offsets,
         index.cell_edge_geom,
+        index.cell_edge_prism,
         index.cell_prism_offsets,
         index.cell_prism_ids,
         f.prism_z,
         f.prism_bbox,
+        f.prism_material,
         f.poly_offsets,
         f.poly_xy,
+        c,
+        m,
         out,
+        hit,
+        cos_i,
+        leg,
     )
     if bad >= 0:
         raise _bad_ray_error(o, d, bad)
-    return out
+    return RayHits(out, hit, cos_i, leg)
+
+
+def cast_rays(
+    index: RaycastIndex, origins_world_m: ArrayLike, directions_world: ArrayLike, max_range_m: float
+) -> FloatArray:
+    """Distance (m) along each ray to the first surface, +inf if none within max_range_m.
+
+    origins_world_m (3,) or (1, 3) shared by all rays, or (N, 3); directions_world (N, 3), any non-zero
+    length (normalised here), world frame.  Returns (N,) float64; 0.0 for a ray whose origin
+    is inside a prism, below the floor or above the ceiling.  Glass, mirrors and absorbers act
+    as :func:`cast_rays_detailed` with its defaults says (glass and mirrors never return).
+    """
+    return cast_rays_detailed(index, origins_world_m, directions_world, max_range_m).range_m
 
 
 def _pip_many(f: _Flat, px: FloatArray, py: FloatArray) -> NDArray[np.bool_]:
@@ -303,16 +399,43 @@ def _pip_many(f: _Flat, px: FloatArray, py: FloatArray) -> NDArray[np.bool_]:
     return (counts & 1).astype(bool)
 
 
-def _reference_chunk(world: World, f: _Flat, o: FloatArray, u: FloatArray, max_range_m: float) -> FloatArray:
+def _reference_inside(world: World, f: _Flat, o: FloatArray) -> NDArray[np.bool_]:
+    """(n,) True where origin o (n, 3) is below the floor, above the ceiling or inside a prism."""
+    out = (o[:, 2] < world.floor_z_m) | (o[:, 2] > world.ceiling_z_m)
+    if f.prism_z.shape[0]:
+        ox, oy, oz = o[:, 0:1], o[:, 1:2], o[:, 2:3]
+        z_min, z_max = f.prism_z[:, 0], f.prism_z[:, 1]
+        n_p = len(z_min)
+        inside = (oz > z_min) & (oz < z_max) & _pip_many(f, np.repeat(ox, n_p, 1), np.repeat(oy, n_p, 1))
+        out |= inside.any(axis=1)
+    return out
+
+
+def _reference_first(
+    world: World, f: _Flat, o: FloatArray, u: FloatArray, skip: IntArray
+) -> tuple[FloatArray, IntArray, FloatArray]:
+    """First entered surface of rays o (n, 3) + t u (n, 3), ignoring prism skip[i] (-1: none).
+
+    Returns t (n,) (+inf for none), the hit code (n,) and the surface's unit normal (n, 3).
+    """
     n = u.shape[0]
     ox, oy, oz = o[:, 0:1], o[:, 1:2], o[:, 2:3]
     dx, dy, dz = u[:, 0:1], u[:, 1:2], u[:, 2:3]
+    cands_t: list[FloatArray] = []
+    cands_hit: list[IntArray] = []
+    cands_n: list[FloatArray] = []
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         best = np.full(n, np.inf)
+        code = np.full(n, _kernels.NO_HIT, dtype=np.int64)
         down = u[:, 2] < 0
         up = u[:, 2] > 0
         best[down] = (world.floor_z_m - o[down, 2]) / u[down, 2]
         best[up] = (world.ceiling_z_m - o[up, 2]) / u[up, 2]
+        code[down] = _kernels.HIT_FLOOR
+        code[up] = _kernels.HIT_CEILING
+        cands_t.append(best)
+        cands_hit.append(code)
+        cands_n.append(np.tile([0.0, 0.0, 1.0], (n, 1)))
         if f.edge_geom.shape[0]:
             g = f.edge_geom
             ex, ey = g[:, 2], g[:, 3]
@@ -324,30 +447,102 @@ def _reference_chunk(world: World, f: _Flat, o: FloatArray, u: FloatArray, max_r
             ok = (denom < 0) & (num_t <= 0) & (num_u <= 0) & (num_u >= denom)
             t = np.where(ok, num_t / denom, np.inf)
             z = oz + t * dz
-            ok &= (z >= g[:, 4]) & (z <= g[:, 5])
-            best = np.minimum(best, np.where(ok, t, np.inf).min(axis=1))
+            ok &= (z >= g[:, 4]) & (z <= g[:, 5]) & (f.edge_prism[None, :] != skip[:, None])
+            t = np.where(ok, t, np.inf)
+            k = np.argmin(t, axis=1)
+            cands_t.append(t[np.arange(n), k])
+            cands_hit.append(f.edge_prism[k])
+            el = np.hypot(ex[k], ey[k])
+            cands_n.append(np.column_stack([ey[k] / el, -ex[k] / el, np.zeros(n)]))
         if f.prism_z.shape[0]:
             z_min, z_max = f.prism_z[:, 0], f.prism_z[:, 1]
+            pid = np.arange(len(z_min))
             for zc, ok in (
                 (z_max, (dz < 0) & (oz >= z_max)),  # top caps, from above
                 (z_min, (dz > 0) & (oz <= z_min)),  # bottom caps, from below
             ):
                 t = (zc - oz) / dz
-                hit = ok & _pip_many(f, ox + t * dx, oy + t * dy)
-                best = np.minimum(best, np.where(hit, t, np.inf).min(axis=1))
-            n_p = len(z_min)
-            inside = (oz > z_min) & (oz < z_max) & _pip_many(f, np.repeat(ox, n_p, 1), np.repeat(oy, n_p, 1))
-            best[inside.any(axis=1)] = 0.0
-    best[(o[:, 2] < world.floor_z_m) | (o[:, 2] > world.ceiling_z_m)] = 0.0
-    best[best > max_range_m] = np.inf
-    return best
+                hit = ok & _pip_many(f, ox + t * dx, oy + t * dy) & (pid[None, :] != skip[:, None])
+                t = np.where(hit, t, np.inf)
+                k = np.argmin(t, axis=1)
+                cands_t.append(t[np.arange(n), k])
+                cands_hit.append(k.astype(np.int64))
+                cands_n.append(np.tile([0.0, 0.0, 1.0], (n, 1)))
+    T = np.column_stack(cands_t)
+    which = np.argmin(T, axis=1)
+    rows = np.arange(n)
+    t_best = T[rows, which]
+    hit_best = np.column_stack(cands_hit)[rows, which]
+    normal = np.stack(cands_n, axis=1)[rows, which]
+    hit_best[~np.isfinite(t_best)] = _kernels.NO_HIT
+    return t_best, hit_best, normal
 
 
-def cast_rays_reference(
-    world: World, origins_world_m: ArrayLike, directions_world: ArrayLike, max_range_m: float
-) -> FloatArray:
-    """Plain-numpy brute force over every face and cap of `world`; same semantics as :func:`cast_rays`."""
+def _reference_chunk(
+    world: World, f: _Flat, o: FloatArray, u: FloatArray, max_range_m: float, specular_cos_min: float, max_surfaces: int
+) -> tuple[FloatArray, IntArray, FloatArray, FloatArray]:
+    n = u.shape[0]
+    result = np.full(n, np.inf)
+    result_hit = np.full(n, _kernels.NO_HIT, dtype=np.int64)
+    result_cos = np.full(n, np.nan)
+    leg = np.full(n, -1.0)
+    blocked = _reference_inside(world, f, o)
+    active = ~blocked
+    o = o.copy()
+    u = u.copy()
+    travelled = np.zeros(n)
+    skip = np.full(n, _kernels.NO_HIT, dtype=np.int64)
+    for _ in range(max_surfaces):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        t, hit, nrm = _reference_first(world, f, o[idx], u[idx], skip[idx])
+        within = t <= max_range_m - travelled[idx]
+        active[idx[~within]] = False
+        idx, t, hit, nrm = idx[within], t[within], hit[within], nrm[within]
+        cos_i = np.abs(np.sum(u[idx] * nrm, axis=1))
+        mats = np.append(f.prism_material, _kernels.MAT_OPAQUE)  # hit < 0 (floor, ceiling) reads the last
+        mat = mats[np.where(hit < 0, len(mats) - 1, hit)]
+        specular = (mat == _kernels.MAT_GLASS) | (mat == _kernels.MAT_MIRROR)
+        returns = (mat == _kernels.MAT_OPAQUE) | (specular & (cos_i > specular_cos_min))
+        absorbed = mat == _kernels.MAT_ABSORBER
+        r = idx[returns]
+        result[r] = travelled[r] + t[returns]
+        result_hit[r] = hit[returns]
+        result_cos[r] = cos_i[returns]
+        a = idx[absorbed]
+        result_hit[a] = hit[absorbed]
+        result_cos[a] = cos_i[absorbed]
+        leg[a] = np.where(leg[a] < 0, travelled[a] + t[absorbed], leg[a])
+        active[r] = False
+        active[a] = False
+        go = ~(returns | absorbed)
+        c = idx[go]
+        o[c] += t[go, None] * u[c]
+        travelled[c] += t[go]
+        skip[c] = hit[go]
+        mirror = go & (mat == _kernels.MAT_MIRROR)
+        mi = idx[mirror]
+        leg[mi] = np.where(leg[mi] < 0, travelled[mi], leg[mi])
+        dn = np.sum(u[mi] * nrm[mirror], axis=1)
+        u[mi] -= 2.0 * dn[:, None] * nrm[mirror]
+    result[blocked] = 0.0
+    leg = np.where(leg < 0, result, leg)
+    leg[blocked] = 0.0
+    return result, result_hit, result_cos, leg
+
+
+def cast_rays_detailed_reference(
+    world: World,
+    origins_world_m: ArrayLike,
+    directions_world: ArrayLike,
+    max_range_m: float,
+    specular_cos_min: float = DEFAULT_SPECULAR_COS_MIN,
+    max_surfaces: int = DEFAULT_MAX_SURFACES,
+) -> RayHits:
+    """Plain-numpy brute force over every face and cap of `world`; same semantics as :func:`cast_rays_detailed`."""
     o, d, r = _as_rays(origins_world_m, directions_world, max_range_m)
+    c, m = _check_surfaces(specular_cos_min, max_surfaces)
     n = d.shape[0]
     norm = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
     bad = ~(np.all(np.isfinite(np.broadcast_to(o, (n, 3))), axis=1) & (norm > 0) & (norm < np.inf))
@@ -357,10 +552,68 @@ def cast_rays_reference(
     u = d / norm[:, None]
     f = _flatten(world)
     out = np.empty(n, dtype=np.float64)
+    hit = np.empty(n, dtype=np.int64)
+    cos_i = np.empty(n, dtype=np.float64)
+    leg = np.empty(n, dtype=np.float64)
     chunk = max(1, _REFERENCE_CHUNK // max(1, f.edge_geom.shape[0]))
     for s in range(0, n, chunk):
-        out[s : s + chunk] = _reference_chunk(world, f, o[s : s + chunk], u[s : s + chunk], r)
-    return out
+        sl = slice(s, s + chunk)
+        out[sl], hit[sl], cos_i[sl], leg[sl] = _reference_chunk(world, f, o[sl], u[sl], r, c, m)
+    return RayHits(out, hit, cos_i, leg)
+
+
+def cast_rays_reference(
+    world: World, origins_world_m: ArrayLike, directions_world: ArrayLike, max_range_m: float
+) -> FloatArray:
+    """Plain-numpy brute force over every face and cap of `world`; same semantics as :func:`cast_rays`."""
+    return cast_rays_detailed_reference(world, origins_world_m, directions_world, max_range_m).range_m
+
+
+def cast_rays_cylinders(
+    origins_world_m: ArrayLike,
+    directions_world: ArrayLike,
+    centres_xy_m: ArrayLike,
+    radius_m: float,
+    z_min_m: float,
+    z_max_m: float,
+) -> FloatArray:
+    """Distance (m) along each ray to the nearest of K vertical cylinders (+inf for none).
+
+    Closed-form ray / cylinder intersection (sides and both caps) for things that move and are
+    few, such as people (:mod:`hoverfly.sim.people`), so they need no index.  origins_world_m
+    (3,), (1, 3) or (N, 3); directions_world (N, 3) non-zero; centres_xy_m (K, 2) world m; all
+    cylinders share radius_m and [z_min_m, z_max_m].  A ray starting inside a cylinder gets 0.
+    """
+    o, d, _ = _as_rays(origins_world_m, directions_world, math.inf)
+    c = np.asarray(centres_xy_m, dtype=np.float64).reshape(-1, 2)
+    n = d.shape[0]
+    if c.shape[0] == 0 or n == 0:
+        return np.full(n, np.inf)
+    u = d / np.linalg.norm(d, axis=1, keepdims=True)
+    o = np.broadcast_to(o, (n, 3))
+    r2 = float(radius_m) ** 2
+    wx = o[:, 0:1] - c[None, :, 0]  # (n, K)
+    wy = o[:, 1:2] - c[None, :, 1]
+    ux, uy, uz = u[:, 0:1], u[:, 1:2], u[:, 2:3]
+    oz = o[:, 2:3]
+    a = ux * ux + uy * uy
+    b = wx * ux + wy * uy
+    cc = wx * wx + wy * wy - r2
+    inside_xy = cc <= 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = b * b - a * cc
+        t_side = np.where((disc >= 0.0) & (a > 0.0), (-b - np.sqrt(np.maximum(disc, 0.0))) / a, np.inf)
+        z_side = oz + t_side * uz
+        t_side = np.where((t_side >= 0.0) & (z_side >= z_min_m) & (z_side <= z_max_m) & ~inside_xy, t_side, np.inf)
+        best = t_side
+        for zc, ok in ((z_max_m, (uz < 0.0) & (oz >= z_max_m)), (z_min_m, (uz > 0.0) & (oz <= z_min_m))):
+            t = (zc - oz) / uz
+            hx = wx + t * ux
+            hy = wy + t * uy
+            best = np.minimum(best, np.where(ok & (t >= 0.0) & (hx * hx + hy * hy <= r2), t, np.inf))
+    inside = inside_xy & (oz >= z_min_m) & (oz <= z_max_m)
+    best = np.where(inside, 0.0, best)
+    return best.min(axis=1)
 
 
 # ---------------------------------------------------------------------------------------
