@@ -8,10 +8,17 @@ import numpy as np
 import pytest
 
 from hoverfly.sim.config import RaycastConfig
-from hoverfly.world.model import Prism, World
+from hoverfly.world.builtin import builtin_world
+from hoverfly.world.model import MATERIALS, Prism, World, WorldError, with_materials
 from hoverfly.world.raycast import (
+    HIT_FLOOR,
+    NO_HIT,
     RaycastIndex,
     cast_rays,
+    cast_rays_cylinders,
+    cast_rays_cylinders_reference,
+    cast_rays_detailed,
+    cast_rays_detailed_reference,
     cast_rays_reference,
     collides,
     collides_reference,
@@ -325,3 +332,173 @@ def test_too_many_cells_is_refused() -> None:
     world = World("huge", (Prism.box(0.0, 0.0, 5000.0, 5000.0, 0.0, 1.0),))
     with pytest.raises(ValueError, match=r"RaycastConfig.cell_size_m = 0.1 gives a 50001 x 50001 grid"):
         RaycastIndex.build(world, RaycastConfig(cell_size_m=0.1))
+
+
+# ---------------------------------------------------------------- materials (glass, mirrors, absorbers) and people
+
+SPECULAR = math.cos(math.radians(10.0))
+
+
+def _pane_world(material: str) -> World:
+    """A 2 cm pane of ``material`` at x = 2 (y in [-3, 3]) in front of a wall at x = 6; a side wall at y = 4."""
+    return World(
+        "pane",
+        (
+            Prism.box(2.0, -3.0, 2.02, 3.0, 0.0, 3.0, name="pane", material=material),
+            Prism.box(6.0, -10.0, 7.0, 10.0, 0.0, 3.0, name="back"),
+            Prism.box(-10.0, 4.0, 10.0, 5.0, 0.0, 3.0, name="side"),
+        ),
+        floor_z_m=0.0,
+        ceiling_z_m=3.0,
+    )
+
+
+def _both(world: World, o: list[float], d: list[list[float]], max_range_m: float = 30.0, cos_min: float = SPECULAR):
+    index = RaycastIndex.build(world)
+    got = cast_rays_detailed(index, np.array(o), np.array(d, dtype=float), max_range_m, cos_min)
+    ref = cast_rays_detailed_reference(world, np.array(o), np.array(d, dtype=float), max_range_m, cos_min)
+    for a, b in ((got.range_m, ref.range_m), (got.leg_m, ref.leg_m), (got.cos_incidence, ref.cos_incidence)):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(got.hit, ref.hit)
+    return got
+
+
+def test_glass_returns_near_normal_and_passes_otherwise() -> None:
+    w = _pane_world("glass")
+    a = math.radians(30.0)
+    h = _both(w, [0.0, 0.0, 1.0], [[1.0, 0.0, 0.0], [math.cos(a), math.sin(a), 0.0]])
+    assert h.range_m[0] == pytest.approx(2.0)  # square-on: the pane itself
+    assert h.hit[0] == 0 and h.cos_incidence[0] == pytest.approx(1.0)
+    assert h.range_m[1] == pytest.approx(6.0 / math.cos(a))  # slanted: through it, onto the wall behind
+    assert h.hit[1] == 1 and h.leg_m[1] == pytest.approx(h.range_m[1])
+    # With specular returns off (the default), even square-on glass lets the beam through.
+    index = RaycastIndex.build(w)
+    assert cast_rays(index, np.array([0.0, 0.0, 1.0]), np.array([[1.0, 0.0, 0.0]]), 30.0)[0] == pytest.approx(6.0)
+
+
+def test_mirror_gives_the_folded_path() -> None:
+    # A mirror at x = 2 seen at 30 deg: the beam folds back to the side wall at y = 4.
+    w = _pane_world("mirror")
+    a = math.radians(30.0)
+    h = _both(w, [0.0, 0.0, 1.0], [[math.cos(a), math.sin(a), 0.0]])
+    first = 2.0 / math.cos(a)  # to the mirror, at y = 2 tan(30 deg)
+    y_hit = first * math.sin(a)
+    second = (4.0 - y_hit) / math.sin(a)  # reflected: (-cos, sin), up to y = 4
+    assert h.range_m[0] == pytest.approx(first + second)
+    assert h.leg_m[0] == pytest.approx(first)
+    assert h.hit[0] == 2
+    # The mirrored point: what the laser reports lies behind the mirror, at the image of the true hit.
+    x_img, y_img = h.range_m[0] * math.cos(a), h.range_m[0] * math.sin(a)
+    x_true = 2.0 - second * math.cos(a)
+    assert x_img == pytest.approx(4.0 - x_true) and y_img == pytest.approx(4.0)
+
+
+def test_absorber_returns_nothing_and_blocks_what_is_behind() -> None:
+    h = _both(_pane_world("absorber"), [0.0, 0.0, 1.0], [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    assert h.range_m[0] == math.inf and h.hit[0] == 0 and h.leg_m[0] == pytest.approx(2.0)
+    assert h.range_m[1] == 1.0 and h.hit[1] == HIT_FLOOR
+
+
+def test_facing_mirrors_end_after_max_surfaces() -> None:
+    w = World(
+        "corridor-of-mirrors",
+        (
+            Prism.box(-1.0, -5.0, 0.0, 5.0, 0.0, 3.0, material="mirror"),
+            Prism.box(3.0, -5.0, 4.0, 5.0, 0.0, 3.0, material="mirror"),
+        ),
+    )
+    d = [[1.0, 0.001, 0.0]]
+    h = _both(w, [1.0, 0.0, 1.5], d, max_range_m=1e3, cos_min=1.0)
+    assert h.range_m[0] == math.inf and h.hit[0] == NO_HIT  # 8 surfaces, none returned it
+    index = RaycastIndex.build(w)
+    # Within the max range instead: 30 m of bouncing, no return either.
+    assert cast_rays_detailed(index, np.array([1.0, 0.0, 1.5]), np.array(d), 30.0, 1.0, 64).range_m[0] == math.inf
+
+
+@pytest.mark.parametrize("make_world", [_desk_world, _clutter_world])
+@pytest.mark.parametrize("cos_min", [1.0, 0.9])
+def test_kernel_equals_reference_with_random_materials(make_world: object, cos_min: float) -> None:
+    assert callable(make_world)
+    base = make_world()
+    rng = np.random.default_rng(7)
+    mats = rng.choice(MATERIALS, len(base.prisms))
+    rules = tuple((p.name or f"kind:{p.kind}", str(m)) for p, m in zip(base.prisms, mats, strict=True))
+    world = with_materials(base, rules)
+    assert {p.material for p in world.prisms} != {"opaque"}
+    index = RaycastIndex.build(world, RaycastConfig(cell_size_m=0.7))
+    o, d = _random_rays(world, 1500, seed=3)
+    got = cast_rays_detailed(index, o, d, 12.0, cos_min)
+    ref = cast_rays_detailed_reference(world, o, d, 12.0, cos_min)
+    np.testing.assert_array_equal(np.isinf(got.range_m), np.isinf(ref.range_m))
+    fin = np.isfinite(ref.range_m)
+    assert np.max(np.abs(got.range_m[fin] - ref.range_m[fin])) <= 1e-9
+    # Which surface returned a beam and at what angle: equal except at exact ties (edges, corners).
+    assert np.mean(got.hit == ref.hit) > 0.995
+    same = got.hit == ref.hit
+    np.testing.assert_allclose(got.cos_incidence[same], ref.cos_incidence[same], atol=1e-9)
+    leg_fin = np.isfinite(ref.leg_m)
+    np.testing.assert_array_equal(np.isinf(got.leg_m), np.isinf(ref.leg_m))
+    assert np.max(np.abs(got.leg_m[leg_fin] - ref.leg_m[leg_fin])) <= 1e-9
+    # Not vacuous: beams went through glass and off mirrors.
+    assert np.sum(got.leg_m[fin] < got.range_m[fin] - 1e-6) > 10
+
+
+def test_opaque_detail_equals_reference_on_builtin_worlds() -> None:
+    for name in ("room", "lab"):
+        world = builtin_world(name)
+        index = RaycastIndex.build(world)
+        o, d = _random_rays(world, 800, seed=5)
+        got = cast_rays_detailed(index, o, d, 30.0)
+        ref = cast_rays_detailed_reference(world, o, d, 30.0)
+        np.testing.assert_array_equal(got.range_m, cast_rays(index, o, d, 30.0))
+        assert np.mean(got.hit == ref.hit) > 0.995
+        same = (got.hit == ref.hit) & np.isfinite(ref.range_m)
+        np.testing.assert_allclose(got.cos_incidence[same], ref.cos_incidence[same], atol=1e-9)
+        np.testing.assert_array_equal(got.leg_m, got.range_m)  # no mirrors: one leg
+
+
+def test_with_materials_rules_and_errors() -> None:
+    w = builtin_world("hallways")
+    g = with_materials(w, (("kind:cabinet", "mirror"), ("room1_cabinet", "absorber"), ("corridor_n*", "glass")))
+    by_name = {p.name: p.material for p in g.prisms}
+    assert by_name["room0_cabinet"] == "mirror" and by_name["room1_cabinet"] == "absorber"
+    assert all(m == "glass" for n, m in by_name.items() if n.startswith("corridor_n"))
+    assert sum(m != "opaque" for m in by_name.values()) > 30
+    assert [p.footprint_xy_m.tolist() for p in g.prisms] == [p.footprint_xy_m.tolist() for p in w.prisms]
+    index = RaycastIndex.build(w)
+    assert index.with_materials(()) is index
+    swapped = index.with_materials((("kind:cabinet", "mirror"),))
+    assert swapped.grid is index.grid and swapped.world.prisms[-1].material == "mirror"
+    with pytest.raises(WorldError, match="material 'steel'"):
+        with_materials(w, (("*", "steel"),))
+    with pytest.raises(WorldError, match="material 'velvet'"):
+        Prism.box(0, 0, 1, 1, 0, 1, material="velvet")
+
+
+# ------------------------------------------------------------------------------------- people
+
+
+def test_cylinders_analytic_and_equal_to_reference() -> None:
+    c = np.array([[3.0, 0.0], [0.0, 5.0]])
+    d = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [1.0, 0.0, -1.0], [0.0, 0.0, 1.0]])
+    got = cast_rays_cylinders(np.array([0.0, 0.0, 1.0]), d, c, 0.25, 0.0, 1.75)
+    assert got[0] == pytest.approx(2.75) and got[1] == pytest.approx(4.75) and got[2] == math.inf
+    assert got[3] == math.inf  # down at 45 deg: below the person's feet by x = 2.75 (the floor is not a cylinder)
+    slant = cast_rays_cylinders(np.array([0.0, 0.0, 2.0]), np.array([[1.0, 0.0, -0.1]]), c, 0.25, 0.0, 1.75)
+    assert slant[0] == pytest.approx(2.75 * math.sqrt(1.01))  # meets the side at z = 1.725, just under the head
+    # From above a person, straight down onto the head.
+    assert cast_rays_cylinders(np.array([3.0, 0.0, 2.5]), d[4:] * -1, c, 0.25, 0.0, 1.75)[0] == pytest.approx(0.75)
+    assert cast_rays_cylinders(np.array([3.1, 0.0, 1.0]), d[:1], c, 0.25, 0.0, 1.75)[0] == 0.0  # inside
+    rng = np.random.default_rng(2)
+    o = np.column_stack([rng.uniform(-4, 4, 4000), rng.uniform(-4, 6, 4000), rng.uniform(-0.5, 2.5, 4000)])
+    dd = rng.normal(size=(4000, 3))
+    dd[:1500, 2] *= 0.01
+    a = cast_rays_cylinders(o, dd, c, 0.3, 0.0, 1.75)
+    b = cast_rays_cylinders_reference(o, dd, c, 0.3, 0.0, 1.75)
+    np.testing.assert_array_equal(np.isinf(a), np.isinf(b))
+    fin = np.isfinite(b)
+    assert fin.sum() > 100 and np.sum(b == 0.0) > 10
+    assert np.max(np.abs(a[fin] - b[fin])) <= 1e-12
+    assert cast_rays_cylinders(o, dd, np.zeros((0, 2)), 0.3, 0.0, 1.75).tolist() == [math.inf] * 4000
+    with pytest.raises(ValueError, match="directions_world row 1"):
+        cast_rays_cylinders(o[:2], np.array([[1.0, 0, 0], [0, 0, 0]]), c, 0.3, 0.0, 1.75)

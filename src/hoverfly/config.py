@@ -226,14 +226,25 @@ def preset_names() -> list[str]:
     return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
-def preset_data(name: str) -> dict[str, Any]:
-    """The raw mapping of preset ``name``; a ConfigError listing the presets if there is none such."""
+def preset_data(name: str, _within: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The raw mapping of preset ``name``; a ConfigError listing the presets if there is none such.
+
+    A preset may start from another: a top-level ``base: OTHER`` merges preset OTHER first, and this
+    preset's values over it (``realistic`` is ``flight`` plus the truer simulator).
+    """
     if name not in preset_names():
         raise ConfigError(f"preset {name!r}: no such preset; available: {preset_names()}")
     text = resources.files("hoverfly").joinpath("presets", f"{name}.yaml").read_text()
     data = yaml.safe_load(text) or {}
     if not isinstance(data, dict):
         raise ConfigError(f"preset {name!r}: expected a mapping")
+    base = data.pop("base", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(f"preset {name!r}: base: expected a preset name, got {base!r}")
+        if base == name or base in _within:
+            raise ConfigError(f"preset {name!r}: base {base!r} makes a cycle")
+        data = _merge(preset_data(base, (*_within, name)), data)
     return data
 
 

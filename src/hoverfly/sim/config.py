@@ -107,6 +107,9 @@ class LaserConfig:
 
     * range noise std = the near/far step above + ``noise_std_slope_m_per_m`` x range, times
       1 + ``noise_incidence_gain`` (1 / cos(incidence) - 1) (cos floored at 0.1);
+    * ``surface_bias_std_m``: each surface (prism, floor, ceiling) reads long or short by its
+      own offset, drawn once per flight from N(0, std) (paint, colour and finish shift a
+      time-of-flight range by centimetres);
     * ``dropout_grazing_cos_max``: a beam meeting its surface with |cos(incidence)| below this
       returns nothing; ``dropout_probability``: any beam is lost with this probability;
     * mixed pixels: at a depth edge (neighbouring ranges more than ``mixed_pixel_min_jump_m``
@@ -133,6 +136,7 @@ class LaserConfig:
     sweep_motion: bool = True
     noise_std_slope_m_per_m: float = 0.0
     noise_incidence_gain: float = 0.0
+    surface_bias_std_m: float = 0.0
     dropout_grazing_cos_max: float = 0.0
     dropout_probability: float = 0.0
     mixed_pixel_probability: float = 0.0
@@ -146,6 +150,7 @@ class LaserConfig:
         n = type(self).__name__
         _check(n, "noise_std_slope_m_per_m", self.noise_std_slope_m_per_m, 0.0, 0.1)
         _check(n, "noise_incidence_gain", self.noise_incidence_gain, 0.0, 10.0)
+        _check(n, "surface_bias_std_m", self.surface_bias_std_m, 0.0, 1.0)
         _check(n, "dropout_grazing_cos_max", self.dropout_grazing_cos_max, 0.0, 1.0)
         _check_probability(n, "dropout_probability", self.dropout_probability)
         _check_probability(n, "mixed_pixel_probability", self.mixed_pixel_probability)
@@ -288,9 +293,9 @@ class PeopleConfig:
     Each is a vertical cylinder of ``radius_m`` from the floor to ``height_m`` that walks
     back and forth at ``speed_mps`` along a path of ``legs`` straight legs (``path_length_m``
     in all) drawn at random through the world's free space, starting at least
-    ``min_start_distance_m`` from the vehicle's start.  A person waits while the vehicle is
-    within ``clearance_m`` of them (beyond both radii), as people do around a drone; the laser
-    sees people, and the vehicle collides with them.
+    ``min_start_distance_m`` from the vehicle's start.  While the vehicle is within
+    ``clearance_m`` of a person (beyond both radii) they back away along their path, or wait,
+    as people do around a drone; the laser sees people, and the vehicle collides with them.
     """
 
     count: int = 0

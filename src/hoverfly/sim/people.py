@@ -6,8 +6,9 @@ bounds that is clear of every prism (the whole cylinder, with 0.1 m to spare), e
 level ray in each of 8 directions meets a surface) and at least ``min_start_distance_m`` from
 the vehicle's start; then ``legs`` straight legs in random headings, each cut short 0.2 m
 before the first prism in its way and kept if at least 0.5 m long, ``path_length_m`` in all.
-A person walks the path at ``speed_mps`` and turns back at its ends; they wait while the
-vehicle is within ``clearance_m`` of them (beyond both radii).
+A person walks the path at ``speed_mps`` and turns back at its ends; while the vehicle is
+within ``clearance_m`` of them (beyond both radii) they step back along the path, whichever way
+takes them away from it, or wait where neither does.
 
 The laser sees people (:func:`hoverfly.world.raycast.cast_rays_cylinders`, along each beam's
 first leg, so not in mirrors); the simulator checks the vehicle against them for collisions.
@@ -114,7 +115,7 @@ class People:
         return np.asarray(p[k] + f * (p[k + 1] - p[k]), dtype=np.float64)
 
     def advance(self, t_s: float, vehicle_xy_m: FloatArray, vehicle_radius_m: float) -> None:
-        """Walk everyone on to time ``t_s``, each waiting while the vehicle is within their clearance."""
+        """Walk everyone on to time ``t_s``; within their clearance of the vehicle they back away or wait."""
         if self._t is None:
             self._t = t_s
             return
@@ -123,12 +124,24 @@ class People:
         if dt <= 0.0:
             return
         keep = self.cfg.radius_m + vehicle_radius_m + self.cfg.clearance_m
+        step = self.cfg.speed_mps * dt
+        vx, vy = float(vehicle_xy_m[0]), float(vehicle_xy_m[1])
         for i in range(self.count):
             xy = self._xy[i]
-            if math.hypot(xy[0] - vehicle_xy_m[0], xy[1] - vehicle_xy_m[1]) < keep:
+            d = math.hypot(xy[0] - vx, xy[1] - vy)
+            if d >= keep:
+                self._s[i] += step
+                self._xy[i] = self._at(i, float(self._s[i]))
                 continue
-            self._s[i] += self.cfg.speed_mps * dt
-            self._xy[i] = self._at(i, float(self._s[i]))
+            # Too close: step back along the path, whichever way takes them away from the vehicle, or wait.
+            best_s, best_d = float(self._s[i]), d
+            for s in (self._s[i] + step, self._s[i] - step):
+                p = self._at(i, float(s))
+                dp = math.hypot(p[0] - vx, p[1] - vy)
+                if dp > best_d:
+                    best_s, best_d = float(s), dp
+            self._s[i] = best_s
+            self._xy[i] = self._at(i, best_s)
 
     def positions_xy_m(self) -> FloatArray:
         """(K, 2) where the people stand now, world m."""

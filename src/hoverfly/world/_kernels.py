@@ -448,3 +448,72 @@ def collides(
             if point_in_polygon(px, py, poly_xy, poly_offsets[p], poly_offsets[p + 1]):
                 found = p
     return found
+
+
+@numba.njit(cache=True, error_model="numpy")
+def cast_cylinders(
+    origins: np.ndarray,
+    directions: np.ndarray,
+    centres_xy: np.ndarray,
+    radius_m: float,
+    z_min_m: float,
+    z_max_m: float,
+    out: np.ndarray,
+) -> int:
+    """Fill out (N,) with the distance (m) along each ray to the nearest of K vertical cylinders, +inf for none.
+
+    origins (M, 3) with M in {1, N}; directions (N, 3) any non-zero length; centres_xy (K, 2);
+    every cylinder has radius_m and spans [z_min_m, z_max_m].  Sides (entering only) and both
+    caps; 0 for an origin inside a cylinder.  Returns -1, or the index of the first ray with a
+    non-finite origin or direction or a zero direction (out is then incomplete).
+    """
+    inf = math.inf
+    n = directions.shape[0]
+    shared = origins.shape[0] == 1
+    r2 = radius_m * radius_m
+    for i in range(n):
+        j = 0 if shared else i
+        ox = origins[j, 0]
+        oy = origins[j, 1]
+        oz = origins[j, 2]
+        ux = directions[i, 0]
+        uy = directions[i, 1]
+        uz = directions[i, 2]
+        norm = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if not (norm > 0.0 and norm < inf and math.isfinite(ox) and math.isfinite(oy) and math.isfinite(oz)):
+            return i
+        ux /= norm
+        uy /= norm
+        uz /= norm
+        a = ux * ux + uy * uy
+        best = inf
+        for k in range(centres_xy.shape[0]):
+            wx = ox - centres_xy[k, 0]
+            wy = oy - centres_xy[k, 1]
+            c = wx * wx + wy * wy - r2
+            if c <= 0.0:
+                if oz >= z_min_m and oz <= z_max_m:
+                    best = 0.0
+                    break
+            elif a > 0.0:
+                b = wx * ux + wy * uy
+                disc = b * b - a * c
+                if disc >= 0.0:
+                    t = (-b - math.sqrt(disc)) / a
+                    if t >= 0.0 and t < best:
+                        z = oz + t * uz
+                        if z >= z_min_m and z <= z_max_m:
+                            best = t
+            if uz < 0.0 and oz >= z_max_m:
+                t = (z_max_m - oz) / uz
+            elif uz > 0.0 and oz <= z_min_m:
+                t = (z_min_m - oz) / uz
+            else:
+                continue
+            if t >= 0.0 and t < best:
+                hx = wx + t * ux
+                hy = wy + t * uy
+                if hx * hx + hy * hy <= r2:
+                    best = t
+        out[i] = best
+    return -1

@@ -22,9 +22,9 @@ With only opaque prisms (every built-in world) the first leg is the whole answer
 exactly as before materials existed.  :func:`cast_rays_cylinders` casts against a few
 moving vertical cylinders (people) in closed form, without an index.
 
-:func:`cast_rays_reference`, :func:`cast_rays_detailed_reference` and
-:func:`collides_reference` are plain-numpy brute-force versions with the same semantics,
-used by the tests to check the kernels.
+:func:`cast_rays_reference`, :func:`cast_rays_detailed_reference`,
+:func:`cast_rays_cylinders_reference` and :func:`collides_reference` are plain-numpy
+brute-force versions with the same semantics, used by the tests to check the kernels.
 
 Frames: everything is in the world frame (z up), metres.
 """
@@ -569,6 +569,13 @@ def cast_rays_reference(
     return cast_rays_detailed_reference(world, origins_world_m, directions_world, max_range_m).range_m
 
 
+def _as_centres(centres_xy_m: ArrayLike) -> FloatArray:
+    c = np.ascontiguousarray(np.asarray(centres_xy_m, dtype=np.float64).reshape(-1, 2))
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"centres_xy_m must be finite, got {c.tolist()}")
+    return c
+
+
 def cast_rays_cylinders(
     origins_world_m: ArrayLike,
     directions_world: ArrayLike,
@@ -585,11 +592,34 @@ def cast_rays_cylinders(
     cylinders share radius_m and [z_min_m, z_max_m].  A ray starting inside a cylinder gets 0.
     """
     o, d, _ = _as_rays(origins_world_m, directions_world, math.inf)
-    c = np.asarray(centres_xy_m, dtype=np.float64).reshape(-1, 2)
+    c = _as_centres(centres_xy_m)
+    out = np.full(d.shape[0], np.inf)
+    if c.shape[0]:
+        bad = _kernels.cast_cylinders(o, d, c, float(radius_m), float(z_min_m), float(z_max_m), out)
+        if bad >= 0:
+            raise _bad_ray_error(o, d, bad)
+    return out
+
+
+def cast_rays_cylinders_reference(
+    origins_world_m: ArrayLike,
+    directions_world: ArrayLike,
+    centres_xy_m: ArrayLike,
+    radius_m: float,
+    z_min_m: float,
+    z_max_m: float,
+) -> FloatArray:
+    """Plain-numpy version of :func:`cast_rays_cylinders`, all rays against all cylinders at once."""
+    o, d, _ = _as_rays(origins_world_m, directions_world, math.inf)
+    c = _as_centres(centres_xy_m)
     n = d.shape[0]
+    norm = np.linalg.norm(d, axis=1)
+    bad = ~(np.all(np.isfinite(np.broadcast_to(o, (n, 3))), axis=1) & (norm > 0) & (norm < np.inf))
+    if bad.any():
+        raise _bad_ray_error(o, d, int(np.argmax(bad)))
+    u = d / norm[:, None]
     if c.shape[0] == 0 or n == 0:
         return np.full(n, np.inf)
-    u = d / np.linalg.norm(d, axis=1, keepdims=True)
     o = np.broadcast_to(o, (n, 3))
     r2 = float(radius_m) ** 2
     wx = o[:, 0:1] - c[None, :, 0]  # (n, K)
@@ -613,7 +643,7 @@ def cast_rays_cylinders(
             best = np.minimum(best, np.where(ok & (t >= 0.0) & (hx * hx + hy * hy <= r2), t, np.inf))
     inside = inside_xy & (oz >= z_min_m) & (oz <= z_max_m)
     best = np.where(inside, 0.0, best)
-    return best.min(axis=1)
+    return np.asarray(best.min(axis=1), dtype=np.float64)
 
 
 # ---------------------------------------------------------------------------------------
