@@ -181,6 +181,16 @@ def _convert(hint: Any, value: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a string, got {value!r}")
         return value
     if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        item = args[0] if len(args) == 2 and args[1] is Ellipsis else None
+        if isinstance(item, type) and dataclasses.is_dataclass(item):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f"{where}: expected a list of mappings, got {value!r}")
+            return tuple(from_dict(item, v, f"{where}[{i}]") for i, v in enumerate(value))
+        if item is str:
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                raise ConfigError(f"{where}: expected a list of strings, got {value!r}")
+            return tuple(value)
         if not isinstance(value, (list, tuple)) or not all(_number(v) for v in value):
             raise ConfigError(f"{where}: expected a list of numbers, got {value!r}")
         return tuple(float(v) for v in value)
@@ -198,6 +208,13 @@ def from_dict(cls: type[T], data: Any, where: str = "") -> T:
     unknown = sorted(set(data) - set(names))
     if unknown:
         raise ConfigError(f"{prefix}: unknown field(s) {unknown}; allowed: {names}")
+    required = [
+        f.name
+        for f in dataclasses.fields(cls)
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING and f.name not in data
+    ]
+    if required:
+        raise ConfigError(f"{prefix}: missing required field(s) {required}")
     kwargs = {k: _convert(hints[k], v, f"{where}.{k}" if where else k) for k, v in data.items()}
     try:
         return cls(**kwargs)
@@ -214,14 +231,25 @@ def preset_names() -> list[str]:
     return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
 
 
-def preset_data(name: str) -> dict[str, Any]:
-    """The raw mapping of preset ``name``; a ConfigError listing the presets if there is none such."""
+def preset_data(name: str, _within: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The raw mapping of preset ``name``; a ConfigError listing the presets if there is none such.
+
+    A preset may start from another: a top-level ``base: OTHER`` merges preset OTHER first, and this
+    preset's values over it (``realistic`` is ``flight`` plus the truer simulator).
+    """
     if name not in preset_names():
         raise ConfigError(f"preset {name!r}: no such preset; available: {preset_names()}")
     text = resources.files("hoverfly").joinpath("presets", f"{name}.yaml").read_text()
     data = yaml.safe_load(text) or {}
     if not isinstance(data, dict):
         raise ConfigError(f"preset {name!r}: expected a mapping")
+    base = data.pop("base", None)
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(f"preset {name!r}: base: expected a preset name, got {base!r}")
+        if base == name or base in _within:
+            raise ConfigError(f"preset {name!r}: base {base!r} makes a cycle")
+        data = _merge(preset_data(base, (*_within, name)), data)
     return data
 
 
