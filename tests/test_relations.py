@@ -14,6 +14,7 @@ from hoverfly.eval.relations import (
     Relations,
     RelationsFormatError,
     interpolate_se2,
+    near_pair_errors,
     near_pairs,
     read_relations,
     relation_errors,
@@ -172,3 +173,17 @@ def test_near_pairs_join_close_poses_and_revisits() -> None:
         near_pairs(ref[:, :2])
     with pytest.raises(ValueError, match="sample_near_relations"):
         sample_near_relations(np.arange(3, dtype=float), ref)
+
+
+def test_near_pair_errors_count_the_pairs_that_see_a_moved_pose() -> None:
+    ref = np.array([[0.4 * i, 0.0, 0.1 * i] for i in range(10)])
+    est = ref.copy()
+    est[4, :2] += [0.06, -0.08]  # 0.1 m off: every near pair with pose 4 errs by 0.1 m, the others by 0
+    pairs = near_pairs(ref, 1.0)
+    m = near_pair_errors(est, ref, 1.0)
+    k = int(np.sum(np.any(pairs == 4, axis=1)))
+    assert m["near_relations_used"] == pairs.shape[0]
+    assert m["near_trans_error_mean_m"] == pytest.approx(0.1 * k / pairs.shape[0])
+    assert m["near_rot_error_mean_deg"] == pytest.approx(0.0, abs=1e-9)
+    far = near_pair_errors(ref[::5], ref[::5], 1.0)  # 2 m apart: no pair
+    assert far["near_relations_used"] == 0 and math.isnan(far["near_trans_error_mean_m"])

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hoverfly.eval.trajectory import relative_errors
 from hoverfly.transform import se2_relative, wrap_angle
 
 FloatArray = NDArray[np.float64]
@@ -55,6 +56,7 @@ __all__ = [
     "Relations",
     "RelationsFormatError",
     "interpolate_se2",
+    "near_pair_errors",
     "near_pairs",
     "read_relations",
     "relation_errors",
@@ -286,3 +288,25 @@ def sample_near_relations(stamps_s: ArrayLike, ref_xyt: ArrayLike, max_distance_
     pairs = near_pairs(r, max_distance_m)
     rel = se2_relative(r[pairs[:, 0]], r[pairs[:, 1]]).reshape(-1, 3)
     return Relations(t[pairs[:, 0]], t[pairs[:, 1]], rel, "sampled near pairs")
+
+
+def near_pair_errors(est_xyt: ArrayLike, ref_xyt: ArrayLike, max_distance_m: float = 1.0) -> dict[str, float]:
+    """Relation errors of ``est_xyt`` (N, 3) over the near pairs of ``ref_xyt`` (N, 3, row for row; see
+    :func:`near_pairs`) as flat metrics: ``near_trans_error_{mean,std}_m``, ``near_rot_error_mean_deg`` and
+    ``near_relations_used`` (NaN means and 0 used when no pair is that close)."""
+    pairs = near_pairs(ref_xyt, max_distance_m)
+    if pairs.shape[0] == 0:
+        nan = math.nan
+        return {
+            "near_trans_error_mean_m": nan,
+            "near_trans_error_std_m": nan,
+            "near_rot_error_mean_deg": nan,
+            "near_relations_used": 0,
+        }
+    t_err, r_err = relative_errors(est_xyt, ref_xyt, pairs)
+    return {
+        "near_trans_error_mean_m": float(np.mean(t_err)),
+        "near_trans_error_std_m": float(np.std(t_err)),
+        "near_rot_error_mean_deg": float(np.degrees(np.mean(r_err))),
+        "near_relations_used": int(t_err.size),
+    }

@@ -26,7 +26,10 @@ relations file the relations are sampled from the log's corrected trajectory (sc
 (i, i + k), k in :data:`hoverfly.eval.relations.DEFAULT_OFFSETS`), kind "sampled from the
 reference"; ``trans_error_short_mean_m`` / ``rot_error_short_mean_deg`` average the pairs with
 k <= 10 (local consistency), ``*_long_*`` those with k >= 20 (global bending).  ``ate_m`` is
-the absolute error after SE(2) alignment to the corrected poses.
+the absolute error after SE(2) alignment to the corrected poses.  ``near_*`` score every pair of
+processed scans whose corrected positions are at most 1 m apart (:func:`hoverfly.eval.relations.near_pair_errors`,
+rows in stamp order): that is how Kümmerle's relations are made, so these compare with published figures
+on logs that have no relations file.
 
 Run folder: ``config.yaml`` (first), ``trajectory.tum`` (best particle, laser pose per
 processed scan), ``reference.tum``, ``map.pgm`` + ``map.yaml`` (map_server), ``map.png`` (map
@@ -49,7 +52,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.config import HoverflyConfig, dump_config, with_run
-from hoverfly.eval.relations import DEFAULT_OFFSETS, read_relations, relation_errors
+from hoverfly.eval.relations import DEFAULT_OFFSETS, near_pair_errors, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import CarmenLog, read_carmen_log
 from hoverfly.io.text import open_text
@@ -302,6 +305,8 @@ def run_replay(
         if ref is not None:
             metrics["ate_m"] = ate_se2(est, ref)[0]
             metrics["path_length_m"] = path_length_m(ref)
+            order = np.argsort(stamps, kind="stable")  # the rows of trajectory.tum and reference.tum
+            metrics.update(near_pair_errors(est[order], ref[order]))
     if k > 0:
         grid = f.map_along(est, grid_cfg)
         if grid.shape != (0, 0):
