@@ -11,6 +11,7 @@ from typing import Annotated, Any, NoReturn
 import typer
 import yaml
 
+from hoverfly.campaign.cli import register as register_campaign
 from hoverfly.config import HoverflyConfig, build_config, config_yaml, measured_latencies, preset_names
 from hoverfly.validation import ConfigError
 
@@ -506,6 +507,9 @@ def demo(out: OutOpt = None, seed: SeedOpt = None) -> None:
     """What a newcomer should see first: the vehicle exploring `hallways` on its own (every level flying)."""
     cfg = _config("demo", None, None, None, {"run.world": "hallways", "run.seed": seed})
     _explore(cfg, out, "explore")
+
+
+register_campaign(app)  # hoverfly campaign: hoverfly/campaign/cli.py
 
 
 def main() -> None:
