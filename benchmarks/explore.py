@@ -9,7 +9,10 @@ nearest-frontier exploration.
 
 ``--compare``: the paper's strategy (frontier goals by I_UR + I_SU) against nearest-frontier
 (Yamauchi 1997) in the same worlds and seeds: time and distance to 90 % and 95 % of the reachable
-free area, the localization error, how each run ended.
+free area, the localization error, how each run ended.  It runs the campaign
+``benchmarks/campaigns/explore_compare.yaml`` with the flags' worlds, seeds and budget under
+``--out``/compare (``hoverfly campaign`` runs the same spec; a rerun flies only what is not done;
+the campaign's summary adds confidence intervals and the paired Wilcoxon test).
 
 Each run writes its folder under ``--out`` (map, Figure 7 plot, trajectories, metrics.json,
 coverage.csv); the tables are printed.
@@ -36,6 +39,8 @@ from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+
+import yaml
 
 from hoverfly.config import HoverflyConfig, build_config, preset_config
 from hoverfly.pipelines.explore import run_explore
@@ -108,29 +113,21 @@ def experiments(a: argparse.Namespace) -> None:
         print(f"| {k} | " + " | ".join(fmt(m.get(c, math.nan)) for c in COLS) + f" | {PAPER[k]} |")
 
 
-def _job(args: tuple[str, Path, int, str, float]) -> tuple[str, str, dict[str, Any]]:
-    world, out, seed, strategy, max_duration = args
-    return world, strategy, one(world, out, seed, strategy_config(strategy), duration_s=max_duration)
-
-
 def compare(a: argparse.Namespace) -> None:
-    table: dict[tuple[str, str], list[dict[str, Any]]] = {}
-    jobs = [
-        (world, a.out / f"{world}_{strategy}_{seed}", seed, strategy, a.max_duration)
-        for world in a.worlds
-        for seed in a.seeds
-        for strategy in ("paper", "nearest")
-    ]
-    if a.jobs > 1:
-        # One run per process, each single-threaded: the real-time factors are then those of a loaded machine.
-        import multiprocessing
+    """benchmarks/campaigns/explore_compare.yaml with the worlds, seeds and budget of the flags, as a campaign
+    under ``--out``/compare (resumable: a rerun flies only the runs not done), then the table."""
+    from hoverfly.campaign import load_results, run_campaign, spec_from_dict
 
-        with multiprocessing.get_context("spawn").Pool(a.jobs) as pool:
-            results = pool.map(_job, jobs, chunksize=1)
-    else:
-        results = [_job(j) for j in jobs]
-    for world, strategy, m in results:
-        table.setdefault((world, strategy), []).append(m)
+    path = Path(__file__).parent / "campaigns" / "explore_compare.yaml"
+    data = yaml.safe_load(path.read_text())
+    data["axes"] = {"worlds": list(a.worlds), "strategies": ["paper", "nearest"], "seeds": list(a.seeds)}
+    data["set"]["duration_s"] = a.max_duration
+    out = a.out / "compare"
+    result = run_campaign(spec_from_dict(data, str(path), path.parent), out, jobs=a.jobs)
+    table: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in load_results(out):
+        if r.metrics is not None:
+            table.setdefault((r.params["world"], r.params["strategy"]), []).append(r.metrics)
     keys = [
         "time_to_95pct_s",
         "distance_to_95pct_m",
@@ -140,12 +137,15 @@ def compare(a: argparse.Namespace) -> None:
         "pos_error_max_m",
         "realtime_factor",
     ]
+    print(
+        f"\n{result.done + result.skipped} of {result.jobs} runs done (campaign folder {out}, summary in {out}/summary)"
+    )
     print("\n| world | strategy | runs | complete | collisions | " + " | ".join(keys) + " |")
     print("|" + " --- |" * (len(keys) + 5))
     for (world, strategy), ms in table.items():
         cells = []
         for k in keys:
-            vals = [float(m.get(k, math.nan)) for m in ms]
+            vals = [float(m[k]) if isinstance(m.get(k), (int, float)) else math.nan for m in ms]
             ok = [v for v in vals if math.isfinite(v)]
             cells.append(
                 f"{statistics.mean(ok):.3g} ± {statistics.pstdev(ok):.2g} ({len(ok)}/{len(vals)})" if ok else "–"
@@ -210,7 +210,7 @@ def main() -> int:
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3, 4, 5])
     ap.add_argument("--max-duration", type=float, default=600.0)
     ap.add_argument("--out", type=Path, default=Path("runs/bench_explore"))
-    ap.add_argument("--jobs", type=int, default=1, help="runs in parallel (processes) for --compare")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at a time for --compare (each its own process)")
     a = ap.parse_args()
     if not (a.experiments or a.compare or a.realtime):
         ap.error("give --experiments, --compare and/or --realtime")

@@ -2,20 +2,23 @@
 
 Usage: .venv/bin/python benchmarks/slam_real.py [--all | --logs intel,aces] [--seeds 0,1,2] [--seeds-for intel,aces]
        [--particles N] [--modes laser,odometry] [--threads N] [--out runs/bench-slam] [--pictures docs/img]
-       [--rbpf FIELD=VALUE ...] [--pose-graph | --no-pose-graph] [--max-scans N]
+       [--rbpf FIELD=VALUE ...] [--pose-graph | --no-pose-graph] [--max-scans N] [--jobs N]
 
-Each (log, mode) runs in its own process (so ``peak_memory_mb`` is that run's) via
-:func:`hoverfly.pipelines.replay.run_replay`.  Intel is scored on Kümmerle's relations with
-both ends among the 910 scans (exact stamps from ``gfs/intel_corrected_log.json.gz``); the
-others on relations sampled from the log's corrected trajectory (documented in the table).
-Published figures (Kümmerle et al. 2009, RBPF with odometry, 50 particles) are printed beside.
+Each (log, mode) is a campaign (:mod:`hoverfly.campaign`, the spec of :func:`campaign_spec`, as
+``benchmarks/campaigns/aces100.yaml`` writes the 100-seed ACES study) under ``--out/<log>-<mode>``,
+one run folder per seed, each run in its own process (so ``peak_memory_mb`` is that run's); a
+rerun replays only the seeds not done, and ``--jobs N`` runs N at a time.  Intel is scored on
+Kümmerle's relations with both ends among the 910 scans (exact stamps from
+``gfs/intel_corrected_log.json.gz``); the others on relations sampled from the log's corrected
+trajectory (documented in the table).  Published figures (Kümmerle et al. 2009, RBPF with
+odometry, 50 particles) are printed beside.
 
 Two relation columns.  "relations" is what ``hoverfly replay`` scores (Intel: Kümmerle's file;
 others: pairs (i, i + k), k in 1, 2, 5, 10, 20, 50, 100 scans, which punish slow bends).
-"near pairs" is computed here from the run's ``trajectory.tum`` and ``reference.tum``: every
-pair of scans whose corrected positions are at most 1 m apart
-(:func:`hoverfly.eval.relations.near_pairs`), consecutive scans and revisits alike, which is how
-Kümmerle's relations are made, so this column is the one comparable with the published figures.
+"near pairs" (``near_*`` in the run's metrics.json, :func:`hoverfly.eval.relations.near_pair_errors`)
+is every pair of scans whose corrected positions are at most 1 m apart, consecutive scans and
+revisits alike, which is how Kümmerle's relations are made, so this column is the one comparable
+with the published figures.
 
 With several seeds (``--seeds``, applied to the logs of ``--seeds-for``, default Intel and
 ACES; the others run the first seed) a row gives the mean over seeds and, in brackets, the
@@ -24,29 +27,24 @@ range (min-max) of the per-seed means.
 Each run's config is the ``replay`` preset (``hoverfly replay``'s) with the flags over it; the run
 folder's config.yaml repeats it (``hoverfly replay LOG --config DIR/config.yaml``).  ``--threads`` sets
 ``slam.rbpf.threads`` (default: the config's, min(2, CPUs)); ``--max-scans N`` replays only the first N
-scans of each log (a quick check, not a result).  The real-time factor depends
-on what else runs on the machine: each run prints, on stderr, the 1-minute load average before it starts and
-after it ends (the run itself adds about 1, or up to 2 with two threads, to the second).
+scans of each log (a quick check, not a result).  The real-time factor depends on what else runs on
+the machine (``--jobs 2`` on two cores lowers it): each (log, mode) prints, on stderr, the 1-minute
+load average before it starts and after it ends.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
-import math
 import os
-import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
 from hoverfly.config import build_config
-from hoverfly.eval.relations import near_pairs
-from hoverfly.eval.trajectory import relative_errors
-from hoverfly.io.tum import read_tum
 from hoverfly.mapping.rbpf import RbpfConfig
 from hoverfly.validation import ConfigError
 
@@ -66,18 +64,7 @@ LOGS = [
 PUBLISHED = {"intel": "0.070 ± 0.083", "aces": "0.060 ± 0.049"}
 INTEL_OFFSET_S = 976052857.337
 
-NEAR_M = 1.0
-
-RUN_ONE = """
-import json, sys
-from pathlib import Path
-from hoverfly.config import build_config
-from hoverfly.pipelines.replay import run_replay
-a = json.loads(sys.argv[1])
-cfg = build_config("replay", overrides=a["overrides"])
-m = run_replay(a["log"], Path(a["out"]), cfg, quiet=True, seed=a["seed"], relations=a["relations"],
-               time_offset_s=a["offset"], gfs_json=a["gfs_json"], max_scans=a["max_scans"])
-"""
+NEAR_M = 1.0  # hoverfly.eval.relations.near_pair_errors's default, as hoverfly replay scores
 
 
 def config_overrides(
@@ -94,60 +81,51 @@ def config_overrides(
     return over
 
 
-def near_errors(run_dir: Path) -> dict[str, float]:
-    """Relation errors over the near pairs (corrected positions <= NEAR_M apart) of a run folder."""
-    est, ref = read_tum(run_dir / "trajectory.tum"), read_tum(run_dir / "reference.tum")
-    e = np.column_stack([est.positions_m[:, 0], est.positions_m[:, 1], est.rpy_rad[:, 2]])
-    r = np.column_stack([ref.positions_m[:, 0], ref.positions_m[:, 1], ref.rpy_rad[:, 2]])
-    pairs = near_pairs(r, NEAR_M)
-    t_err, r_err = relative_errors(e, r, pairs)
-    return {
-        "near_trans_error_mean_m": float(np.mean(t_err)),
-        "near_trans_error_std_m": float(np.std(t_err)),
-        "near_rot_error_mean_deg": float(np.degrees(np.mean(r_err))),
-        "near_relations_used": int(t_err.size),
-    }
-
-
-def run(
+def campaign_spec(
     name: str,
     odometry: bool,
+    seeds: list[int],
     particles: int,
-    out_root: Path,
-    seed: int,
     threads: int | None = None,
     rbpf: dict[str, object] | None = None,
     pose_graph: bool = False,
     max_scans: int | None = None,
 ) -> dict[str, object]:
-    log = DATA / "carmen_corrected" / f"{name}-corrected.log.gz"
-    args: dict[str, object] = {
-        "log": str(log),
-        "out": str(out_root / f"{name}-{'odometry' if odometry else 'laser'}-s{seed}"),
-        "overrides": config_overrides(particles, threads, rbpf or {}, odometry, pose_graph),
-        "seed": seed,
-        "relations": None,
-        "offset": 0.0,
-        "gfs_json": None,
-        "max_scans": max_scans,
-    }
+    """The campaign spec (as benchmarks/campaigns/aces100.yaml writes it) of one log and mode over ``seeds``:
+    the replay preset with :func:`config_overrides`; Intel scored on Kümmerle's relations with exact stamps."""
+    entry: dict[str, object] = {"log": str(DATA / "carmen_corrected" / f"{name}-corrected.log.gz")}
     if name == "intel" and (DATA / "relations" / "intel.relations").exists():
-        args["relations"] = str(DATA / "relations" / "intel.relations")
-        args["offset"] = INTEL_OFFSET_S
-        args["gfs_json"] = str(DATA / "gfs" / ("intel_gfs.json.gz" if odometry else "intel_corrected_log.json.gz"))
+        entry["relations"] = str(DATA / "relations" / "intel.relations")
+        entry["time_offset_s"] = INTEL_OFFSET_S
+        entry["gfs_json"] = str(DATA / "gfs" / ("intel_gfs.json.gz" if odometry else "intel_corrected_log.json.gz"))
+    over = config_overrides(particles, threads, rbpf or {}, odometry, pose_graph)
+    if max_scans is not None:
+        over["run.max_scans"] = max_scans
+    return {
+        "name": f"{name}-{'odometry' if odometry else 'laser'}",
+        "pipeline": "replay",
+        "preset": "replay",
+        "set": over,
+        "axes": {"logs": {name: entry}, "seeds": seeds},
+        "metrics": ["near_trans_error_mean_m", "trans_error_mean_m", "ate_m", "realtime_factor", "wall_s"],
+    }
+
+
+def run(name: str, odometry: bool, seeds: list[int], out_root: Path, jobs: int, **kw: Any) -> list[dict[str, Any]]:
+    """The runs of one log and mode over ``seeds``, as a campaign under ``out_root/<log>-<mode>`` (each run in its
+    own process, so ``peak_memory_mb`` is that run's; resumable: a rerun replays only the seeds not done)."""
+    from hoverfly.campaign import load_results, run_campaign, spec_from_dict
+
+    spec = spec_from_dict(campaign_spec(name, odometry, seeds, **kw), "slam_real.py")
+    out = out_root / str(spec.name)
     load_before = os.getloadavg()[0]
-    subprocess.run([sys.executable, "-c", RUN_ONE, json.dumps(args)], check=True)
-    out = Path(str(args["out"]))
-    m = dict(json.loads((out / "metrics.json").read_text()))
-    print(
-        f"{name} {'odometry' if odometry else 'laser'} seed {seed}: "
-        f"realtime {m.get('realtime_factor', math.nan):.1f}x, "
-        f"wall {m.get('wall_s', math.nan):.1f} s, 1-min load {load_before:.2f} before, {os.getloadavg()[0]:.2f} after",
-        file=sys.stderr,
-        flush=True,
-    )
-    m.update(near_errors(out))
-    return m
+    run_campaign(spec, out, jobs=jobs)
+    results = load_results(out)
+    for r in results:
+        if r.metrics is None:
+            print(f"{name} seed {r.seed}: {r.state} ({r.reason}): left out", file=sys.stderr)
+    print(f"{spec.name}: 1-min load {load_before:.2f} before, {os.getloadavg()[0]:.2f} after", file=sys.stderr)
+    return [dict(r.metrics, folder=str(out / r.name)) for r in results if r.metrics is not None]
 
 
 def main() -> None:
@@ -160,6 +138,7 @@ def main() -> None:
     ap.add_argument("--modes", default="laser,odometry")
     ap.add_argument("--threads", type=int, default=None, help="slam.rbpf.threads (default: the config's)")
     ap.add_argument("--max-scans", type=int, default=None, help="only the first N scans of each log (quick check)")
+    ap.add_argument("--jobs", type=int, default=1, help="runs at a time (each its own process; default 1)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench-slam"))
     ap.add_argument(
         "--rbpf",
@@ -218,10 +197,20 @@ def main() -> None:
             print(f"skip {name}: log missing", file=sys.stderr)
             continue
         for mode in a.modes.split(","):
-            ms = [
-                run(name, mode == "odometry", a.particles, a.out, s, a.threads, overrides, a.pose_graph, a.max_scans)
-                for s in (seeds if name in multi else seeds[:1])
-            ]
+            ms = run(
+                name,
+                mode == "odometry",
+                seeds if name in multi else seeds[:1],
+                a.out,
+                a.jobs,
+                particles=a.particles,
+                threads=a.threads,
+                rbpf=overrides,
+                pose_graph=a.pose_graph,
+                max_scans=a.max_scans,
+            )
+            if not ms:
+                continue
             m = ms[0]
             kind = "file" if m.get("relations_kind") == "file" else "sampled"
             print(
@@ -235,8 +224,7 @@ def main() -> None:
                 flush=True,
             )
             if a.pictures is not None and mode == "laser":
-                first = a.out / f"{name}-laser-s{seeds[0]}" / "map.png"
-                pictures.append((first, a.pictures / f"slam_{name}_laser.png"))
+                pictures.append((Path(str(m["folder"])) / "map.png", a.pictures / f"slam_{name}_laser.png"))
     # Only after every run: a run's peak memory (ru_maxrss) includes its parent's, which a picture would raise.
     for src, dest in pictures:
         write_picture(src, dest)

@@ -309,8 +309,17 @@ def _run(
     """The loop: keep ``executor.capacity`` jobs running, record each as it ends; the signal that stopped it."""
     pending = list(todo)
     env = driver_env()
-    bar = Progress(len(todo), "jobs", quiet, every_s=0.0)
+    bar = Progress(len(todo), "jobs", quiet=True)  # its line; printed here: once per job ended, or a minute
     shown = (-1, -math.inf)
+    tty = sys.stderr.isatty()
+
+    def show(final: bool = False) -> None:
+        busy = min(executor.running() + (len(pending) if not final else 0), executor.capacity)
+        bar.update(sum(counts.values()), f"{counts['done']} done, {counts['failed']} failed, {busy} running")
+        if not quiet:
+            end = "\n" if (final or not tty) else ""
+            print(("\r" + bar.line() + "\x1b[K") if tty else bar.line(), end=end, file=sys.stderr, flush=True)
+
     started: dict[str, float] = {}
     stop_deadline = math.inf
 
@@ -361,13 +370,12 @@ def _run(
                 if ended:
                     save()
                 n = counts["done"] + counts["failed"] + counts["interrupted"]
-                if n < len(todo) and (n != shown[0] or time.monotonic() - shown[1] > 60.0):  # per job, or a minute
+                if n < len(todo) and (n != shown[0] or time.monotonic() - shown[1] > 60.0):
                     shown = (n, time.monotonic())
-                    busy = min(executor.running() + (len(pending) if stop.signal is None else 0), executor.capacity)
-                    bar.update(n, f"{counts['done']} done, {counts['failed']} failed, {busy} running")
+                    show()
             return stop.signal
     finally:
-        bar.close()
+        show(final=True)
         executor.close()
         for rec in records.values():
             if rec.get("state") == "running":  # lost when the loop itself failed
