@@ -289,3 +289,28 @@ def test_sigint_stops_every_job_and_the_next_call_finishes(tmp_path: Path) -> No
     assert status["calls"][-1]["stopped_by"] == "SIGINT"
     r = run_campaign(load_spec(spec), out, jobs=2, quiet=True, summary=False)
     assert (r.exit_code, r.done, r.skipped) == (0, 2, 0)
+
+
+def test_sigint_stops_ray_jobs_gracefully(tmp_path: Path) -> None:
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'hoverfly[ray]'): Ray campaign not tested")
+    spec = _spec_file(tmp_path, _fly("0..1", duration_s=60.0))
+    out = tmp_path / "out"
+    p = _cli(spec, out, "--ray", "local", "--jobs", "2")
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 120:
+        try:
+            jobs = json.loads((out / "campaign.json").read_text())["jobs"]
+        except (OSError, ValueError, KeyError):
+            jobs = []
+        if sum(j.get("state") == "running" for j in jobs) == 2:
+            break
+        time.sleep(0.2)
+    time.sleep(6.0)  # the flights under way
+    p.send_signal(signal.SIGINT)
+    t_stop = time.monotonic()
+    assert p.wait(120) == 130
+    # Stopped through the tasks' stop flag (SIGINT to each job), well before the 20 s grace would kill them.
+    assert time.monotonic() - t_stop < 15.0
+    jobs = json.loads((out / "campaign.json").read_text())["jobs"]
+    assert [j["state"] for j in jobs] == ["interrupted", "interrupted"]
+    assert not any("TaskCancelled" in j["reason"] for j in jobs)

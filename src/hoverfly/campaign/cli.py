@@ -17,7 +17,7 @@ again on the next call), 2 a bad spec or folder, 130/143 stopped by SIGINT/SIGTE
 
 def campaign(
     spec: Annotated[str, typer.Argument(help="The campaign spec (YAML), or `summarize`.", metavar="SPEC.yaml")],
-    folder: Annotated[Path | None, typer.Argument(help="With `summarize`: the campaign folder.")] = None,
+    folder: Annotated[Path | None, typer.Argument(help="With `summarize`: the campaign folder.", metavar="DIR")] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="Campaign folder (default runs/<spec name>); rerun to resume.")
     ] = None,

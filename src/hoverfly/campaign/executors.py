@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import shutil
 import signal
@@ -160,10 +161,32 @@ def unpack(data: bytes, run_dir: Path) -> None:
             tar.extractall(run_dir)
 
 
-def ray_job(payload: dict[str, Any], env: dict[str, str], grace_s: float = 20.0) -> dict[str, Any]:
-    """A Ray task: run the job in a temporary folder on this node; its exit status and the folder as a tar."""
+class StopFlag:
+    """A Ray actor the driver sets to stop the campaign; tasks poll it (``ray.cancel`` does not interrupt a task
+    that waits on a child process)."""
+
+    def __init__(self) -> None:
+        self.stopped = False
+
+    def set(self) -> None:
+        self.stopped = True
+
+    def get(self) -> bool:
+        return self.stopped
+
+
+def ray_job(payload: dict[str, Any], env: dict[str, str], stop: Any = None, grace_s: float = 20.0) -> dict[str, Any]:
+    """A Ray task: run the job in a temporary folder on this node; its exit status and the folder as a tar.
+
+    When the actor ``stop`` (:class:`StopFlag`) is set, the job gets SIGINT, as after Ctrl-C, and is killed
+    if it has not ended ``grace_s`` later; its folder comes back all the same."""
     import json
 
+    if stop is not None:
+        import ray
+
+        if ray.get(stop.get.remote()):
+            return {"returncode": None, "tar": b"", "node": socket.gethostname()}
     tmp = Path(tempfile.mkdtemp(prefix="hoverfly-job-"))
     try:
         run_dir = tmp / "run"
@@ -177,9 +200,20 @@ def ray_job(payload: dict[str, Any], env: dict[str, str], grace_s: float = 20.0)
                 stdin=subprocess.DEVNULL,
                 env=job_env(env),
             )
+            deadline = math.inf
+            next_check = time.monotonic() + 1.0
             try:
-                rc = p.wait()
-            except KeyboardInterrupt:  # ray.cancel: stop the run as Ctrl-C would
+                while p.poll() is None:
+                    time.sleep(0.1)
+                    now = time.monotonic()
+                    if stop is not None and math.isinf(deadline) and now >= next_check:
+                        next_check = now + 1.0
+                        if ray.get(stop.get.remote()):
+                            p.send_signal(signal.SIGINT)
+                            deadline = now + grace_s
+                    if now > deadline:
+                        p.kill()
+            except KeyboardInterrupt:  # ray.cancel, where it interrupts a running task
                 p.send_signal(signal.SIGINT)
                 try:
                     p.wait(grace_s)
@@ -187,6 +221,7 @@ def ray_job(payload: dict[str, Any], env: dict[str, str], grace_s: float = 20.0)
                     p.kill()
                     p.wait()
                 raise
+            rc = p.returncode
         return {"returncode": rc, "tar": _pack(run_dir), "node": socket.gethostname()}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -216,6 +251,7 @@ class RayExecutor:
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.capacity = workers or max(cpus, 1)
         self._task = ray.remote(num_cpus=1, max_retries=0)(ray_job)
+        self._stop: Any = ray.remote(num_cpus=0)(StopFlag).remote()
         self._refs: dict[Any, tuple[str, Path]] = {}
 
     def describe(self) -> str:
@@ -224,7 +260,7 @@ class RayExecutor:
         return f"Ray ({self.address}: {nodes} node{'s' if nodes != 1 else ''}, {cpus} CPUs), {self.capacity} in flight"
 
     def submit(self, name: str, payload: dict[str, Any], run_dir: Path, env: dict[str, str]) -> None:
-        self._refs[self._task.remote(payload, env)] = (name, run_dir)
+        self._refs[self._task.remote(payload, env, self._stop)] = (name, run_dir)
 
     def pid(self, name: str) -> int | None:
         return None
@@ -248,13 +284,16 @@ class RayExecutor:
                 first = next((ln for ln in str(e).splitlines() if ln.strip()), type(e).__name__)
                 out.append(Outcome(name, None, f"{type(e).__name__}: {first}"))
                 continue
+            if not res["tar"]:
+                out.append(Outcome(name, None, "not started: the campaign was stopping"))
+                continue
             unpack(res["tar"], run_dir)
             out.append(Outcome(name, int(res["returncode"]), node=str(res["node"])))
         return out
 
     def interrupt(self) -> None:
-        for ref in self._refs:
-            self._ray.cancel(ref)
+        """Every job gets SIGINT through the stop flag its task polls (a task not started yet then runs nothing)."""
+        self._stop.set.remote()
 
     def kill(self) -> None:
         for ref in self._refs:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -66,7 +67,6 @@ def _stop_with_parent() -> None:
     if parent is None or not sys.platform.startswith("linux"):
         return
     import ctypes
-    import signal
 
     pr_set_pdeathsig = 1
     with contextlib.suppress(OSError, AttributeError):
@@ -79,6 +79,10 @@ def main(argv: list[str]) -> int:
     if len(argv) != 2:
         print("usage: python -m hoverfly.campaign.worker RUN_DIR", file=sys.stderr)
         return 2
+    # SIGINT is how a campaign stops a job; a parent that blocks or ignores it (a Ray worker blocks it, a
+    # background shell job ignores it) passes that on to its children.
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         _stop_with_parent()
     except KeyboardInterrupt:
