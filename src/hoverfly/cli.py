@@ -12,6 +12,7 @@ import typer
 import yaml
 
 from hoverfly import signals
+from hoverfly.campaign.cli import register as register_campaign
 from hoverfly.config import HoverflyConfig, build_config, config_yaml, measured_latencies, preset_names
 from hoverfly.validation import ConfigError
 
@@ -582,6 +583,7 @@ def demo(
 from hoverfly.cli_export import register as _register_export  # noqa: E402  (after the commands above)
 
 _register_export(app)
+register_campaign(app)  # hoverfly campaign: hoverfly/campaign/cli.py
 
 
 def main() -> None:
