@@ -508,6 +508,72 @@ def demo(out: OutOpt = None, seed: SeedOpt = None) -> None:
     _explore(cfg, out, "explore")
 
 
+@app.command()
+def station(
+    world: WorldOpt = None,
+    port: Annotated[int, typer.Option("--port", help="TCP port (0: any free one).")] = 8765,
+    host: Annotated[
+        str, typer.Option("--host", help="Address to listen on (default this machine only; another exposes the page).")
+    ] = "127.0.0.1",
+    seed: SeedOpt = None,
+    speed: Annotated[
+        float, typer.Option("--speed", help="Simulated seconds per wall second (0: as fast as it flies).")
+    ] = 1.0,
+    explore: Annotated[
+        bool, typer.Option("--explore/--no-explore", help="Start exploring on its own, or hover for goals.")
+    ] = True,
+    max_duration: Annotated[
+        float | None, typer.Option("--max-duration", help="Seconds a mission may fly (default 3600).")
+    ] = None,
+    start: Annotated[str | None, typer.Option("--start", help="x,y[,yaw] (m, rad); default the world's start.")] = None,
+    token: Annotated[
+        str | None, typer.Option("--token", help="Session token controls need (default: a new random one).")
+    ] = None,
+    rerun: Annotated[bool, typer.Option("--rerun", help="Also show the flight in a Rerun viewer (3D).")] = False,
+    rerun_save: Annotated[
+        Path | None, typer.Option("--rerun-save", help="Also record the flight for Rerun into this .rrd file.")
+    ] = None,
+    resolution: ResolutionOpt = None,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    """The ground station: a web page with the map as it grows, the vehicle, its plan, and operator control."""
+    try:
+        from hoverfly.station.app import run_station
+        from hoverfly.station.link import LinkConfig
+    except ImportError as e:
+        _fail(f"hoverfly station needs the station extra (pip install 'hoverfly[station]'): {e}")
+    flags = {"run.world": world, "run.seed": seed, "run.resolution_m_per_px": resolution}
+    cfg = _config("explore", preset, config_file, sets, flags)
+    name = cfg.run.world or "hallways"
+    _load_world(name, cfg.run.resolution_m_per_px)  # a bad world fails here, before the server starts
+    if max_duration is not None and not (max_duration > 0 and math.isfinite(max_duration)):
+        _fail(f"--max-duration {max_duration}: must be a positive number of seconds")
+    if rerun and rerun_save is not None:
+        _fail("--rerun and --rerun-save: give one")
+    try:
+        link_cfg = LinkConfig(speed=speed)
+    except ConfigError as e:
+        _fail(str(e))
+    from hoverfly.pipelines.fly import default_model
+
+    run_station(
+        cfg,
+        default_model(),
+        name,
+        lambda w: _load_world(w, cfg.run.resolution_m_per_px if w == name else None),
+        host=host,
+        port=port,
+        link_cfg=link_cfg,
+        explore=explore,
+        max_duration_s=max_duration or 3600.0,
+        token=token,
+        rerun="spawn" if rerun else (None if rerun_save is None else str(rerun_save)),
+        start=start,
+    )
+
+
 def main() -> None:
     try:
         app()

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from hoverfly.config import HoverflyConfig
 from hoverfly.control.model import LinearModel
 from hoverfly.runtime.mission import Mission
-from hoverfly.sim.simulate import FlightResult, simulate_flight
+from hoverfly.sim.simulate import FlightResult, Onboard, simulate_flight
 
 FloatArray = NDArray[np.float64]
 
@@ -31,11 +31,14 @@ def run_mission(
     progress: Callable[[float], None] | None = None,
     route_xyz: FloatArray | None = None,
     observer: Callable[[float, Mission], None] | None = None,
+    tap: Callable[[Mission], Onboard] | None = None,
 ) -> tuple[Mission, FlightResult]:
     """Fly a mission in ``world`` from ``start_xyz_yaw`` (z is the take-off height the vehicle starts at).
 
     ``progress(t)`` and ``observer(t, mission)`` are called once per simulated second (the observer is
-    for evaluation, e.g. coverage over time; it must not change the mission)."""
+    for evaluation, e.g. coverage over time; it must not change the mission).  ``tap(mission)`` returns
+    what the simulator drives instead of the mission: a wrapper that passes every call on (the ground
+    station's, :mod:`hoverfly.station.link`, watches the mission and paces it)."""
     m = Mission(cfg, model, start_xyz_yaw, goals_xy, seed, max_duration_s, route_xyz)
 
     def tick(t: float) -> None:
@@ -53,7 +56,7 @@ def run_mission(
             seed,
             start_xyz_yaw,
             log_path=log_path,
-            onboard=m,
+            onboard=m if tap is None else tap(m),
             progress=tick if (progress is not None or observer is not None) else None,
             stop_when=m.stop,
         )

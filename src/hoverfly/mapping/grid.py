@@ -35,6 +35,8 @@ updated so far, row index growing with y, as :class:`hoverfly.world.occupancy.Oc
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -396,6 +398,13 @@ class OccupancyGrid:
         g._occ_cache = self._occ_cache
         g.n_scans = self.n_scans
         return g
+
+    def tiles(self) -> Mapping[tuple[int, int], NDArray[np.float32]]:
+        """The tiles by (tile row, tile col) (global cell row // chunk_cells, col // chunk_cells), read-only.
+
+        A tile array is never written once it is in the map (an update swaps in a new one), so a
+        reader may keep one and compare identities to find the tiles changed since."""
+        return types.MappingProxyType(self._tiles)
 
     @property
     def n_tiles(self) -> int:

@@ -20,13 +20,17 @@ Real-time level (every sensor event, no waiting): the :class:`~hoverfly.runtime.
   vehicle (holds its position and replans) when anything is inside the safety radius.
 
 A mission ends ``complete`` (no reachable frontier remains, or every goal was visited),
-``timeout``, ``collision`` (the simulator's truth) or ``lost`` (the onboard estimate's
+``timeout``, ``collision`` (the simulator's truth), ``lost`` (the onboard estimate's
 horizontal position std exceeded ``lost_std_m``, or ``lost_failed_scans`` consecutive scans
-failed to match).
+failed to match) or ``landed`` (the operator said so).
+
+Operator commands (:meth:`Mission.send`, from any thread, e.g. the ground station's) wait in a
+thread-safe inbox that the control tick empties; a mission sent none flies exactly as before.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import time
@@ -56,7 +60,8 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 
-ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted")
+ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted", "landed")
+OPERATOR_COMMANDS = ("goal", "clear", "explore", "no-explore", "hold", "resume", "land")
 
 
 @dataclass(frozen=True)
@@ -219,10 +224,26 @@ class Mission:
         self._failed_run = 0
         self._scans_seen = 0
         self.max_duration_s = max_duration_s
+        self._seed = seed
+        self.inbox: collections.deque[tuple[str, tuple[float, float] | None]] = collections.deque()
+        self.operated = False  # set by the first operator command
+        self.exploring = True
+        self.held = False
+        self._command_t_s = -math.inf  # plans made before the last operator command are stale
         self.ended: str = ""
         self.reason: str = ""
         self.t_s = 0.0
         self.log = MissionLog()
+
+    @property
+    def queued_goals_xy(self) -> FloatArray:
+        """The operator goals not visited yet (K, 2) m, the current one first."""
+        return np.zeros((0, 2)) if self.goals_xy is None else self.goals_xy[self._goal_i :]
+
+    @property
+    def path_goal_xy(self) -> tuple[float, float] | None:
+        """Where the path being flown leads (m), or None (hovering)."""
+        return self._path_goal
 
     # --- sensors -------------------------------------------------------------------
     def on_imu(self, s: ImuSample) -> None:
@@ -259,8 +280,42 @@ class Mission:
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
 
     # --- control and the high level -------------------------------------------------
+    def send(self, kind: str, xy_m: tuple[float, float] | None = None) -> None:
+        """Queue an operator command (thread-safe; applied on the next control tick): "goal" (fly to
+        ``xy_m`` after the goals queued, before exploring), "clear" (drop the queued goals), "explore" /
+        "no-explore", "hold" (stop where it is) / "resume", "land" (end the mission).  Once sent one, the
+        mission is operated: it no longer ends when its goals or frontiers run out, it hovers."""
+        if kind not in OPERATOR_COMMANDS or (kind == "goal") != (xy_m is not None):
+            raise ValueError(f"Mission.send({kind!r}, {xy_m!r}): kind one of {OPERATOR_COMMANDS}, xy_m only for goal")
+        self.inbox.append((kind, xy_m))
+
+    def _take_commands(self, t: float) -> None:
+        while self.inbox:
+            kind, xy = self.inbox.popleft()
+            self.operated, self._command_t_s = True, t
+            if kind == "land":
+                self._end("landed", "landed by the operator")
+            elif kind == "goal":
+                g = np.array([xy], dtype=np.float64)
+                self.goals_xy = g if self.goals_xy is None else np.vstack([self.goals_xy, g])
+            elif kind == "clear" and self.goals_xy is not None:
+                self.goals_xy, self._goal_failures = self.goals_xy[: self._goal_i], 0
+            elif kind in ("explore", "no-explore"):
+                self.exploring = kind == "explore"
+                if self.exploring and self.explorer is None and self.route is None:
+                    self.explorer = Explorer(self.cfg.exploration, self._seed)
+            elif kind in ("hold", "resume"):
+                self.held = kind == "hold"
+            if kind in ("clear", "no-explore", "hold") and not self.ended:
+                est = self.stack.estimator.estimate()
+                self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
+                self._path_goal = None
+            self._next_plan_s = min(self._next_plan_s, t)
+
     def command(self, t: float) -> Command:
         self.t_s = t
+        if self.inbox:
+            self._take_commands(t)
         if self.slam is not None:
             for r in self.slam.ready(t):
                 self._apply_slam(r, t)
@@ -318,16 +373,17 @@ class Mission:
         return pose, np.asarray(est.covariance[np.ix_(idx, idx)], dtype=np.float64)
 
     def _plan(self, t: float) -> None:
-        if self.ended or self.map.grid.shape[0] == 0:
+        if self.ended or self.held or self.map.grid.shape[0] == 0:
             return
         pose, cov = self._pose_cov()
         w = time.perf_counter()
-        decision: ExplorationDecision | Plan | str | None
-        if self.explorer is not None:
+        decision: ExplorationDecision | Plan | str | None = None
+        goals_left = self.goals_xy is not None and self._goal_i < len(self.goals_xy)
+        if self.explorer is not None and self.exploring and not goals_left:
             # The current path is tested on the decision's cost map (_apply_plan): a windowed one must cover it.
             keep = self.stack.reference.waypoints_m[:, :2]
             decision = self.explorer.update(self.map.grid, pose, cov, t, keep_xy_m=keep)
-        else:
+        elif self.goals_xy is not None:
             decision = self._goal_plan(pose)
         compute = time.perf_counter() - w
         self.log.planning_compute_s.append(compute)
@@ -357,7 +413,7 @@ class Mission:
             self._goal_i += 1
             self._goal_failures = 0
         if self._goal_i >= len(self.goals_xy):
-            return "every goal was visited"
+            return None if self.operated else "every goal was visited"
         goal = self.goals_xy[self._goal_i]
         p, why = try_plan(cm, pose[:2], goal if target is None else target, self.cfg.exploration.planner)
         if p is None:
@@ -372,7 +428,7 @@ class Mission:
 
     def _apply_plan(self, item: tuple[float, ExplorationDecision | Plan | str | None]) -> None:
         t_made, d = item
-        if self.ended:
+        if self.ended or t_made < self._command_t_s:
             return
         if isinstance(d, str):
             self._end("complete", d)
@@ -382,7 +438,10 @@ class Mission:
             self.log.last_reason = d.reason
             self.log.last_goals = d.goals
             if d.done:
-                self._end("complete", d.reason)
+                if self.operated:  # hover for the operator's next command
+                    self.exploring = False
+                else:
+                    self._end("complete", d.reason)
                 return
             goal = d.goal_xyt
             p = d.plan
@@ -392,7 +451,7 @@ class Mission:
         else:
             p = d
             goal = None if p is None else np.array([*p.goal_xy, math.nan])
-        if p is None or self.t_s < self._hold_until_s:
+        if p is None or self.held or self.t_s < self._hold_until_s:
             return
         # Keep flying the current path while it leads to the same goal and stays clear on the new cost
         # map: replacing it every second would restart the reference from rest each time.
