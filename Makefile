@@ -17,8 +17,16 @@ $(STAMP): pyproject.toml | $(PY)
 	$(PY) -m pip install --quiet -e ".[dev,station,rerun]"
 	touch $(STAMP)
 
+# `make demo STATION=1 [PORT=8765]`: the same exploration of `hallways` in the ground station instead
+# (it prints the page's URL with its session token; Ctrl-C stops it; no run folder is written).
+STATION ?=
+PORT ?= 8765
 demo: $(STAMP)
+ifeq ($(STATION),)
 	$(VENV)/bin/hoverfly demo --out runs/demo
+else
+	$(VENV)/bin/hoverfly station --world hallways --port $(PORT)
+endif
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks

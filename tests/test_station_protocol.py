@@ -102,6 +102,21 @@ def test_tiles_round_trip_at_one_byte_per_cell() -> None:
         P.decode_tile(P.Tile(0, 0, "!!!"), 64)
 
 
+def test_scan_points_round_trip_to_the_centimetre() -> None:
+    rng = np.random.default_rng(1)
+    origin = (250.0, -40.0)  # far from the map origin: points travel relative to the laser
+    pts = np.column_stack([rng.uniform(-30, 30, (540, 2)) + origin, rng.uniform(0.5, 1.5, 540)])
+    text = P.encode_points(pts, origin)
+    assert len(text) == 4 * (540 * 6 // 3)  # 6 bytes a point, base64
+    back = P.decode_points(text, origin)
+    assert back.shape == (540, 3) and np.abs(back - pts).max() <= 0.005 + 1e-9
+    assert P.decode_points(P.encode_points(np.zeros((0, 3)), origin), origin).shape == (0, 3)
+    with pytest.raises(P.ProtocolError, match="whole number"):
+        P.decode_points("AAAA", origin)
+    with pytest.raises(P.ProtocolError, match="not base64"):
+        P.decode_points("@@", origin)
+
+
 def _room_state() -> StationState:
     """A 6 x 4 m room mapped free, walls occupied, the world east of x = 6 m unknown, anchored at (0, 0)."""
     n, res = 64, 0.1

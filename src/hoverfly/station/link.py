@@ -121,8 +121,9 @@ class _Tap:
         self._rtf: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)
 
     def on_scan(self, scan: LaserScan) -> None:
+        wall = time.time()  # the scan-to-screen latency starts here, before the stack works on it
         self.m.on_scan(scan)
-        self._scan, self._scan_wall_s = scan, time.time()
+        self._scan, self._scan_wall_s = scan, wall
 
     def command(self, t: float) -> Any:
         cmd = self.m.command(t)
@@ -185,7 +186,7 @@ class _Tap:
             return
         roll, pitch = st.attitude_smoother.at(scan.stamp_s)
         z = float(st.estimator.estimate().position_m[2]) + st.cfg.sim.laser.offset_body_m[2]
-        pts = np.round(scan_points_world(scan, pose, z, roll, pitch, self.cfg.scan_stride), 3)
+        pts = scan_points_world(scan, pose, z, roll, pitch, self.cfg.scan_stride)
         ok = bool(st.scan_log.ok[-1]) if st.scan_log.ok else False
         self.link.put(
             P.ScanView(
@@ -194,7 +195,7 @@ class _Tap:
                 self._scan_wall_s,
                 ok,
                 (round(float(pose[0]), 3), round(float(pose[1]), 3), round(float(pose[2]), 4)),
-                tuple(map(tuple, pts.tolist())),
+                P.encode_points(pts, (float(pose[0]), float(pose[1]))),
             )
         )
 
@@ -355,6 +356,8 @@ class SimVehicle:
         self.stop_requested = False
         self.mission: Mission | None = None
         self.error = ""
+        # Once the thread has ended: its wall time, its own CPU time, and the simulated time flown.
+        self.wall_s = self.cpu_s = self.sim_s = math.nan
         self._pending: collections.deque[tuple[str, tuple[float, float] | None]] = collections.deque()
         self._thread = threading.Thread(target=self._run, name=f"mission-{mission_id}", daemon=True)
 
@@ -439,6 +442,7 @@ class SimVehicle:
             taps.append(self._tap(m))
             return taps[-1]
 
+        w0, c0 = time.perf_counter(), time.thread_time()
         try:
             m, _ = run_mission(
                 self.world,
@@ -454,6 +458,8 @@ class SimVehicle:
             m = self.mission  # type: ignore[assignment]
             if m is not None and not m.ended:
                 m.ended, m.reason = "crashed", self.error.strip().splitlines()[-1]
+        self.wall_s, self.cpu_s = time.perf_counter() - w0, time.thread_time() - c0
+        self.sim_s = m.t_s if m is not None else 0.0
         if taps and m is not None:
             # The final state: the station's queue may be full, so wait a little for room this time.
             t = taps[-1]

@@ -15,8 +15,10 @@ points of the estimated path), :class:`VehicleState`, :class:`ScanView`, :class:
 :class:`ClearGoals`, :class:`SetExploring`, :class:`Hold`, :class:`Land` and :class:`NewMission`.
 
 Units are in the field names; frames: the map (world x-y) frame of the vehicle's estimate, angles in
-radians.  Map tiles: ``tile_cells`` x ``tile_cells`` cells, tile (row, col) covering global cells
-[row * tile_cells, (row + 1) * tile_cells) in y from ``anchor_xy_m`` (and likewise in x), each cell
+radians.  Scan points: (N, 3) int16 little-endian centimetres, (x, y) relative to the laser's position
+and z absolute, base64-encoded (:func:`encode_points`).  Map tiles: ``tile_cells`` x ``tile_cells``
+cells, tile (row, col) covering global cells [row * tile_cells, (row + 1) * tile_cells) in y from
+``anchor_xy_m`` (and likewise in x), each cell
 one byte round(255 * p(occupied)) (so 128 is unknown), row-major with the row index growing with y,
 deflated (zlib) and base64-encoded in ``cells_b64``.
 """
@@ -117,14 +119,16 @@ class VehicleState:
 class ScanView:
     """The latest scan: its stamp, the wall clock (s since the epoch) when the vehicle's stack received
     it (for the scan-to-screen latency), whether the scan matcher placed it, the laser pose it is drawn
-    from, and its returns in the world frame (3D: the scan plane tilts with the vehicle)."""
+    from, and its returns in the world frame (3D: the scan plane tilts with the vehicle), packed by
+    :func:`encode_points` relative to the laser's (x, y) (a thousand numbers as JSON text cost the
+    sender ten times more)."""
 
     mission_id: int
     t_s: float
     wall_s: float
     ok: bool
     laser_pose_xyt: tuple[float, float, float]
-    points_m: tuple[tuple[float, float, float], ...]
+    points_b64: str
 
 
 @dataclass(frozen=True)
@@ -285,7 +289,10 @@ def _plain(v: Any) -> Any:
     if type(v) in _SCALARS:
         return v
     if isinstance(v, tuple):
-        return [x if type(x) in _SCALARS else _plain(x) for x in v]
+        # json writes tuples as arrays: only tuples of records need converting (message tuples are homogeneous).
+        if not v or type(v[0]) in _SCALARS or (type(v[0]) is tuple and (not v[0] or type(v[0][0]) in _SCALARS)):
+            return v
+        return [_plain(x) for x in v]
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
         return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
     if isinstance(v, tuple):
@@ -423,3 +430,26 @@ def decode_tile(tile: Tile, tile_cells: int) -> NDArray[np.uint8]:
     if len(raw) != tile_cells * tile_cells:
         raise ProtocolError(f"tile ({tile.row}, {tile.col}): {len(raw)} bytes, expected {tile_cells}^2")
     return np.frombuffer(raw, dtype=np.uint8).reshape(tile_cells, tile_cells)
+
+
+# --- scan points ---------------------------------------------------------------------------------------
+
+
+def encode_points(points_m: NDArray[np.float64], origin_xy_m: tuple[float, float]) -> str:
+    """World points (N, 3) m as base64 of int16 centimetres, (x, y) relative to ``origin_xy_m`` (within
+    327 m of it; farther points are clipped)."""
+    p = np.asarray(points_m, dtype=np.float64).reshape(-1, 3) - np.array([origin_xy_m[0], origin_xy_m[1], 0.0])
+    cm = np.clip(np.rint(100.0 * p), -32768, 32767).astype("<i2")
+    return base64.b64encode(cm.tobytes()).decode("ascii")
+
+
+def decode_points(points_b64: str, origin_xy_m: tuple[float, float]) -> NDArray[np.float64]:
+    """The world points (N, 3) m of :func:`encode_points`; ProtocolError if the text does not fit."""
+    try:
+        raw = base64.b64decode(points_b64, validate=True)
+    except ValueError as e:
+        raise ProtocolError(f"scan points: not base64: {e}") from None
+    if len(raw) % 6:
+        raise ProtocolError(f"scan points: {len(raw)} bytes, not a whole number of (x, y, z) int16 triples")
+    p = np.frombuffer(raw, dtype="<i2").reshape(-1, 3).astype(np.float64) / 100.0
+    return p + np.array([origin_xy_m[0], origin_xy_m[1], 0.0])

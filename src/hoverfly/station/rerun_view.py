@@ -21,6 +21,15 @@ from numpy.typing import NDArray
 from hoverfly.station import protocol as P
 
 FloatArray = NDArray[np.float64]
+ENTITIES = (
+    "world/map/occupied",
+    "world/vehicle",
+    "world/vehicle/heading",
+    "world/trail",
+    "world/scan/points",
+    "world/scan/plane",
+    "world/plan",
+)
 
 
 def prism_strips(world: Any) -> list[FloatArray]:
@@ -58,7 +67,8 @@ class RerunView:
         rr, rec = self.rr, self.rec
         if isinstance(msg, P.MissionInfo):
             self.info, self.occupied, self.trail = msg, {}, []
-            rec.log("world", rr.Clear(recursive=True))
+            for path in ENTITIES:
+                rec.log(path, rr.Clear(recursive=False))
             if self.load_world is not None:
                 strips = prism_strips(self.load_world(msg.world))
                 rec.log("world/prisms", rr.LineStrips3D(strips, colors=[[150, 150, 160]], radii=0.01), static=True)
@@ -81,7 +91,7 @@ class RerunView:
                 xyz = np.column_stack([np.array(self.trail), np.full(len(self.trail), self.height_m)])
                 rec.log("world/trail", rr.LineStrips3D([xyz], colors=[[229, 57, 53]], radii=0.02))
         elif isinstance(msg, P.ScanView):
-            pts = np.array(msg.points_m).reshape(-1, 3)
+            pts = P.decode_points(msg.points_b64, msg.laser_pose_xyt[:2])
             rec.log("world/scan/points", rr.Points3D(pts, colors=[[0, 229, 255]], radii=0.02))
             if len(pts):
                 o = np.array([msg.laser_pose_xyt[0], msg.laser_pose_xyt[1], self.height_m])

@@ -291,7 +291,15 @@ function onMessage(m) {
       if (m.start <= S.trail.length) { S.trail.length = m.start; S.trail.push(...m.xy_m); }
       break;
     case "vehicle_state": S.pose = m; break;
-    case "scan": S.scan = m; break;
+    case "scan": {
+      // (N, 3) int16 little-endian centimetres, (x, y) relative to the laser (protocol.encode_points).
+      const b = b64bytes(m.points_b64), v = new DataView(b.buffer), n = Math.floor(b.length / 6);
+      const ox = m.laser_pose_xyt[0], oy = m.laser_pose_xyt[1], pts = new Array(n);
+      for (let i = 0; i < n; i++) pts[i] = [ox + v.getInt16(6 * i, true) / 100, oy + v.getInt16(6 * i + 2, true) / 100, v.getInt16(6 * i + 4, true) / 100];
+      m.points_m = pts;
+      S.scan = m;
+      break;
+    }
     case "plan": S.plan = m; break;
     case "status": S.status = m; break;
     case "command_result": {
