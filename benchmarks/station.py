@@ -75,6 +75,8 @@ class Run:
     rtf: float
     thread_cpu: float
     process_cpu: float
+    publish_cpu: float = 0.0  # of thread_cpu: the tap making telemetry
+    server_cpu: float = 0.0  # the server's thread
 
 
 def alone(world: str, sim_s: float, seed: int) -> Run:
@@ -101,7 +103,8 @@ def with_station(world: str, sim_s: float, seed: int, page: Any | None, speed: f
         assert isinstance(link, SimVehicle)
         link.join()
         proc = time.process_time() - p0
-    return Run(link.sim_s / link.wall_s, link.cpu_s / link.sim_s, proc / link.sim_s)
+    sim = link.sim_s
+    return Run(sim / link.wall_s, link.cpu_s / sim, proc / sim, link.publish_s / sim, srv.cpu_s / sim)
 
 
 def cmd_rtf(a: argparse.Namespace) -> None:
@@ -118,6 +121,19 @@ def cmd_rtf(a: argparse.Namespace) -> None:
         return statistics.median(getattr(x, f) for x in rows[k])
 
     print(f"\n{a.world}, {a.sim_s:.0f} s simulated, seed {a.seed}, {a.repeats} repeats (interleaved), medians")
+    print("\nThe station's own work, measured where it runs: CPU ms per simulated second of the flight's thread, of")
+    print("the tap making telemetry in it, of the server's thread; and the station's (tap + server) CPU per wall")
+    print("second, which the GIL takes from the flight loop: the bound on its cost to the real-time factor.")
+    print("| run | real-time factor | flight thread | the tap | server thread | station per wall s | cost bound |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    for k in ("station, no browser", "station + Chromium"):
+        for x in rows[k]:
+            per_wall = (x.publish_cpu + x.server_cpu) * x.rtf
+            print(
+                f"| {k} | {x.rtf:.2f}x | {1000 * x.thread_cpu:.0f} | {1000 * x.publish_cpu:.1f} "
+                f"| {1000 * x.server_cpu:.1f} | {1000 * per_wall:.1f} ms | {per_wall:.1%} |"
+            )
+    print("\nWhole flights (noisy on a shared machine):")
     print(
         "| flight loop | real-time factor | flight thread CPU (ms per simulated s) | process CPU (ms per simulated s)"
         " | cost: 1 - alone / station, flight thread CPU | process CPU | real-time factor |"

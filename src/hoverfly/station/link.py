@@ -119,6 +119,7 @@ class _Tap:
         self._trail_n = 0  # trail points sent
         self._trail_last: tuple[float, float] | None = None
         self._rtf: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)
+        self._last_plan: P.PlanView | None = None
 
     def on_scan(self, scan: LaserScan) -> None:
         wall = time.time()  # the scan-to-screen latency starts here, before the stack works on it
@@ -139,9 +140,11 @@ class _Tap:
         if now >= self._next_telemetry or self.link.stop_requested:
             self._next_telemetry = now + 1.0 / self.cfg.telemetry_rate_hz
             self._rtf.append((now, t))
+            c0 = time.thread_time()
             self.publish(t, now >= self._next_map)
             if now >= self._next_map:
                 self._next_map = now + 1.0 / self.cfg.map_rate_hz
+            self.link.publish_s += time.thread_time() - c0
         if self.link.stop_requested and not self.m.ended:
             self.m.send("land")
         return cmd
@@ -173,7 +176,10 @@ class _Tap:
         )
         if self._scan is not None:
             self._publish_scan(mid)
-        put(self._plan_view(mid, t))
+        plan = self._plan_view(mid, t)
+        same = replace(plan, t_s=0.0)
+        if same != self._last_plan and put(plan):  # the plan only when it changed
+            self._last_plan = same
         put(self._status(mid, t))
 
     def _publish_scan(self, mid: int) -> None:
@@ -358,6 +364,7 @@ class SimVehicle:
         self.error = ""
         # Once the thread has ended: its wall time, its own CPU time, and the simulated time flown.
         self.wall_s = self.cpu_s = self.sim_s = math.nan
+        self.publish_s = 0.0  # the flight thread's CPU time spent making telemetry
         self._pending: collections.deque[tuple[str, tuple[float, float] | None]] = collections.deque()
         self._thread = threading.Thread(target=self._run, name=f"mission-{mission_id}", daemon=True)
 

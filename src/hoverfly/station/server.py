@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import hmac
 import json
+import math
 import queue
 import secrets
 import threading
@@ -221,7 +222,9 @@ class Station:
 
     # --- WebSocket ---------------------------------------------------------------------------------
     async def _ws(self, request: web.Request) -> web.WebSocketResponse:
-        ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=1 << 16)
+        # No permessage-deflate: it cost the flight's process more than the whole station (the map tiles are
+        # deflated already, and the scan points packed).
+        ws = web.WebSocketResponse(heartbeat=20.0, max_msg_size=1 << 16, compress=False)
         await ws.prepare(request)
         token = request.query.get("token", "")
         client = _Client(
@@ -309,7 +312,10 @@ class Station:
             if old is not None:
                 await loop.run_in_executor(None, old.stop)
             self.mission_id += 1
-            self.link = await loop.run_in_executor(None, self.make_link, cmd.world, cmd.seed, self.mission_id)
+            try:
+                self.link = await loop.run_in_executor(None, self.make_link, cmd.world, cmd.seed, self.mission_id)
+            except Exception as e:  # e.g. a world file that no longer loads: the old mission has stopped
+                return False, f"refused: mission {self.mission_id} in {cmd.world!r} could not start: {e}"
             self.link.start()
         finally:
             self._switching = False
@@ -343,6 +349,7 @@ class ServerThread:
         self.station = station
         self.host, self.port, self.timeout_s = host, port, timeout_s
         self.url = ""
+        self.cpu_s = math.nan  # once stopped: the CPU time of the server's thread
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -350,6 +357,8 @@ class ServerThread:
         self._thread = threading.Thread(target=self._main, name="station-server", daemon=True)
 
     def _main(self) -> None:
+        c0 = time.thread_time()
+
         async def main() -> None:
             self._loop = asyncio.get_running_loop()
             self._stop = asyncio.Event()
@@ -367,6 +376,7 @@ class ServerThread:
 
         with contextlib.suppress(Exception):
             asyncio.run(main())
+        self.cpu_s = time.thread_time() - c0
 
     def __enter__(self) -> ServerThread:
         self._thread.start()
