@@ -94,16 +94,17 @@ def one(model: str, world: str, seed: int, sets: dict[str, Any], out: Path) -> d
 
 def table(rows: list[dict[str, Any]]) -> str:
     lines = [
-        "| model | world, seed | path (m) | every scan: scans, failed | drift per 10 m (m) | rel. trans. error (mm) "
-        "| median score | thinned: scans, failed | drift per 10 m (m) | rel. trans. error (m) | median (m) "
-        "| median score |",
-        "| --- | --- | ---: | --- | ---: | --- | ---: | --- | ---: | --- | ---: | ---: |",
+        "| model | world, seed | path (m) | every scan: scans, failed | pairs > 10 cm or 2° | drift per 10 m (m) "
+        "| rel. trans. error (mm) | median score | thinned: scans, failed | drift per 10 m (m) | rel. trans. error (m) "
+        "| median (m) | median score |",
+        "| --- | --- | ---: | --- | ---: | ---: | --- | ---: | --- | ---: | --- | ---: | ---: |",
     ]
     for r in rows:
         d, s = r["dense"], r["sparse"]
         lines.append(
             f"| {r['model']} | {r['world']}, {r['seed']} | {r['distance_m']:.1f} | {d['scans']}, {d['failed_scans']} "
-            f"| {d['drift_per_10m_m']:.3f} | {1e3 * d['rel_trans_error_mean_m']:.1f} ± "
+            f"| {d['pairs_over_10cm_or_2deg']} | {d['drift_per_10m_m']:.3f} "
+            f"| {1e3 * d['rel_trans_error_mean_m']:.1f} ± "
             f"{1e3 * d['rel_trans_error_std_m']:.1f} | {r['dense_score']:.3f} | {s['scans']}, {s['failed_scans']} "
             f"| {s['drift_per_10m_m']:.2f} | {s['rel_trans_error_mean_m']:.3f} ± {s['rel_trans_error_std_m']:.3f} "
             f"| {s['rel_trans_error_median_m']:.3f} | {r['sparse_score']:.3f} |"

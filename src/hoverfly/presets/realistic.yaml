@@ -15,11 +15,11 @@ sim:
     stamp_jitter_std_s: 0.002
     scan_loss_probability: 0.01
   imu:
-    vibration_accel_std_mps2: 0.3           # rotor vibration at hover, grows with thrust
-    vibration_gyro_std_radps: 0.01
-    bias_jump_rate_per_s: 0.005             # about one jump in 200 s
-    accel_bias_jump_std_mps2: 0.05
-    gyro_bias_jump_std_radps: 0.002
+    vibration_accel_std_mps2: 0.1           # rotor vibration at hover (3.5x the white noise), grows with thrust
+    vibration_gyro_std_radps: 0.005
+    bias_jump_rate_per_s: 0.002             # small bias steps (temperature, knocks), about one in 8 min;
+    accel_bias_jump_std_mps2: 0.01          # larger ones are the imu_bias_jump fault (a 0.05 m/s^2 vertical
+    gyro_bias_jump_std_radps: 0.0005        # step loses the onboard height: docs/results.md)
     accel_range_mps2: 39.24                 # +-4 g
     gyro_range_radps: 5.236                 # +-300 deg/s
   vehicle:
