@@ -11,6 +11,7 @@ from typing import Annotated, Any, NoReturn
 import typer
 import yaml
 
+from hoverfly import cli_generate as _cli_generate
 from hoverfly import signals
 from hoverfly.config import HoverflyConfig, build_config, config_yaml, measured_latencies, preset_names
 from hoverfly.validation import ConfigError
@@ -148,6 +149,9 @@ def world_show(
     out.parent.mkdir(parents=True, exist_ok=True)
     save_world_png(w, out)
     typer.echo(f"wrote {out}")
+
+
+_cli_generate.register(world_app, _fail)  # hoverfly world generate (cli_generate.py)
 
 
 @app.command()
