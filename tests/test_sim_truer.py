@@ -136,6 +136,18 @@ def test_surface_bias_is_one_offset_per_surface_for_the_flight() -> None:
     assert np.std(offsets) == pytest.approx(0.02, rel=0.15)
 
 
+def test_floor_bias_is_apart_from_the_prisms() -> None:
+    exact = LaserConfig(noise_std_near_m=0.0, noise_std_far_m=0.0)
+    open_world = World("open", (), floor_z_m=0.0, ceiling_z_m=50.0)
+    for field, floor_moves in (("surface_bias_std_m", False), ("floor_bias_std_m", True)):
+        cfg = dataclasses.replace(exact, **{field: 0.02})
+        r = residuals(cfg, open_world, hover(0.0, 0.0), 3)
+        # The beams the mirror sends down to the floor; their range also holds the laser-to-mirror leg.
+        deflected = r[:, : cfg.deflected_beams] - cfg.mirror_distance_m
+        assert np.ptp(deflected) < 1e-12
+        assert (abs(deflected[0, 0]) > 1e-4) == floor_moves
+
+
 def test_glass_and_mirror_in_a_scan() -> None:
     # A mirror 2 m ahead square-on to the middle beam; the specular cone holds the central beams only.
     cfg = dataclasses.replace(FAN, noise_std_near_m=0.0, noise_std_far_m=0.0, specular_return_cos_min=math.cos(0.02))

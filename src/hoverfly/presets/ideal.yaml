@@ -6,6 +6,8 @@ sim:
   laser:
     noise_std_slope_m_per_m: 0.0
     noise_incidence_gain: 0.0
+    surface_bias_std_m: 0.0
+    floor_bias_std_m: 0.0
     dropout_grazing_cos_max: 0.0
     dropout_probability: 0.0
     mixed_pixel_probability: 0.0

@@ -4,12 +4,13 @@
 base: flight
 sim:
   laser:
-    noise_std_slope_m_per_m: 0.001          # std grows 1 mm per metre of range
+    noise_std_slope_m_per_m: 0.002          # std grows 2 mm per metre of range (3 cm at 10 m)
     noise_incidence_gain: 0.25              # and with 1 / cos(incidence): x1.7 at 75 deg
-    surface_bias_std_m: 0.01                # each surface reads long or short by its own offset
+    surface_bias_std_m: 0.02                # each prism reads long or short by its own offset (colour, finish)
+    floor_bias_std_m: 0.0                   # off: the simulated EKF starts from the true height (sim/config.py)
     dropout_grazing_cos_max: 0.1            # no return beyond about 84 deg of incidence
     dropout_probability: 0.01
-    mixed_pixel_probability: 0.5            # half the depth edges give a beam between the two surfaces
+    mixed_pixel_probability: 1.0            # every depth edge gives a beam between the two surfaces
     mixed_pixel_min_jump_m: 0.1
     specular_return_cos_min: 0.985          # glass and mirrors return within about 10 deg of normal
     stamp_jitter_std_s: 0.002

@@ -107,9 +107,12 @@ class LaserConfig:
 
     * range noise std = the near/far step above + ``noise_std_slope_m_per_m`` x range, times
       1 + ``noise_incidence_gain`` (1 / cos(incidence) - 1) (cos floored at 0.1);
-    * ``surface_bias_std_m``: each surface (prism, floor, ceiling) reads long or short by its
-      own offset, drawn once per flight from N(0, std) (paint, colour and finish shift a
-      time-of-flight range by centimetres);
+    * ``surface_bias_std_m``: each prism reads long or short by its own offset, drawn once per
+      flight from N(0, std) (paint, colour and finish shift a time-of-flight range by
+      centimetres); ``floor_bias_std_m`` the same for the floor and the ceiling, apart because
+      the floor is what the deflected beams measure height from: the simulated EKF starts from
+      the true height with a tiny std, where a real vehicle would start from its own, equally
+      offset, reading (a 1.6 cm floor offset loses the onboard height within 7 s; docs/results.md);
     * ``dropout_grazing_cos_max``: a beam meeting its surface with |cos(incidence)| below this
       returns nothing; ``dropout_probability``: any beam is lost with this probability;
     * mixed pixels: at a depth edge (neighbouring ranges more than ``mixed_pixel_min_jump_m``
@@ -137,6 +140,7 @@ class LaserConfig:
     noise_std_slope_m_per_m: float = 0.0
     noise_incidence_gain: float = 0.0
     surface_bias_std_m: float = 0.0
+    floor_bias_std_m: float = 0.0
     dropout_grazing_cos_max: float = 0.0
     dropout_probability: float = 0.0
     mixed_pixel_probability: float = 0.0
@@ -151,6 +155,7 @@ class LaserConfig:
         _check(n, "noise_std_slope_m_per_m", self.noise_std_slope_m_per_m, 0.0, 0.1)
         _check(n, "noise_incidence_gain", self.noise_incidence_gain, 0.0, 10.0)
         _check(n, "surface_bias_std_m", self.surface_bias_std_m, 0.0, 1.0)
+        _check(n, "floor_bias_std_m", self.floor_bias_std_m, 0.0, 1.0)
         _check(n, "dropout_grazing_cos_max", self.dropout_grazing_cos_max, 0.0, 1.0)
         _check_probability(n, "dropout_probability", self.dropout_probability)
         _check_probability(n, "mixed_pixel_probability", self.mixed_pixel_probability)

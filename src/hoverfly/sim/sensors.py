@@ -104,9 +104,12 @@ class Laser:
         self.people = people
         # Per-surface range offsets: prisms 0..P-1, then the floor and the ceiling (hit codes -2, -3), 0 for none.
         n_p = len(index.world.prisms)
-        self._surface_bias = np.zeros(n_p + 4)
-        if cfg.surface_bias_std_m > 0.0:
-            self._surface_bias[: n_p + 2] = cfg.surface_bias_std_m * self._fx.standard_normal(n_p + 2)
+        self._surface_bias = np.zeros(n_p + 3)
+        self._biased = cfg.surface_bias_std_m > 0.0 or cfg.floor_bias_std_m > 0.0
+        if self._biased:
+            z = self._fx.standard_normal(n_p + 2)
+            self._surface_bias[:n_p] = cfg.surface_bias_std_m * z[:n_p]
+            self._surface_bias[n_p : n_p + 2] = cfg.floor_bias_std_m * z[n_p:]
         n = cfg.beams
         angles = cfg.angle_min_rad + cfg.angle_increment_rad * np.arange(n)
         planar = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(n)])
@@ -199,9 +202,9 @@ class Laser:
         )
         ranges = hits.range_m
         cos_i = hits.cos_incidence
-        if cfg.surface_bias_std_m > 0.0:
+        if self._biased:
             # hit -2 (floor) and -3 (ceiling) index P and P+1; -1 (none) P+2, which stays 0.
-            n_p = len(self._surface_bias) - 4
+            n_p = len(self._surface_bias) - 3
             code = np.where(hits.hit >= 0, hits.hit, n_p - 2 - hits.hit)
             code = np.where(hits.hit == -1, n_p + 2, code)
             ranges = ranges + self._surface_bias[code]
