@@ -4,6 +4,19 @@ The reference point advances along the path at the cruise speed, accelerating an
 braking within ``accel_max_mps2`` (it stops at the last waypoint), and waits when the
 vehicle falls more than ``max_lag_m`` behind it.  It gives position, velocity and
 heading (along the path) of the reference.
+
+Options for tight places (all off by default; missions turn them on, docs/planning.md):
+
+* ``max_lead_m``: the reference never runs more than this far along the path ahead of the
+  vehicle's own projection on it; it brakes (at ``accel_max_mps2``) to wait.  A position
+  controller chasing a point far ahead cuts the corner between them: in a turn into a door
+  the vehicle then heads for the jamb.
+* ``yaw_rate_max_radps`` and ``face_speed_min_mps``: the heading turns towards the path's
+  direction at no more than that rate, from that speed up; ``turn_first_rad``: while the
+  heading is more than that off the path's direction the reference does not move on (it
+  turns first), so the vehicle flies where its laser looks (the laser is blind behind);
+* ``brake_mps2``: the deceleration planned for bends and speed caps (default: ``accel_max_mps2``).
+  A gentle one slows the vehicle well before a door instead of at its jamb.
 """
 
 from __future__ import annotations
@@ -38,6 +51,11 @@ class PathReferenceConfig:
     face_motion: bool = True
     lateral_accel_max_mps2: float = math.inf
     corner_speed_min_mps: float = 0.1
+    max_lead_m: float = math.inf
+    yaw_rate_max_radps: float = math.inf
+    face_speed_min_mps: float = 0.2
+    turn_first_rad: float = math.inf
+    brake_mps2: float | None = None
 
     def __post_init__(self) -> None:
         for name in (
@@ -47,10 +65,20 @@ class PathReferenceConfig:
             "waypoint_radius_m",
             "lateral_accel_max_mps2",
             "corner_speed_min_mps",
+            "max_lead_m",
+            "yaw_rate_max_radps",
+            "turn_first_rad",
         ):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v > 0 and (math.isfinite(v) or name == "lateral_accel_max_mps2")):
+            may_be_inf = name in ("lateral_accel_max_mps2", "max_lead_m", "yaw_rate_max_radps", "turn_first_rad")
+            if not (isinstance(v, (int, float)) and v > 0 and (math.isfinite(v) or may_be_inf)):
                 raise ValueError(f"PathReferenceConfig.{name} = {v!r}: must be a positive number")
+        b = self.brake_mps2
+        if b is not None and not (isinstance(b, (int, float)) and math.isfinite(b) and b > 0):
+            raise ValueError(f"PathReferenceConfig.brake_mps2 = {b!r}: must be a positive number or None")
+        v = self.face_speed_min_mps
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"PathReferenceConfig.face_speed_min_mps = {v!r}: must be a number >= 0")
 
 
 class PathReference:
@@ -100,6 +128,7 @@ class PathReference:
         self._v = min(max(float(v0_mps), 0.0), self.cfg.cruise_speed_mps)
         self._t_last: float | None = None
         self._yaw = yaw0_rad
+        self._s_vehicle = 0.0  # the vehicle's projection on the path (arc length, m), never decreasing
         self.reached = 0
 
     def _point(self, s: float) -> tuple[list[float], list[float]]:
@@ -121,6 +150,39 @@ class PathReference:
     def done(self) -> bool:
         return self.reached >= len(self.waypoints_m)
 
+    def _project(self, p: tuple[float, float, float], s_max: float) -> float:
+        """Arc length of the point of the path nearest ``p`` with arc length in [self._s_vehicle, s_max]."""
+        cum, wp = self._cum_list, self._wp
+        i0 = max(bisect.bisect_right(cum, self._s_vehicle) - 1, 0)
+        i1 = min(bisect.bisect_right(cum, s_max), len(cum) - 1)
+        best_d, best_s = math.inf, self._s_vehicle
+        for i in range(i0, max(i1, i0 + 1)):
+            if i + 1 >= len(wp):
+                break
+            a, b = wp[i], wp[i + 1]
+            L = cum[i + 1] - cum[i]
+            if L <= 0:
+                continue
+            f = sum((p[k] - a[k]) * (b[k] - a[k]) for k in range(3)) / (L * L)
+            lo = (self._s_vehicle - cum[i]) / L
+            hi = (s_max - cum[i]) / L
+            f = min(max(f, lo, 0.0), hi, 1.0)
+            d = math.dist(p, [a[k] + f * (b[k] - a[k]) for k in range(3)])
+            if d < best_d:
+                best_d, best_s = d, cum[i] + f * L
+        return max(best_s, self._s_vehicle)
+
+    def ahead(self, position_m: FloatArray, length_m: float) -> FloatArray:
+        """The path (K, 3) from the point nearest ``position_m`` (searched up to the reference's own point)
+        over the next ``length_m`` of arc length; the last point alone when the path has no length."""
+        if self.length_m <= 0.0 or length_m <= 0.0:
+            return np.array([self._wp[-1]], dtype=np.float64)
+        p = tuple(float(v) for v in position_m)
+        s0 = self._project((p[0], p[1], p[2]), max(self._s, self._s_vehicle) + 0.5)
+        s1 = min(self.length_m, s0 + length_m)
+        inner = [self._wp[i] for i in range(len(self._wp)) if s0 < self._cum_list[i] < s1]
+        return np.array([self._point(s0)[0], *inner, self._point(s1)[0]], dtype=np.float64)
+
     def update(self, t: float, position_m: FloatArray) -> Setpoint:
         c = self.cfg
         dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
@@ -133,11 +195,21 @@ class PathReference:
             i0 = bisect.bisect_right(self._cum_list, self._s)
             ahead = self._cum[i0:] - self._s
             if ahead.size:
-                allow = np.sqrt(self._v_corner[i0:] ** 2 + 2.0 * c.accel_max_mps2 * ahead)
+                brake = c.accel_max_mps2 if c.brake_mps2 is None else c.brake_mps2
+                allow = np.sqrt(self._v_corner[i0:] ** 2 + 2.0 * brake * ahead)
                 v_target = min(v_target, float(allow.min()))
-        p_ref, _ = self._point(self._s)
+        p_ref, tangent = self._point(self._s)
         if math.dist(p_ref, (px, py, pz)) > c.max_lag_m:
             v_target = 0.0
+        if math.isfinite(c.max_lead_m):
+            # Brake to wait once the reference leads the vehicle's projection on the path by max_lead_m.
+            self._s_vehicle = self._project((px, py, pz), self._s)
+            room = max(0.0, self._s_vehicle + c.max_lead_m - self._s)
+            v_target = min(v_target, math.sqrt(2.0 * c.accel_max_mps2 * room))
+        face = c.face_motion and math.hypot(tangent[0], tangent[1]) > 0.5 and remaining > 1e-6
+        if face and math.isfinite(c.turn_first_rad):
+            if abs(wrap_angle(math.atan2(tangent[1], tangent[0]) - self._yaw)) > c.turn_first_rad:
+                v_target = 0.0
         dv = c.accel_max_mps2 * dt
         self._v += min(max(v_target - self._v, -dv), dv)
         self._s = min(self.length_m, self._s + self._v * dt)
@@ -149,6 +221,12 @@ class PathReference:
             and self._cum_list[self.reached] <= self._s + c.waypoint_radius_m
         ):
             self.reached += 1
-        if c.face_motion and self._v > 0.2 and math.hypot(tangent[0], tangent[1]) > 0.5:
-            self._yaw = math.atan2(tangent[1], tangent[0])
+        if c.face_motion and math.hypot(tangent[0], tangent[1]) > 0.5:
+            # Turning in place before moving on (turn_first_rad) faces the path from rest; otherwise from
+            # face_speed_min_mps up.
+            turning = math.isfinite(c.turn_first_rad) and self.length_m - self._s > 1e-6
+            if self._v > c.face_speed_min_mps or turning:
+                want = math.atan2(tangent[1], tangent[0])
+                step = c.yaw_rate_max_radps * dt
+                self._yaw = wrap_angle(self._yaw + min(max(wrap_angle(want - self._yaw), -step), step))
         return Setpoint(t, np.array(p_ref), self._yaw, np.array(tangent) * self._v, None)

@@ -61,6 +61,23 @@ class CoverageRecorder:
                 f.write(f"{t:.2f},{e:.4f},{d:.3f}\n")
 
 
+def _frontier_metrics(m: Mission) -> dict[str, Any]:
+    """The explorer's state at the end: its last decision and the frontier regions it left out, and why."""
+    ex = m.explorer
+    if ex is None:
+        return {}
+    c = ex.counts
+    return {
+        "last_decision": m.log.last_reason,
+        "frontier_regions_left": c.regions if c else 0,
+        "frontier_regions_blacklisted": c.blacklisted if c else 0,
+        "frontier_regions_unreachable": c.unreachable if c else 0,
+        "frontier_regions_without_candidate": c.without_candidate if c else 0,
+        "blacklist_discs": len(ex.blacklist),
+        "blacklist_forgiven": ex.forgiven,
+    }
+
+
 def mission_metrics(
     world: World, m: Mission, res: FlightResult, start: tuple[float, float, float, float]
 ) -> dict[str, Any]:
@@ -99,6 +116,8 @@ def mission_metrics(
             "goals": len(m.log.goals_xyt),
             "plans": len(m.log.plans),
             "reactive_stops": m.log.reactive_stops,
+            "reactive_backoffs": m.log.reactive_backoffs,
+            **_frontier_metrics(m),
             "goals_skipped": len(m.log.skipped_goals),
             "slam_scans": len(slam.compute_s) if slam else 0,
             "slam_compute_mean_s": float(np.mean(slam.compute_s)) if slam and slam.compute_s else math.nan,

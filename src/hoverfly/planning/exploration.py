@@ -95,6 +95,7 @@ class ExplorerConfig:
     plan_keep_s: float = 10.0
     plan_keep_deviation_m: float = 0.5
     done_confirmations: int = 3
+    forgive_blacklist: bool = False
     window_checks: bool = True
     window_margin_m: float = 1.5
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
@@ -148,6 +149,18 @@ class ExplorationDecision:
     goals: tuple[FrontierGoal, ...] = ()
     costmap: Costmap | None = None
     no_goal: NoGoal | None = None
+    frontier_counts: FrontierCounts | None = None
+
+
+@dataclass(frozen=True)
+class FrontierCounts:
+    """The frontier regions of the last goal choice: all of them, and those left out because every candidate
+    was blacklisted, none was reachable, or none was free and observable."""
+
+    regions: int
+    blacklisted: int
+    unreachable: int
+    without_candidate: int
 
 
 @dataclass
@@ -156,6 +169,7 @@ class _Goal:
     failures: int = 0
     plan: Plan | None = None
     plan_t_s: float = 0.0
+    clearance_m: float = math.inf  # the least obstacle distance a goal may keep (below: choose again)
 
 
 class Explorer:
@@ -170,6 +184,9 @@ class Explorer:
         self.last: ExplorationDecision | None = None
         self._failures: list[tuple[FloatArray, int]] = []
         self._none_left = 0  # consecutive updates that found no reachable frontier
+        self._forgiven: list[FloatArray] = []  # blacklist discs lifted once (forgive_blacklist)
+        self.forgiven = 0
+        self.counts: FrontierCounts | None = None
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -210,20 +227,48 @@ class Explorer:
         costmap: Costmap | None = None,
         no_goal: NoGoal | None = None,
     ) -> ExplorationDecision:
-        d = ExplorationDecision(t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap, no_goal)
+        d = ExplorationDecision(
+            t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap, no_goal, self.counts
+        )
         self.last = d
         return d
+
+    def _forgive(self) -> int:
+        """Lift the blacklist discs not lifted before (a frontier left near a reached goal may be seen from
+        elsewhere once the map has grown); a disc blacklisted again where one was lifted stays.  Returns how
+        many were lifted."""
+        r2 = self.cfg.blacklist_radius_m**2
+        keep: list[FloatArray] = []
+        lift: list[FloatArray] = []
+        for b in self.blacklist:
+            again = any(float((b[0] - f[0]) ** 2 + (b[1] - f[1]) ** 2) <= r2 for f in self._forgiven)
+            (keep if again else lift).append(b)
+        self.blacklist = keep
+        self._forgiven += lift
+        self._failures = []
+        self.forgiven += len(lift)
+        return len(lift)
 
     # ------------------------------------------------------------------ goal choice
 
     @staticmethod
-    def _inflated_at(costmap: Costmap, xy_m: FloatArray) -> bool:
-        """Whether the point (2,) m lies outside the map or in an inflated cell (lethal or margin band)."""
+    def _inflated_at(costmap: Costmap, xy_m: FloatArray, clearance_m: float = math.inf) -> bool:
+        """Whether the point (2,) m lies outside the map or in an inflated cell (lethal or margin band), or closer
+        than ``clearance_m`` to an obstacle when that is less than the inflation."""
         rc = costmap.world_to_cell(np.asarray(xy_m[:2], dtype=np.float64))
         if not bool(costmap.in_bounds(rc)):
             return True
         r, c = int(rc[0]), int(rc[1])
-        return not math.isfinite(costmap.cost[r, c]) or costmap.distance_m[r, c] <= costmap.cfg.inflation_m + 1e-9
+        keep = min(costmap.cfg.inflation_m, clearance_m)
+        return not math.isfinite(costmap.cost[r, c]) or costmap.distance_m[r, c] <= keep + 1e-9
+
+    def _goal_clearance(self, costmap: Costmap, xy_m: FloatArray) -> float:
+        """The clearance a new goal must keep: the inflation, or ``frontier.goal_min_clearance_m`` for a goal
+        chosen in the margin band (a frontier in clutter or behind a narrow door)."""
+        rc = costmap.world_to_cell(np.asarray(xy_m[:2], dtype=np.float64))
+        d = float(costmap.distance_m[int(rc[0]), int(rc[1])]) if bool(costmap.in_bounds(rc)) else 0.0
+        floor = self.cfg.frontier.goal_min_clearance_m
+        return math.inf if d > costmap.cfg.inflation_m + 1e-9 or floor <= 0.0 else floor
 
     def _plan_still_valid(self, costmap: Costmap, pose: FloatArray, t_s: float) -> bool:
         """Whether the current goal's plan can be flown on: younger than ``plan_keep_s``, the vehicle within
@@ -277,6 +322,10 @@ class Explorer:
                     continue
                 room = costmap.distance_m[cells[:, 0], cells[:, 1]]
                 d = np.where(keep & (room > costmap.cfg.inflation_m + 1e-9), dist[cells[:, 0], cells[:, 1]], math.inf)
+                floor = self.cfg.frontier.goal_min_clearance_m
+                if floor > 0.0 and not np.isfinite(d).any():
+                    # In clutter or behind a narrow door: the margin band (see FrontierConfig).
+                    d = np.where(keep & (room > floor + 1e-9), dist[cells[:, 0], cells[:, 1]], math.inf)
                 # Prefer frontier cells with goal_clearance_m from obstacles (as the paper's candidates).
                 roomy = np.where(room > self.cfg.frontier.goal_clearance_m, d, math.inf)
                 if np.isfinite(roomy).any():
@@ -331,6 +380,7 @@ class Explorer:
                 k = int(np.flatnonzero(np.all(cand == g.pose_xyt, axis=1))[0])
                 if best is None or cost[k] < best[0]:
                     best = (float(cost[k]), g.pose_xyt)
+        self.counts = FrontierCounts(len(regions), n_black, n_unreach, n_empty)
         if best is None:
             why = f"{NoGoal.NO_FRONTIER.value} ({len(regions)} frontier regions: {n_black} blacklisted, "
             why += f"{n_unreach} unreachable"
@@ -407,6 +457,19 @@ class Explorer:
             if self.goal is None:
                 new, goals, why, no_goal = self._choose(view, full_costmap(), full_regions(), pose, cov)
                 notes.append(why)
+                if (
+                    new is None
+                    and no_goal is NoGoal.NO_FRONTIER
+                    and cfg.forgive_blacklist
+                    and self.counts is not None
+                    and self.counts.blacklisted > 0
+                ):
+                    lifted = self._forgive()
+                    if lifted:
+                        # Not the end while a blacklisted frontier may still be seen from somewhere else.
+                        notes.append(f"lifted {lifted} blacklist discs once")
+                        new, goals, why, no_goal = self._choose(view, full_costmap(), full_regions(), pose, cov)
+                        notes.append(why)
                 if new is None:
                     # The end only when it persists over done_confirmations updates: a map that is
                     # briefly wrong (a phantom cell closing a door) must not end the mission.
@@ -419,10 +482,10 @@ class Explorer:
                         t_s, "; ".join(notes), done=done, goals=goals, costmap=full_costmap(), no_goal=no_goal
                     )
                 self._none_left = 0
-                self.goal = _Goal(new)
+                self.goal = _Goal(new, clearance_m=self._goal_clearance(full_costmap(), new))
             costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if whole_costmap is None else None
             costmap = costmap or full_costmap()
-            if self._inflated_at(costmap, self.goal.pose_xyt):
+            if self._inflated_at(costmap, self.goal.pose_xyt, self.goal.clearance_m):
                 # The map grew a wall next to the goal: choose again (not a planning failure).
                 notes.append("goal now in an inflated cell")
                 self.goal = None

@@ -98,6 +98,7 @@ class FrontierConfig:
     weight_su: float = 1.0
     visibility_samples: int = 16
     goal_clearance_m: float = 0.6
+    goal_min_clearance_m: float = 0.0
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -119,6 +120,7 @@ class FrontierConfig:
         check_number(n, "weight_su", self.weight_su, 0.0)
         check_int(n, "visibility_samples", self.visibility_samples, 0, 10_000)
         check_number(n, "goal_clearance_m", self.goal_clearance_m, 0.0)
+        check_number(n, "goal_min_clearance_m", self.goal_min_clearance_m, 0.0)
 
     def beam_angles_rad(self) -> FloatArray:
         """(n_beams,) beam angles relative to the yaw, evenly over [-fov/2, fov/2]."""
@@ -363,6 +365,11 @@ def sample_candidates(
         band = roomy
     elif not band.any():
         band = ok & (d <= cfg.standoff_max_m)
+    if not band.any() and cfg.goal_min_clearance_m > 0.0:
+        # A frontier in clutter or behind a narrow door: no free cell clears the whole inflation, so take
+        # those that clear goal_min_clearance_m (the margin band is costly but traversable).
+        near = np.isfinite(costmap.cost[r0:r1, c0:c1]) & (costmap.distance_m[r0:r1, c0:c1] > cfg.goal_min_clearance_m)
+        band = view.free[r0:r1, c0:c1] & near & (d <= cfg.standoff_max_m)
     rc = np.argwhere(band).astype(np.int64) + np.array([r0, c0])
     if rc.shape[0] == 0:
         return np.zeros((0, 3))

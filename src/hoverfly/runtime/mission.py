@@ -39,12 +39,12 @@ from numpy.typing import NDArray
 from hoverfly.control.model import LinearModel
 from hoverfly.control.reference import PathReference, PathReferenceConfig
 from hoverfly.estimation.history import CorrectionResult
-from hoverfly.mapping.grid import GridConfig, OccupancyGrid
+from hoverfly.mapping.grid import GridConfig, OccupancyGrid, logit
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
 from hoverfly.planning.costmap import Costmap, as_view, build_costmap
 from hoverfly.planning.dp import Plan, nearest_reachable, try_plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer
-from hoverfly.planning.reactive import ReactiveConfig, check_scan
+from hoverfly.planning.reactive import ReactiveConfig, check_motion, check_scan
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.runtime.slam import SlamModule, SlamResult, SlamWorker, make_slam
@@ -87,6 +87,15 @@ class MissionConfig:
     map_every_scans: int = 10
     slow_clearance_m: float = 0.4
     slow_speed_mps: float = 0.15
+    # Issue 23: the reactive check against the motion (planning/reactive.py check_motion; "radius": the
+    # plain radius check), how far a vehicle that came too close backs off, and the path follower's limits
+    # in tight places (control/reference.py): lead on the vehicle, heading rate, turning before moving.
+    reactive_check: str = "motion"
+    reactive_backoff_m: float = 0.1
+    reference_lead_m: float = 0.3
+    yaw_rate_max_radps: float = 1.0
+    turn_first_rad: float = 1.0
+    brake_mps2: float = 0.3
 
     def __post_init__(self) -> None:
         if self.map_source not in ("estimate", "slam"):
@@ -113,8 +122,32 @@ class MissionConfig:
             )
         if not (math.isfinite(self.goal_snap_m) and self.goal_snap_m >= 0.0):
             raise ConfigError(f"MissionConfig.goal_snap_m = {self.goal_snap_m!r}: must be a number >= 0")
+        if self.reactive_check not in ("motion", "radius"):
+            raise ConfigError(f"MissionConfig.reactive_check = {self.reactive_check!r}: must be 'motion' or 'radius'")
+        for name in ("reference_lead_m", "yaw_rate_max_radps", "turn_first_rad", "brake_mps2"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0.0):
+                raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number (.inf: off)")
+        if not (math.isfinite(self.reactive_backoff_m) and self.reactive_backoff_m >= 0.0):
+            raise ConfigError(f"MissionConfig.reactive_backoff_m = {self.reactive_backoff_m!r}: must be a number >= 0")
         if not isinstance(self.lost_failed_scans, int) or self.lost_failed_scans < 1:
             raise ConfigError(f"MissionConfig.lost_failed_scans = {self.lost_failed_scans!r}: must be an integer >= 1")
+
+
+def _rest_of_path(xy: FloatArray, here: FloatArray, within_m: float = 1.0) -> FloatArray:
+    """The path (K, 2) from its point nearest ``here`` on, when ``here`` is within ``within_m`` of it (a kept
+    plan taken up again after a stop: flying it from its start would turn the vehicle back), else all of it."""
+    if xy.shape[0] < 2:
+        return xy
+    a, b = xy[:-1], xy[1:]
+    ab = b - a
+    u = np.clip(np.sum((here - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-12), 0.0, 1.0)
+    near = a + u[:, None] * ab
+    d = np.hypot(near[:, 0] - here[0], near[:, 1] - here[1])
+    k = int(np.argmin(d))
+    if d[k] > within_m:
+        return xy
+    return np.vstack([near[k], xy[k + 1 :]])
 
 
 class MapBuilder:
@@ -161,6 +194,7 @@ class MissionLog:
     corrections_skipped: int = 0
     slam_disagreement_m: list[float] = field(default_factory=list)
     reactive_stops: int = 0
+    reactive_backoffs: int = 0
     decisions: int = 0
     skipped_goals: list[tuple[int, str]] = field(default_factory=list)  # (operator goal index, why)
     last_reason: str = ""
@@ -193,6 +227,10 @@ class Mission:
             cruise_speed_mps=m.cruise_speed_mps,
             waypoint_radius_m=m.waypoint_radius_m,
             lateral_accel_max_mps2=m.lateral_accel_max_mps2,
+            max_lead_m=m.reference_lead_m,
+            yaw_rate_max_radps=m.yaw_rate_max_radps,
+            turn_first_rad=m.turn_first_rad,
+            brake_mps2=m.brake_mps2,
         )
         hold = np.array([[sx, sy, m.height_m]])
         self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0)
@@ -247,16 +285,46 @@ class Mission:
             if pose is not None:
                 self.map.grid.insert_laser_scan(pose, scan, roll, pitch)
                 self.map.version += 1
-        r = check_scan(scan, self.mcfg.reactive)
-        if r.stop and self.route is not None:
+        est = st.estimator.estimate()
+        if m.reactive_check == "motion":
+            c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
+            vx, vy = float(est.velocity_mps[0]), float(est.velocity_mps[1])
+            rc = m.reactive
+            reach = math.hypot(vx, vy) * rc.stop_time_s + rc.stop_margin_m
+            d = st.reference.ahead(est.position_m, reach)[:, :2] - est.position_m[:2]
+            path = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])
+            ax, ay = float(est.acceleration_mps2[0]), float(est.acceleration_mps2[1])
+            acc = np.array([c * ax + s * ay, -s * ax + c * ay])
+            r = check_motion(scan, np.array([c * vx + s * vy, -s * vx + c * vy]), rc, path, acc)
+        else:
+            r = check_scan(scan, m.reactive)
+        act = r.stop or r.too_close
+        if act and self.route is not None:
             self.log.reactive_stops += 1
-        elif r.stop and scan.stamp_s > self._hold_until_s:
+        elif act and scan.stamp_s > self._hold_until_s:
             self.log.reactive_stops += 1
-            self._hold_until_s = scan.stamp_s + self.mcfg.reactive_hold_s
-            est = st.estimator.estimate()
-            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
+            self._hold_until_s = scan.stamp_s + m.reactive_hold_s
+            hold = np.array(est.position_m[:2], dtype=np.float64)
+            if r.too_close and np.any(r.sidestep_body):
+                # Back away from what is too close, to reactive_backoff_m beyond the safety radius.
+                c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
+                sb = r.sidestep_body
+                away = np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
+                hold = hold + away * max(0.0, m.reactive.safety_radius_m + m.reactive_backoff_m - r.min_range_m)
+                self.log.reactive_backoffs += 1
+            self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False)
             self._path_goal = None
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
+            if ok and (self.slam is None or m.map_source == "estimate"):
+                # The planner must know what stopped the vehicle: this scan goes into its map now, as often
+                # as it takes one return to mark a cell occupied that the map had as free as it can be.
+                pose = st.estimator.laser_pose_at(scan.stamp_s)
+                if pose is not None:
+                    g = self.map.grid.cfg
+                    lo = g.l_min if math.isfinite(g.l_min) else -10.0
+                    for _ in range(max(1, math.ceil((logit(g.occ_threshold) - lo) / g.l_occ))):
+                        self.map.grid.insert_laser_scan(pose, scan, roll, pitch)
+                    self.map.version += 1
 
     # --- control and the high level -------------------------------------------------
     def command(self, t: float) -> Command:
@@ -411,7 +479,7 @@ class Mission:
             self.log.goal_t_s.append(t_made)
         self.log.plans.append(p)
         yaw = float(goal[2]) if goal is not None and math.isfinite(goal[2]) else None
-        self._set_path(p.waypoints_xy, yaw)
+        self._set_path(_rest_of_path(p.waypoints_xy, self.stack.estimator.estimate().position_m[:2]), yaw)
 
     def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True) -> None:
         est = self.stack.estimator.estimate()
