@@ -614,3 +614,25 @@ def test_apply_takes_only_input_records_and_counts_each_kind() -> None:
     assert (c.imu_samples, c.attitude_samples, c.poses_not_ok, c.poses_accepted, c.pose_replacements) == (1, 1, 1, 1, 1)
     c.imu_samples = 99  # a copy: the filter's own counters are untouched
     assert ekf.counters.imu_samples == 1 and ekf.get_state().counters == ekf.counters
+
+
+def test_a_keyframe_placed_along_a_corridor_moves_the_frame_along_it() -> None:
+    """odom_keyframe_match_excess: the match's covariance beyond its best direction joins the keyframe's step
+    (issue 23: along a corridor the match hardly constrains the along-corridor position)."""
+    base = dataclasses.replace(
+        DRIFT, odom_keyframe_std_m=0.001, odom_keyframe_std_rad=0.0, odom_bias_std_m=0.0, odom_bias_std_rad=0.0
+    )
+    ia = list(range(I_ANCHOR.start, I_ANCHOR.stop))
+    steps = []
+    for excess in (0.0, 1.0):
+        cfg = dataclasses.replace(base, odom_keyframe_match_excess=excess, pose_covariance_scale=1.0)
+        ekf = Ekf(cfg, ImuConfig(), np.array([3.0, 1.0, 1.0]), 0.0, 0.0)
+        ekf.set_odom_anchor(np.zeros(3))
+        before = ekf.P[np.ix_(ia, ia)].copy()
+        along_x = np.diag([0.004**2, 0.001**2, 1e-6])  # the match's covariance at the keyframe
+        ekf._keyframe_added(np.array([3.0, 1.0, 0.0]), along_x)  # the step an update with new_keyframe takes
+        steps.append(ekf.P[np.ix_(ia, ia)] - before)
+    assert steps[0][0, 0] == pytest.approx(0.001**2, rel=1e-6) and steps[0][1, 1] == pytest.approx(0.001**2, rel=1e-6)
+    # x gains the excess 0.004^2 - 0.001^2 of the match; y, its best direction, nothing more.
+    assert steps[1][0, 0] - steps[0][0, 0] == pytest.approx(0.004**2 - 0.001**2, rel=1e-6)
+    assert steps[1][1, 1] - steps[0][1, 1] == pytest.approx(0.0, abs=1e-15)

@@ -106,7 +106,10 @@ class EkfConfig:
     stationary std of the odometry bias, ``odom_bias_length_m`` (x, y) and
     ``odom_bias_yaw_length_m`` (theta) its correlation lengths in metres moved
     (``odom_bias_turn_m_per_rad`` metres per radian turned); a std of 0 turns that part
-    off.  ``pose_covariance_scale`` multiplies the matcher's covariance.  The defaults
+    off.  ``pose_covariance_scale`` multiplies the matcher's covariance.  ``odom_keyframe_match_excess``
+    scales what the (scaled) covariance of the match at a new keyframe has beyond its best direction,
+    added to the keyframe's step in x, y: a keyframe placed along a corridor, where the match hardly
+    constrains the along-corridor position, moves the frame more along it (0 = off).  The defaults
     are an odometry that does not drift, with the matcher's covariance as it is; the
     values calibrated for hoverfly's matcher in flight are
     the ``flight`` preset's ``onboard.ekf`` (hoverfly/presets/flight.yaml; docs/estimation.md).
@@ -133,6 +136,7 @@ class EkfConfig:
     odom_bias_yaw_length_m: float = 0.8
     odom_bias_turn_m_per_rad: float = 0.0
     pose_covariance_scale: float = 1.0
+    odom_keyframe_match_excess: float = 0.0
     gate_recover_after: int = 10
 
     def __post_init__(self) -> None:
@@ -178,6 +182,7 @@ class EkfConfig:
         _check_number(n, "odom_bias_yaw_length_m", self.odom_bias_yaw_length_m, 0.0, 1000.0, lo_open=True)
         _check_number(n, "odom_bias_turn_m_per_rad", self.odom_bias_turn_m_per_rad, 0.0, 100.0)
         _check_number(n, "pose_covariance_scale", self.pose_covariance_scale, 0.0, 1000.0, lo_open=True)
+        _check_number(n, "odom_keyframe_match_excess", self.odom_keyframe_match_excess, 0.0, 1000.0)
 
 
 @dataclass(slots=True)
@@ -881,13 +886,21 @@ class Ekf:
             P[:, i] *= f
             P[i, i] += (1.0 - f * f) * var
 
-    def _keyframe_added(self, h: FloatArray) -> None:
+    def _keyframe_added(self, h: FloatArray, R: FloatArray | None = None) -> None:
         """The anchor's random-walk step of a new keyframe at the laser pose h (3,) world: an error of the
-        keyframe's placement in its own frame moves the odometry frame about the keyframe."""
+        keyframe's placement in its own frame moves the odometry frame about the keyframe.  ``R`` (3, 3) is
+        the (scaled) covariance of the match at the keyframe, in the odometry frame: its x, y excess over
+        its smallest eigenvalue, times ``odom_keyframe_match_excess``, is added (in the world frame)."""
         cfg = self.cfg
         a = self._x[I_ANCHOR]
         g = np.array([h[1] - a[1], a[0] - h[0], 1.0])
         Q = cfg.odom_keyframe_std_m**2 * np.diag([1.0, 1.0, 0.0]) + cfg.odom_keyframe_std_rad**2 * np.outer(g, g)
+        if R is not None and cfg.odom_keyframe_match_excess > 0.0:
+            Rxy = 0.5 * (R[:2, :2] + R[:2, :2].T)
+            excess = Rxy - float(np.linalg.eigvalsh(Rxy)[0]) * np.eye(2)
+            c, s = math.cos(float(a[2])), math.sin(float(a[2]))
+            rot = np.array([[c, -s], [s, c]])
+            Q[:2, :2] += cfg.odom_keyframe_match_excess * (rot @ excess @ rot.T)
         self._P[I_ANCHOR, I_ANCHOR] += Q
         self._counters.keyframes += 1
 
@@ -937,7 +950,7 @@ class Ekf:
             return _TAKEN
         self._odometry_moved(z_odom)
         if m.new_keyframe:
-            self._keyframe_added(h)
+            self._keyframe_added(h, m.covariance * self.cfg.pose_covariance_scale)
         self._last_odom = z_odom
         zhat, H = self._odom_measurement((h, Hh))
         y = z_odom - zhat

@@ -26,6 +26,7 @@ onboard:
     odom_bias_length_m: 2.0
     odom_bias_yaw_length_m: 0.85
     pose_covariance_scale: 0.2
+    odom_keyframe_match_excess: 1.0         # a keyframe placed along a corridor drifts along it (issue 23)
 slam:
   rbpf:
     particles: 10
