@@ -5,13 +5,15 @@ A simple loop, not the campaign tool (being built elsewhere): each run is one ``
 subprocess (its SLAM worker is a process of its own), ``--jobs`` at a time; each writes its run folder
 under ``--out``, and ``--out/runs.jsonl`` collects one row per run, so an interrupted campaign resumes
 where it stopped.  The corpus (``hoverfly.world.generate``): ``CORPUS`` (kinds x seeds 1-6, used for
-development) and ``HELD_APART`` (kinds x seeds 901-903, never used for a choice); ``--real`` adds the
-floor plans of ``benchmarks/real_floorplans.py`` (started at the log's start, ``--start 0,0``-like).
+development) and ``HELD_APART`` (kinds x seeds 901-903, never used for a choice, ``--held-apart``); a
+building ``real:intel`` is the floor plan ``benchmarks/plans/real/intel.yaml`` (made by
+``benchmarks/real_floorplans.py``), started at the log's first pose.
 
 Run:
   .venv/bin/python benchmarks/corpus_explore.py --out runs/corpus --max-duration 1200 --seeds 1 2 --jobs 2
-  .venv/bin/python benchmarks/corpus_explore.py --out runs/corpus --buildings office-1 lab-2 --seeds 1
+  .venv/bin/python benchmarks/corpus_explore.py --out runs/corpus --buildings office-1 lab-2 real:intel --seeds 1
   .venv/bin/python benchmarks/corpus_explore.py --out runs/corpus --table     # the tables of what ran
+  .venv/bin/python benchmarks/corpus_explore.py --out runs/before --src /tmp/old/src ...  # another build
 """
 
 from __future__ import annotations
@@ -56,7 +58,8 @@ def _name(kind: str, seed: int) -> str:
 def _world_file(out: Path, name: str) -> tuple[Path, str | None]:
     """The world file of a building name ("office-3" or "real:intel") and its --start (None: the world's)."""
     if name.startswith("real:"):
-        return Path(os.environ.get("HOVERFLY_PLANS", "plans/real")) / f"{name[5:]}.yaml", "real"
+        plans = Path(os.environ.get("HOVERFLY_PLANS", Path(__file__).resolve().parent / "plans" / "real"))
+        return plans / f"{name[5:]}.yaml", "real"
     kind, seed = name.rsplit("-", 1)
     path = out / "worlds" / f"{name}.yaml"
     if not path.is_file():
@@ -83,7 +86,9 @@ def _start_of_real(world: Path) -> str:
     return world.with_suffix(".start").read_text().strip()
 
 
-def run_one(out: Path, name: str, seed: int, max_duration: float, strategy: str, extra: list[str]) -> subprocess.Popen:
+def run_one(
+    out: Path, name: str, seed: int, max_duration: float, strategy: str, extra: list[str], src: Path | None = None
+) -> subprocess.Popen:
     world, start = _world_file(out, name)
     run = out / f"{name.replace(':', '_')}_{strategy}_s{seed}"
     cmd = [
@@ -106,7 +111,11 @@ def run_one(out: Path, name: str, seed: int, max_duration: float, strategy: str,
     if start == "real":
         cmd += ["--start", _start_of_real(world)]
     log = open(out / f"{run.name}.txt", "w")
-    p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+    env = dict(os.environ)
+    if src is not None:  # fly another build of hoverfly (a before/after comparison): its src/ folder
+        env["PYTHONPATH"] = str(src)
+        env["NUMBA_CACHE_DIR"] = str(out / ".numba_cache")
+    p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     p.run_dir = run  # type: ignore[attr-defined]
     p.log_file = log  # type: ignore[attr-defined]
     p.meta = {"building": name, "seed": seed, "strategy": strategy, "held_apart": _held(name)}  # type: ignore[attr-defined]
@@ -181,6 +190,7 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--table", action="store_true", help="print the tables of runs.jsonl and exit")
     ap.add_argument("--set", dest="sets", action="append", default=[], help="passed to hoverfly explore")
+    ap.add_argument("--src", type=Path, default=None, help="fly the hoverfly in this src/ folder (before/after)")
     a = ap.parse_args()
     a.out.mkdir(parents=True, exist_ok=True)
     if a.table:
@@ -196,7 +206,8 @@ def main() -> int:
     t0 = time.time()
     while todo or running:
         while todo and len(running) < a.jobs:
-            running.append(run_one(a.out, *todo.pop(0), a.max_duration, extra))
+            name, seed, strategy = todo.pop(0)
+            running.append(run_one(a.out, name, seed, a.max_duration, strategy, extra, a.src))
         time.sleep(2.0)
         for p in [p for p in running if p.poll() is not None]:
             running.remove(p)

@@ -91,6 +91,7 @@ class PathReference:
         yaw0_rad: float = 0.0,
         v0_mps: float = 0.0,
         speed_caps_mps: FloatArray | None = None,
+        spin_rad: float = 0.0,
     ) -> None:
         w = np.asarray(waypoints_m, dtype=np.float64)
         if w.ndim != 2 or w.shape[1] != 3 or w.shape[0] < 1 or not np.all(np.isfinite(w)):
@@ -130,6 +131,10 @@ class PathReference:
         self._yaw = yaw0_rad
         self._s_vehicle = 0.0  # the vehicle's projection on the path (arc length, m), never decreasing
         self.reached = 0
+        # A turn in place at the end of the path (a look around), at yaw_rate_max_radps (1 rad/s if unbounded).
+        if not (math.isfinite(spin_rad) and abs(spin_rad) <= 4.0 * math.pi):
+            raise ValueError(f"spin_rad = {spin_rad!r}: must be a finite angle within +-4 pi")
+        self._spin_left = float(spin_rad)
 
     def _point(self, s: float) -> tuple[list[float], list[float]]:
         """The path point at arc length s and its unit tangent, as plain floats (this runs at the control rate)."""
@@ -148,7 +153,7 @@ class PathReference:
 
     @property
     def done(self) -> bool:
-        return self.reached >= len(self.waypoints_m)
+        return self.reached >= len(self.waypoints_m) and self._spin_left == 0.0
 
     def _project(self, p: tuple[float, float, float], s_max: float) -> float:
         """Arc length of the point of the path nearest ``p`` with arc length in [self._s_vehicle, s_max]."""
@@ -229,4 +234,10 @@ class PathReference:
                 want = math.atan2(tangent[1], tangent[0])
                 step = c.yaw_rate_max_radps * dt
                 self._yaw = wrap_angle(self._yaw + min(max(wrap_angle(want - self._yaw), -step), step))
+        if self._spin_left != 0.0 and self.length_m - self._s <= 1e-6:
+            rate = c.yaw_rate_max_radps if math.isfinite(c.yaw_rate_max_radps) else 1.0
+            step = min(abs(self._spin_left), rate * dt)
+            step = math.copysign(step, self._spin_left)
+            self._yaw = wrap_angle(self._yaw + step)
+            self._spin_left = 0.0 if abs(self._spin_left - step) < 1e-9 else self._spin_left - step
         return Setpoint(t, np.array(p_ref), self._yaw, np.array(tangent) * self._v, None)

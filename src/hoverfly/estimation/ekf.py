@@ -109,7 +109,11 @@ class EkfConfig:
     off.  ``pose_covariance_scale`` multiplies the matcher's covariance.  ``odom_keyframe_match_excess``
     scales what the (scaled) covariance of the match at a new keyframe has beyond its best direction,
     added to the keyframe's step in x, y: a keyframe placed along a corridor, where the match hardly
-    constrains the along-corridor position, moves the frame more along it (0 = off).  The defaults
+    constrains the along-corridor position, moves the frame more along it (0 = off).
+    ``odom_bias_match_excess`` does the same for the odometry bias's stationary variance, with each match's
+    covariance, for what its largest variance has beyond ``odom_bias_match_min_ratio`` times its smallest:
+    matched along a corridor against a far keyframe, the odometry wanders along it (a room's matches, whose
+    variances differ by less, are left as calibrated).  The defaults
     are an odometry that does not drift, with the matcher's covariance as it is; the
     values calibrated for hoverfly's matcher in flight are
     the ``flight`` preset's ``onboard.ekf`` (hoverfly/presets/flight.yaml; docs/estimation.md).
@@ -137,6 +141,8 @@ class EkfConfig:
     odom_bias_turn_m_per_rad: float = 0.0
     pose_covariance_scale: float = 1.0
     odom_keyframe_match_excess: float = 0.0
+    odom_bias_match_excess: float = 0.0
+    odom_bias_match_min_ratio: float = 5.0
     gate_recover_after: int = 10
 
     def __post_init__(self) -> None:
@@ -183,6 +189,8 @@ class EkfConfig:
         _check_number(n, "odom_bias_turn_m_per_rad", self.odom_bias_turn_m_per_rad, 0.0, 100.0)
         _check_number(n, "pose_covariance_scale", self.pose_covariance_scale, 0.0, 1000.0, lo_open=True)
         _check_number(n, "odom_keyframe_match_excess", self.odom_keyframe_match_excess, 0.0, 1000.0)
+        _check_number(n, "odom_bias_match_excess", self.odom_bias_match_excess, 0.0, 1000.0)
+        _check_number(n, "odom_bias_match_min_ratio", self.odom_bias_match_min_ratio, 1.0, 1000.0)
 
 
 @dataclass(slots=True)
@@ -860,8 +868,9 @@ class Ekf:
         rux, ruy = c * u[0] - s * u[1], s * u[0] + c * u[1]
         return np.array([[1.0, 0.0, -ruy], [0.0, 1.0, rux], [0.0, 0.0, 1.0]])
 
-    def _odometry_moved(self, z: FloatArray) -> None:
-        """The Gauss-Markov step of the odometry bias for the matcher's motion since its last pose."""
+    def _odometry_moved(self, z: FloatArray, R: FloatArray | None = None) -> None:
+        """The Gauss-Markov step of the odometry bias for the matcher's motion since its last pose; ``R`` (3, 3)
+        the (scaled) covariance of the match (its excess grows the bias's x, y variance, see EkfConfig)."""
         cfg = self.cfg
         last = self._last_odom
         if last is None or (cfg.odom_bias_std_m == 0.0 and cfg.odom_bias_std_rad == 0.0):
@@ -885,6 +894,20 @@ class Ekf:
             P[i, :] *= f
             P[:, i] *= f
             P[i, i] += (1.0 - f * f) * var
+        if R is not None and cfg.odom_bias_match_excess > 0.0 and phi_xy < 1.0:
+            excess = self._excess_world(R, cfg.odom_bias_match_min_ratio)
+            P[14:16, 14:16] += (1.0 - phi_xy * phi_xy) * cfg.odom_bias_match_excess * excess
+
+    def _excess_world(self, R: FloatArray, ratio: float = 1.0) -> FloatArray:
+        """(2, 2) what the x, y block of ``R`` (odometry frame) has beyond ``ratio`` times its smallest
+        eigenvalue (the part of Rxy - ratio lambda_min I that is positive), in the world frame."""
+        Rxy = 0.5 * (R[:2, :2] + R[:2, :2].T)
+        w, v = np.linalg.eigh(Rxy)
+        excess = (v * np.maximum(w - ratio * float(w[0]), 0.0)) @ v.T
+        a = float(self._x[I_ANCHOR][2])
+        c, s = math.cos(a), math.sin(a)
+        rot = np.array([[c, -s], [s, c]])
+        return np.asarray(rot @ excess @ rot.T, dtype=np.float64)
 
     def _keyframe_added(self, h: FloatArray, R: FloatArray | None = None) -> None:
         """The anchor's random-walk step of a new keyframe at the laser pose h (3,) world: an error of the
@@ -896,11 +919,7 @@ class Ekf:
         g = np.array([h[1] - a[1], a[0] - h[0], 1.0])
         Q = cfg.odom_keyframe_std_m**2 * np.diag([1.0, 1.0, 0.0]) + cfg.odom_keyframe_std_rad**2 * np.outer(g, g)
         if R is not None and cfg.odom_keyframe_match_excess > 0.0:
-            Rxy = 0.5 * (R[:2, :2] + R[:2, :2].T)
-            excess = Rxy - float(np.linalg.eigvalsh(Rxy)[0]) * np.eye(2)
-            c, s = math.cos(float(a[2])), math.sin(float(a[2]))
-            rot = np.array([[c, -s], [s, c]])
-            Q[:2, :2] += cfg.odom_keyframe_match_excess * (rot @ excess @ rot.T)
+            Q[:2, :2] += cfg.odom_keyframe_match_excess * self._excess_world(R)
         self._P[I_ANCHOR, I_ANCHOR] += Q
         self._counters.keyframes += 1
 
@@ -948,14 +967,14 @@ class Ekf:
             self._anchor_from(self._compose_jacobian(h, u) @ Hh, se2_compose(h, u))
             self._last_odom = z_odom
             return _TAKEN
-        self._odometry_moved(z_odom)
+        R = m.covariance * self.cfg.pose_covariance_scale
+        self._odometry_moved(z_odom, R)
         if m.new_keyframe:
-            self._keyframe_added(h, m.covariance * self.cfg.pose_covariance_scale)
+            self._keyframe_added(h, R)
         self._last_odom = z_odom
         zhat, H = self._odom_measurement((h, Hh))
         y = z_odom - zhat
         y[2] = wrap_angle(float(y[2]))
-        R = m.covariance * self.cfg.pose_covariance_scale
         ok, d2 = self._fuse(y, H, R, self._gate3)
         n = self.cfg.gate_recover_after
         recovered = False

@@ -117,6 +117,7 @@ def mission_metrics(
             "plans": len(m.log.plans),
             "reactive_stops": m.log.reactive_stops,
             "reactive_backoffs": m.log.reactive_backoffs,
+            "look_arounds": m.log.look_arounds,
             **_frontier_metrics(m),
             "goals_skipped": len(m.log.skipped_goals),
             "slam_scans": len(slam.compute_s) if slam else 0,

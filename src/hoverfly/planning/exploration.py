@@ -44,6 +44,7 @@ Bookkeeping (all positions in the map frame):
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
@@ -96,6 +97,7 @@ class ExplorerConfig:
     plan_keep_deviation_m: float = 0.5
     done_confirmations: int = 3
     forgive_blacklist: bool = False
+    squeeze_radius_m: float = 0.0
     window_checks: bool = True
     window_margin_m: float = 1.5
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
@@ -125,9 +127,12 @@ class ExplorerConfig:
                 f"{n}.window_margin_m = {self.window_margin_m}: must be >= the cost map's inflation "
                 f"({self.costmap.inflation_m} m)"
             )
+        if not isinstance(self.forgive_blacklist, bool):
+            raise ConfigError(f"{n}.forgive_blacklist = {self.forgive_blacklist!r}: must be true or false")
         for name, cls in (("costmap", CostmapConfig), ("planner", PlannerConfig), ("frontier", FrontierConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{n}.{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+        check_number(n, "squeeze_radius_m", self.squeeze_radius_m, 0.0, self.costmap.vehicle_radius_m)
 
 
 @dataclass(frozen=True)
@@ -170,6 +175,7 @@ class _Goal:
     plan: Plan | None = None
     plan_t_s: float = 0.0
     clearance_m: float = math.inf  # the least obstacle distance a goal may keep (below: choose again)
+    squeeze: bool = False  # planned on the squeeze cost map (ExplorerConfig.squeeze_radius_m)
 
 
 class Explorer:
@@ -232,6 +238,32 @@ class Explorer:
         )
         self.last = d
         return d
+
+    def squeeze_costmap_config(self) -> CostmapConfig:
+        """The cost map a vehicle squeezes through on when nothing is reachable otherwise: lethal only within
+        ``squeeze_radius_m``, the band up to the same inflation costly (the path crosses at the middle)."""
+        c = self.cfg.costmap
+        r = self.cfg.squeeze_radius_m
+        return dataclasses.replace(c, vehicle_radius_m=r, margin_m=c.inflation_m - r, margin_lethal=False)
+
+    def report_blocked(self) -> str:
+        """The caller's reactive check stopped the vehicle on its way to the current goal: that counts as a
+        failure of the goal's plan (blacklisted after ``max_plan_failures``).  Returns what was done."""
+        if self.goal is None:
+            return "no goal"
+        n = self._fail(self.goal.pose_xyt)
+        if n >= self.cfg.max_plan_failures:
+            self._blacklist(self.goal.pose_xyt)
+            self.goal = None
+            return f"blocked ({n}/{self.cfg.max_plan_failures}): goal blacklisted"
+        self.goal.plan = None
+        return f"blocked ({n}/{self.cfg.max_plan_failures})"
+
+    def reopen(self) -> None:
+        """Forget the end confirmations so far: the caller looks around before it accepts an end."""
+        self._none_left = 0
+        if self.last is not None and self.last.done:
+            self.last = dataclasses.replace(self.last, done=False)
 
     def _forgive(self) -> int:
         """Lift the blacklist discs not lifted before (a frontier left near a reached goal may be seen from
@@ -423,6 +455,7 @@ class Explorer:
             return self._decide(t_s, "the map has no free cells yet")
         # The whole map's cost map and frontiers, each made on first use (a kept plan may need neither).
         whole_costmap: Costmap | None = None
+        whole_squeeze: Costmap | None = None
         whole_regions: list[FrontierRegion] | None = None
 
         def full_costmap() -> Costmap:
@@ -430,6 +463,15 @@ class Explorer:
             if whole_costmap is None:
                 whole_costmap = build_costmap(view, cfg.costmap)
             return whole_costmap
+
+        def squeeze_costmap() -> Costmap:
+            nonlocal whole_squeeze
+            if whole_squeeze is None:
+                whole_squeeze = build_costmap(view, self.squeeze_costmap_config())
+            return whole_squeeze
+
+        def goal_costmap() -> Costmap:
+            return squeeze_costmap() if self.goal is not None and self.goal.squeeze else full_costmap()
 
         def full_regions() -> list[FrontierRegion]:
             nonlocal whole_regions
@@ -470,6 +512,22 @@ class Explorer:
                         notes.append(f"lifted {lifted} blacklist discs once")
                         new, goals, why, no_goal = self._choose(view, full_costmap(), full_regions(), pose, cov)
                         notes.append(why)
+                squeeze = False
+                counts = self.counts
+                if (
+                    new is None
+                    and no_goal is NoGoal.NO_FRONTIER
+                    and cfg.squeeze_radius_m > 0.0
+                    and counts is not None
+                    and counts.unreachable > 0
+                ):
+                    # Frontiers beyond a door that phantom cells narrowed below the vehicle's clearance: the
+                    # vehicle came through such doors, so try the squeeze cost map before giving up on them.
+                    s_new, s_goals, s_why, _ = self._choose(view, squeeze_costmap(), full_regions(), pose, cov)
+                    self.counts = counts
+                    if s_new is not None:
+                        notes.append(f"squeezing: {s_why}")
+                        new, goals, no_goal, squeeze = s_new, s_goals, None, True
                 if new is None:
                     # The end only when it persists over done_confirmations updates: a map that is
                     # briefly wrong (a phantom cell closing a door) must not end the mission.
@@ -482,9 +540,10 @@ class Explorer:
                         t_s, "; ".join(notes), done=done, goals=goals, costmap=full_costmap(), no_goal=no_goal
                     )
                 self._none_left = 0
-                self.goal = _Goal(new, clearance_m=self._goal_clearance(full_costmap(), new))
-            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if whole_costmap is None else None
-            costmap = costmap or full_costmap()
+                self.goal = _Goal(new, clearance_m=self._goal_clearance(full_costmap(), new), squeeze=squeeze)
+            fresh = whole_squeeze is None if self.goal.squeeze else whole_costmap is None
+            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if fresh else None
+            costmap = costmap or goal_costmap()
             if self._inflated_at(costmap, self.goal.pose_xyt, self.goal.clearance_m):
                 # The map grew a wall next to the goal: choose again (not a planning failure).
                 notes.append("goal now in an inflated cell")
@@ -496,11 +555,11 @@ class Explorer:
                 return self._decide(
                     t_s, "; ".join(notes), self.goal.pose_xyt, self.goal.plan, goals=goals, costmap=costmap
                 )
-            plan, refusal = try_plan(full_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
+            plan, refusal = try_plan(goal_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
             if plan is not None:
                 self.goal.plan, self.goal.plan_t_s = plan, t_s
                 return self._decide(
-                    t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=full_costmap()
+                    t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=goal_costmap()
                 )
             n = self._fail(self.goal.pose_xyt)
             notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {refusal}")
@@ -537,4 +596,4 @@ class Explorer:
             win = view.window(allp.min(axis=0) - m, allp.max(axis=0) + m)
         except ValueError:
             return None
-        return build_costmap(win, cfg.costmap)
+        return build_costmap(win, self.squeeze_costmap_config() if g.squeeze else cfg.costmap)

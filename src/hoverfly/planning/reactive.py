@@ -29,11 +29,11 @@ attitude loop keeps accelerating it that long after the stop).  A return closer 
 then backs away along ``sidestep_body``.  When the vehicle follows a path (``path_body_m``,
 within ``path_tolerance_m`` of it) that bends away from what the straight line would hit (a
 turn through a door), the threat is tested along that path instead: the disc swept along the
-next L of the path must touch no return.  Returns beside the vehicle or behind its motion are
-not threats, so flying along a wall or through a door whose jambs are farther than
-``safety_radius_m`` from the path does not stop it, and a vehicle that drifted too close may
-leave.  The obstacles are the scan's alone: the map never enters the check, and the path only
-where the vehicle is on it and it clears every return.
+next L of the path, grown by the vehicle's distance from the path, must touch no return.
+Returns beside the vehicle or behind its motion are not threats, so flying along a wall or
+through a door whose jambs are farther than ``safety_radius_m`` from the path does not stop it,
+and a vehicle that drifted too close may leave.  The obstacles are the scan's alone: the map
+never enters the check, and the path only where the vehicle is on it and it clears every return.
 
 Frames: the scan's angles are in the laser frame, taken as the body frame (the laser is
 mounted level and forward on the body).
@@ -189,11 +189,13 @@ def check_motion_ranges(
     threat = ahead & (contact < reach)
     if threat.any() and path_body_m is not None:
         path = np.asarray(path_body_m, dtype=np.float64).reshape(-1, 2)
-        if path.shape[0] >= 2 and _distance_to_polyline(np.zeros((1, 2)), path)[0] <= cfg.path_tolerance_m:
-            # Along the path instead: clear when no return lies within R of its next `reach` of length.
-            near = r < reach + R + float(np.hypot(*path[0]))
+        off = float(_distance_to_polyline(np.zeros((1, 2)), path)[0]) if path.shape[0] >= 2 else math.inf
+        if off <= cfg.path_tolerance_m:
+            # Along the path instead: clear when no return lies within R of its next `reach` of length, R grown
+            # by the vehicle's distance from the path (it may be anywhere between the two).
+            near = r < reach + R + off + float(np.hypot(*path[0]))
             d = _distance_to_polyline(np.column_stack([x[near], y[near]]), _truncate(path, reach))
-            if not np.any(d < R):
+            if not np.any(d < R + off):
                 threat = np.zeros_like(threat)
     # Too close: inside the radius, and the motion does not take the vehicle away from it.
     too_close = bool(np.any(close & (along > 0.0)))

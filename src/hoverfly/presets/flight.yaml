@@ -27,6 +27,7 @@ onboard:
     odom_bias_yaw_length_m: 0.85
     pose_covariance_scale: 0.2
     odom_keyframe_match_excess: 1.0         # a keyframe placed along a corridor drifts along it (issue 23)
+    odom_bias_match_excess: 25.0            # and so does the odometry matched along one (issue 23)
 slam:
   rbpf:
     particles: 10
@@ -45,6 +46,10 @@ slam:
     l_occ: 1.0                              # one pass marks a cell free, one return occupied
     l_free: -1.2
 exploration:
+  forgive_blacklist: true                   # lift blacklisted goals once before ending (issue 23)
+  squeeze_radius_m: 0.25                    # nothing reachable: try a cost map lethal within 0.25 m only
+  frontier:
+    goal_min_clearance_m: 0.35              # a frontier in clutter may take a goal in the margin band
   costmap:
     vehicle_radius_m: 0.3                   # the vehicle's 0.28 m plus 0.1 m keeps a 0.9 m door open
     margin_m: 0.1

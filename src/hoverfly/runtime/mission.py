@@ -96,6 +96,7 @@ class MissionConfig:
     yaw_rate_max_radps: float = 1.0
     turn_first_rad: float = 1.0
     brake_mps2: float = 0.3
+    look_around_m: float = 1.5
 
     def __post_init__(self) -> None:
         if self.map_source not in ("estimate", "slam"):
@@ -122,6 +123,8 @@ class MissionConfig:
             )
         if not (math.isfinite(self.goal_snap_m) and self.goal_snap_m >= 0.0):
             raise ConfigError(f"MissionConfig.goal_snap_m = {self.goal_snap_m!r}: must be a number >= 0")
+        if not (math.isfinite(self.look_around_m) and self.look_around_m >= 0.0):
+            raise ConfigError(f"MissionConfig.look_around_m = {self.look_around_m!r}: must be a number >= 0 (0: off)")
         if self.reactive_check not in ("motion", "radius"):
             raise ConfigError(f"MissionConfig.reactive_check = {self.reactive_check!r}: must be 'motion' or 'radius'")
         for name in ("reference_lead_m", "yaw_rate_max_radps", "turn_first_rad", "brake_mps2"):
@@ -195,6 +198,7 @@ class MissionLog:
     slam_disagreement_m: list[float] = field(default_factory=list)
     reactive_stops: int = 0
     reactive_backoffs: int = 0
+    look_arounds: int = 0
     decisions: int = 0
     skipped_goals: list[tuple[int, str]] = field(default_factory=list)  # (operator goal index, why)
     last_reason: str = ""
@@ -256,6 +260,7 @@ class Mission:
         self._hold_until_s = -1.0
         self._failed_run = 0
         self._scans_seen = 0
+        self._looked_around: list[FloatArray] = []
         self.max_duration_s = max_duration_s
         self.ended: str = ""
         self.reason: str = ""
@@ -315,15 +320,20 @@ class Mission:
             self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False)
             self._path_goal = None
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
+            if self.explorer is not None and r.stop:
+                self.log.last_reason = self.explorer.report_blocked()
             if ok and (self.slam is None or m.map_source == "estimate"):
                 # The planner must know what stopped the vehicle: this scan goes into its map now, as often
                 # as it takes one return to mark a cell occupied that the map had as free as it can be.
+                # Only its returns near the vehicle: the far ones may be the floor of a tilted scan plane.
                 pose = st.estimator.laser_pose_at(scan.stamp_s)
                 if pose is not None:
                     g = self.map.grid.cfg
                     lo = g.l_min if math.isfinite(g.l_min) else -10.0
+                    near_m = r.min_range_m + m.reactive.safety_radius_m + 0.5
+                    near = dataclasses.replace(scan, ranges_m=np.where(scan.ranges_m <= near_m, scan.ranges_m, np.nan))
                     for _ in range(max(1, math.ceil((logit(g.occ_threshold) - lo) / g.l_occ))):
-                        self.map.grid.insert_laser_scan(pose, scan, roll, pitch)
+                        self.map.grid.insert_laser_scan(pose, near, roll, pitch)
                     self.map.version += 1
 
     # --- control and the high level -------------------------------------------------
@@ -450,6 +460,8 @@ class Mission:
             self.log.last_reason = d.reason
             self.log.last_goals = d.goals
             if d.done:
+                if self._look_around():
+                    return
                 self._end("complete", d.reason)
                 return
             goal = d.goal_xyt
@@ -480,6 +492,25 @@ class Mission:
         self.log.plans.append(p)
         yaw = float(goal[2]) if goal is not None and math.isfinite(goal[2]) else None
         self._set_path(_rest_of_path(p.waypoints_xy, self.stack.estimator.estimate().position_m[:2]), yaw)
+
+    def _look_around(self) -> bool:
+        """Before an exploration ends, turn once in place (unless done within ``look_around_m`` of here): a
+        door that a phantom cell closed behind the vehicle clears once the laser sees through it again.
+        Returns whether it started the turn (the explorer then confirms the end anew)."""
+        m = self.mcfg
+        est = self.stack.estimator.estimate()
+        here = np.asarray(est.position_m[:2], dtype=np.float64)
+        if self.explorer is None or m.look_around_m <= 0.0:
+            return False
+        if any(math.dist(here, p) < m.look_around_m for p in self._looked_around):
+            return False
+        self._looked_around.append(here.copy())
+        self.log.look_arounds += 1
+        wp = np.array([[here[0], here[1], m.height_m]])
+        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, 0.0, None, 2.0 * math.pi))
+        self._path_goal = None
+        self.explorer.reopen()
+        return True
 
     def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True) -> None:
         est = self.stack.estimator.estimate()

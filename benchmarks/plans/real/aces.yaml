@@ -1,0 +1,10 @@
+image: aces.png
+resolution: 0.05
+origin:
+- -26.3
+- -47.400000000000006
+- 0.0
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary

@@ -1,0 +1,10 @@
+image: fhw.png
+resolution: 0.05
+origin:
+- -4.8
+- -30.2
+- 0.0
+negate: 0
+occupied_thresh: 0.65
+free_thresh: 0.196
+mode: trinary
