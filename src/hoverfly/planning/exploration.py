@@ -44,6 +44,7 @@ Bookkeeping (all positions in the map frame):
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field
@@ -95,6 +96,8 @@ class ExplorerConfig:
     plan_keep_s: float = 10.0
     plan_keep_deviation_m: float = 0.5
     done_confirmations: int = 3
+    forgive_blacklist: bool = False
+    squeeze_radius_m: float = 0.0
     window_checks: bool = True
     window_margin_m: float = 1.5
     costmap: CostmapConfig = field(default_factory=CostmapConfig)
@@ -124,9 +127,12 @@ class ExplorerConfig:
                 f"{n}.window_margin_m = {self.window_margin_m}: must be >= the cost map's inflation "
                 f"({self.costmap.inflation_m} m)"
             )
+        if not isinstance(self.forgive_blacklist, bool):
+            raise ConfigError(f"{n}.forgive_blacklist = {self.forgive_blacklist!r}: must be true or false")
         for name, cls in (("costmap", CostmapConfig), ("planner", PlannerConfig), ("frontier", FrontierConfig)):
             if not isinstance(getattr(self, name), cls):
                 raise ConfigError(f"{n}.{name}: expected a {cls.__name__}, got {type(getattr(self, name)).__name__}")
+        check_number(n, "squeeze_radius_m", self.squeeze_radius_m, 0.0, self.costmap.vehicle_radius_m)
 
 
 @dataclass(frozen=True)
@@ -148,6 +154,18 @@ class ExplorationDecision:
     goals: tuple[FrontierGoal, ...] = ()
     costmap: Costmap | None = None
     no_goal: NoGoal | None = None
+    frontier_counts: FrontierCounts | None = None
+
+
+@dataclass(frozen=True)
+class FrontierCounts:
+    """The frontier regions of the last goal choice: all of them, and those left out because every candidate
+    was blacklisted, none was reachable, or none was free and observable."""
+
+    regions: int
+    blacklisted: int
+    unreachable: int
+    without_candidate: int
 
 
 @dataclass
@@ -156,6 +174,8 @@ class _Goal:
     failures: int = 0
     plan: Plan | None = None
     plan_t_s: float = 0.0
+    clearance_m: float = math.inf  # the least obstacle distance a goal may keep (below: choose again)
+    squeeze: bool = False  # planned on the squeeze cost map (ExplorerConfig.squeeze_radius_m)
 
 
 class Explorer:
@@ -170,6 +190,9 @@ class Explorer:
         self.last: ExplorationDecision | None = None
         self._failures: list[tuple[FloatArray, int]] = []
         self._none_left = 0  # consecutive updates that found no reachable frontier
+        self._forgiven: list[FloatArray] = []  # blacklist discs lifted once (forgive_blacklist)
+        self.forgiven = 0
+        self.counts: FrontierCounts | None = None
 
     # ------------------------------------------------------------------ bookkeeping
 
@@ -210,20 +233,74 @@ class Explorer:
         costmap: Costmap | None = None,
         no_goal: NoGoal | None = None,
     ) -> ExplorationDecision:
-        d = ExplorationDecision(t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap, no_goal)
+        d = ExplorationDecision(
+            t_s, None if goal is None else goal.copy(), plan, done, reason, goals, costmap, no_goal, self.counts
+        )
         self.last = d
         return d
+
+    def squeeze_costmap_config(self) -> CostmapConfig:
+        """The cost map a vehicle squeezes through on when nothing is reachable otherwise: lethal only within
+        ``squeeze_radius_m``, the band up to the same inflation costly (the path crosses at the middle)."""
+        c = self.cfg.costmap
+        r = self.cfg.squeeze_radius_m
+        return dataclasses.replace(c, vehicle_radius_m=r, margin_m=c.inflation_m - r, margin_lethal=False)
+
+    def report_blocked(self) -> str:
+        """The caller's reactive check stopped the vehicle on its way to the current goal: that counts as a
+        failure of the goal's plan (blacklisted after ``max_plan_failures``).  Returns what was done."""
+        if self.goal is None:
+            return "no goal"
+        n = self._fail(self.goal.pose_xyt)
+        if n >= self.cfg.max_plan_failures:
+            self._blacklist(self.goal.pose_xyt)
+            self.goal = None
+            return f"blocked ({n}/{self.cfg.max_plan_failures}): goal blacklisted"
+        self.goal.plan = None
+        return f"blocked ({n}/{self.cfg.max_plan_failures})"
+
+    def reopen(self) -> None:
+        """Forget the end confirmations so far: the caller looks around before it accepts an end."""
+        self._none_left = 0
+        if self.last is not None and self.last.done:
+            self.last = dataclasses.replace(self.last, done=False)
+
+    def _forgive(self) -> int:
+        """Lift the blacklist discs not lifted before (a frontier left near a reached goal may be seen from
+        elsewhere once the map has grown); a disc blacklisted again where one was lifted stays.  Returns how
+        many were lifted."""
+        r2 = self.cfg.blacklist_radius_m**2
+        keep: list[FloatArray] = []
+        lift: list[FloatArray] = []
+        for b in self.blacklist:
+            again = any(float((b[0] - f[0]) ** 2 + (b[1] - f[1]) ** 2) <= r2 for f in self._forgiven)
+            (keep if again else lift).append(b)
+        self.blacklist = keep
+        self._forgiven += lift
+        self._failures = []
+        self.forgiven += len(lift)
+        return len(lift)
 
     # ------------------------------------------------------------------ goal choice
 
     @staticmethod
-    def _inflated_at(costmap: Costmap, xy_m: FloatArray) -> bool:
-        """Whether the point (2,) m lies outside the map or in an inflated cell (lethal or margin band)."""
+    def _inflated_at(costmap: Costmap, xy_m: FloatArray, clearance_m: float = math.inf) -> bool:
+        """Whether the point (2,) m lies outside the map or in an inflated cell (lethal or margin band), or closer
+        than ``clearance_m`` to an obstacle when that is less than the inflation."""
         rc = costmap.world_to_cell(np.asarray(xy_m[:2], dtype=np.float64))
         if not bool(costmap.in_bounds(rc)):
             return True
         r, c = int(rc[0]), int(rc[1])
-        return not math.isfinite(costmap.cost[r, c]) or costmap.distance_m[r, c] <= costmap.cfg.inflation_m + 1e-9
+        keep = min(costmap.cfg.inflation_m, clearance_m)
+        return not math.isfinite(costmap.cost[r, c]) or costmap.distance_m[r, c] <= keep + 1e-9
+
+    def _goal_clearance(self, costmap: Costmap, xy_m: FloatArray) -> float:
+        """The clearance a new goal must keep: the inflation, or ``frontier.goal_min_clearance_m`` for a goal
+        chosen in the margin band (a frontier in clutter or behind a narrow door)."""
+        rc = costmap.world_to_cell(np.asarray(xy_m[:2], dtype=np.float64))
+        d = float(costmap.distance_m[int(rc[0]), int(rc[1])]) if bool(costmap.in_bounds(rc)) else 0.0
+        floor = self.cfg.frontier.goal_min_clearance_m
+        return math.inf if d > costmap.cfg.inflation_m + 1e-9 or floor <= 0.0 else floor
 
     def _plan_still_valid(self, costmap: Costmap, pose: FloatArray, t_s: float) -> bool:
         """Whether the current goal's plan can be flown on: younger than ``plan_keep_s``, the vehicle within
@@ -277,6 +354,10 @@ class Explorer:
                     continue
                 room = costmap.distance_m[cells[:, 0], cells[:, 1]]
                 d = np.where(keep & (room > costmap.cfg.inflation_m + 1e-9), dist[cells[:, 0], cells[:, 1]], math.inf)
+                floor = self.cfg.frontier.goal_min_clearance_m
+                if floor > 0.0 and not np.isfinite(d).any():
+                    # In clutter or behind a narrow door: the margin band (see FrontierConfig).
+                    d = np.where(keep & (room > floor + 1e-9), dist[cells[:, 0], cells[:, 1]], math.inf)
                 # Prefer frontier cells with goal_clearance_m from obstacles (as the paper's candidates).
                 roomy = np.where(room > self.cfg.frontier.goal_clearance_m, d, math.inf)
                 if np.isfinite(roomy).any():
@@ -331,6 +412,7 @@ class Explorer:
                 k = int(np.flatnonzero(np.all(cand == g.pose_xyt, axis=1))[0])
                 if best is None or cost[k] < best[0]:
                     best = (float(cost[k]), g.pose_xyt)
+        self.counts = FrontierCounts(len(regions), n_black, n_unreach, n_empty)
         if best is None:
             why = f"{NoGoal.NO_FRONTIER.value} ({len(regions)} frontier regions: {n_black} blacklisted, "
             why += f"{n_unreach} unreachable"
@@ -373,6 +455,7 @@ class Explorer:
             return self._decide(t_s, "the map has no free cells yet")
         # The whole map's cost map and frontiers, each made on first use (a kept plan may need neither).
         whole_costmap: Costmap | None = None
+        whole_squeeze: Costmap | None = None
         whole_regions: list[FrontierRegion] | None = None
 
         def full_costmap() -> Costmap:
@@ -380,6 +463,15 @@ class Explorer:
             if whole_costmap is None:
                 whole_costmap = build_costmap(view, cfg.costmap)
             return whole_costmap
+
+        def squeeze_costmap() -> Costmap:
+            nonlocal whole_squeeze
+            if whole_squeeze is None:
+                whole_squeeze = build_costmap(view, self.squeeze_costmap_config())
+            return whole_squeeze
+
+        def goal_costmap() -> Costmap:
+            return squeeze_costmap() if self.goal is not None and self.goal.squeeze else full_costmap()
 
         def full_regions() -> list[FrontierRegion]:
             nonlocal whole_regions
@@ -407,6 +499,35 @@ class Explorer:
             if self.goal is None:
                 new, goals, why, no_goal = self._choose(view, full_costmap(), full_regions(), pose, cov)
                 notes.append(why)
+                if (
+                    new is None
+                    and no_goal is NoGoal.NO_FRONTIER
+                    and cfg.forgive_blacklist
+                    and self.counts is not None
+                    and self.counts.blacklisted > 0
+                ):
+                    lifted = self._forgive()
+                    if lifted:
+                        # Not the end while a blacklisted frontier may still be seen from somewhere else.
+                        notes.append(f"lifted {lifted} blacklist discs once")
+                        new, goals, why, no_goal = self._choose(view, full_costmap(), full_regions(), pose, cov)
+                        notes.append(why)
+                squeeze = False
+                counts = self.counts
+                if (
+                    new is None
+                    and no_goal is NoGoal.NO_FRONTIER
+                    and cfg.squeeze_radius_m > 0.0
+                    and counts is not None
+                    and counts.unreachable > 0
+                ):
+                    # Frontiers beyond a door that phantom cells narrowed below the vehicle's clearance: the
+                    # vehicle came through such doors, so try the squeeze cost map before giving up on them.
+                    s_new, s_goals, s_why, _ = self._choose(view, squeeze_costmap(), full_regions(), pose, cov)
+                    self.counts = counts
+                    if s_new is not None:
+                        notes.append(f"squeezing: {s_why}")
+                        new, goals, no_goal, squeeze = s_new, s_goals, None, True
                 if new is None:
                     # The end only when it persists over done_confirmations updates: a map that is
                     # briefly wrong (a phantom cell closing a door) must not end the mission.
@@ -419,10 +540,11 @@ class Explorer:
                         t_s, "; ".join(notes), done=done, goals=goals, costmap=full_costmap(), no_goal=no_goal
                     )
                 self._none_left = 0
-                self.goal = _Goal(new)
-            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if whole_costmap is None else None
-            costmap = costmap or full_costmap()
-            if self._inflated_at(costmap, self.goal.pose_xyt):
+                self.goal = _Goal(new, clearance_m=self._goal_clearance(full_costmap(), new), squeeze=squeeze)
+            fresh = whole_squeeze is None if self.goal.squeeze else whole_costmap is None
+            costmap = self._check_costmap(view, pose, keep_xy_m, t_s) if fresh else None
+            costmap = costmap or goal_costmap()
+            if self._inflated_at(costmap, self.goal.pose_xyt, self.goal.clearance_m):
                 # The map grew a wall next to the goal: choose again (not a planning failure).
                 notes.append("goal now in an inflated cell")
                 self.goal = None
@@ -433,11 +555,11 @@ class Explorer:
                 return self._decide(
                     t_s, "; ".join(notes), self.goal.pose_xyt, self.goal.plan, goals=goals, costmap=costmap
                 )
-            plan, refusal = try_plan(full_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
+            plan, refusal = try_plan(goal_costmap(), pose[:2], self.goal.pose_xyt[:2], cfg.planner)
             if plan is not None:
                 self.goal.plan, self.goal.plan_t_s = plan, t_s
                 return self._decide(
-                    t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=full_costmap()
+                    t_s, "; ".join(notes), self.goal.pose_xyt, plan, goals=goals, costmap=goal_costmap()
                 )
             n = self._fail(self.goal.pose_xyt)
             notes.append(f"plan failed ({n}/{cfg.max_plan_failures}): {refusal}")
@@ -474,4 +596,4 @@ class Explorer:
             win = view.window(allp.min(axis=0) - m, allp.max(axis=0) + m)
         except ValueError:
             return None
-        return build_costmap(win, cfg.costmap)
+        return build_costmap(win, self.squeeze_costmap_config() if g.squeeze else cfg.costmap)
