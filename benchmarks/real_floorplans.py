@@ -7,7 +7,7 @@ world that ``--world`` takes.  The logs' frames are kept, so ``--start 0,0`` is 
 Run:
   .venv/bin/python benchmarks/real_floorplans.py --out plans/real            # intel aces fhw orebro freiburg-101
   .venv/bin/python benchmarks/real_floorplans.py --logs intel --out plans/real --picture
-  hoverfly explore --world plans/real/intel.yaml --start "$(cat plans/real/intel.start)" --seed 1 --max-duration 1200
+  hoverfly explore --world plans/real/intel.yaml --seed 1 --max-duration 1200
 """
 
 from __future__ import annotations
@@ -48,13 +48,8 @@ def main() -> int:
         assert log.reference_xyt is not None
         plan = plan_from_scans(log.scans, log.reference_xyt, resolution_m=a.resolution)
         yaml_path, png_path = write_plan(plan, a.out / f"{name}.yaml")
-        # The log's first pose: where the robot was, so free (benchmarks/corpus_explore.py starts there).
-        yaml_path.with_suffix(".start").write_text("{:.3f},{:.3f},{:.4f}\n".format(*plan.start_xyt))
-        world = resolve_world(yaml_path)
-        x, y, yaw = plan.start_xyt
-        from dataclasses import replace
-
-        check = check_building(replace(world, start_xyz_yaw=(x, y, 1.0, yaw)))
+        world = resolve_world(yaml_path)  # starts at the log's first pose (the YAML's start)
+        check = check_building(world)
         if a.picture:
             from hoverfly.viz.world_plot import save_world_png
 

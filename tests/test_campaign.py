@@ -89,6 +89,19 @@ def test_more_bad_specs(tmp_path: Path) -> None:
         load_spec(tmp_path / "missing.yaml")
 
 
+def test_shipped_specs_load_and_name_generated_buildings() -> None:
+    """Every spec in benchmarks/campaigns loads; a generated building (office-3) is a world name, not a file."""
+    specs = sorted((Path(__file__).resolve().parents[1] / "benchmarks" / "campaigns").glob("*.yaml"))
+    assert len(specs) >= 4
+    for path in specs:
+        assert load_spec(path).axes, path
+    corpus = load_spec(specs[[p.stem for p in specs].index("corpus")])
+    worlds = next(a for a in corpus.axes if a.name == "worlds")
+    labels = [v.label for v in worlds.values]
+    assert len(labels) == 41 and "office-1" in labels and "corridor-903" in labels and "intel" in labels
+    assert next(v for v in worlds.values if v.label == "lab-2").overrides == {"run.world": "lab-2"}
+
+
 def test_jobs_are_the_product_named_by_their_parameters(tmp_path: Path) -> None:
     spec = spec_from_dict(
         {

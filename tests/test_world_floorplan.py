@@ -152,3 +152,15 @@ def test_map_yaml_errors(tmp_path: Path, body: str, image: str, match: str) -> N
     path = write_map_yaml(tmp_path, body, image)
     with pytest.raises(WorldError, match=match):
         load_floorplan(path)
+
+
+def test_map_yaml_start_key(tmp_path: Path) -> None:
+    """A map YAML's own ``start: [x, y, yaw_deg]`` is the world's start; a bad one is a one-line error."""
+    base = "resolution: 0.05\norigin: [-2.0, -1.0, 0.0]\n"
+    found = load_floorplan(write_map_yaml(tmp_path, base)).start_xyz_yaw
+    assert found is not None
+    given = load_floorplan(write_map_yaml(tmp_path, base + "start: [-1.5, -0.6, 90]\n")).start_xyz_yaw
+    assert given == pytest.approx((-1.5, -0.6, found[2], math.pi / 2))
+    assert given[:2] != pytest.approx(found[:2])
+    with pytest.raises(WorldError, match=r"start: expected \[x, y, yaw_deg\]"):
+        load_floorplan(write_map_yaml(tmp_path, base + "start: [1, 2]\n"))

@@ -112,3 +112,14 @@ def test_a_floor_plan_from_a_real_log_loads_as_a_closed_world(tmp_path: Path) ->
     x, y, yaw = plan.start_xyt
     c = check_building(dataclasses.replace(world, start_xyz_yaw=(x, y, 1.0, yaw)))
     assert c.closed and c.free_m2 > 100.0, c
+
+
+def test_a_generated_building_is_named_kind_seed_everywhere(tmp_path: Path) -> None:
+    """``--world office-3`` is the building ``hoverfly world generate office --seed 3`` writes."""
+    from hoverfly.world.resolve import GENERATED_NAME
+
+    assert {GENERATED_NAME.match(f"{k}-1").group(1) for k in KINDS} == set(KINDS)  # type: ignore[union-attr]
+    assert _footprints(resolve_world("lab-2")) == _footprints(generate_world("lab", 2))
+    assert _footprints(resolve_world("lab-2")) != _footprints(resolve_world("lab-3"))
+    with pytest.raises(WorldError, match="not a generated building"):
+        resolve_world("kitchen-2")

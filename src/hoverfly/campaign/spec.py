@@ -8,7 +8,8 @@ A spec is a YAML mapping::
       run.duration_s: 600         #   dotted keys of the root config (`hoverfly config`)
       write_log: false            #   a bare name is a run input: run.write_log
     axes:                         # the jobs are their cartesian product, the last axis fastest
-      worlds: [hallways, lab]     #   run.world: built-in names or files (a mapping name: file also works)
+      worlds: [hallways, lab]     #   run.world: built-in names, generated buildings (office-3) or files
+                                  #   (a mapping name: file also works)
       strategies: [paper, nearest]  # exploration.strategy (scanmatch: onboard.match.strategy)
       seeds: 1..5                 #   run.seed: a list, one integer or "A..B" (inclusive)
     metrics: [time_to_95pct_s, pos_error_mean_m]   # keys of the runs' metrics.json to summarise
@@ -147,8 +148,9 @@ def _resolve_path(key: str, value: Any, base: Path, source: str, where: str) -> 
         raise _err(source, where, f"expected a file name, got {value!r}")
     if key == "run.world":
         from hoverfly.world.builtin import BUILTIN_WORLDS
+        from hoverfly.world.resolve import GENERATED_NAME
 
-        if value in BUILTIN_WORLDS:
+        if value in BUILTIN_WORLDS or (GENERATED_NAME.match(value) and not (base / value).exists()):
             return value
     p = Path(value).expanduser()
     if not p.is_absolute():

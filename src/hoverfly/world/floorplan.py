@@ -17,6 +17,8 @@ Start pose: the free pixel with the largest clearance (Euclidean distance to the
 pixel that is not free, the image border counting as not free); among pixels within half
 a pixel of that clearance, the one nearest the centroid of all free pixels.  The start is
 at its centre, at 1.0 m height (or half the wall height if lower), facing the map's +x.
+A map YAML may name its own start instead, ``start: [x, y, yaw_deg]`` (metres in the map
+frame, degrees; a key of this project's that map_server readers skip), at the same height.
 """
 
 from __future__ import annotations
@@ -106,10 +108,12 @@ def floorplan_world(
     free_threshold: float = DEFAULT_FREE_THRESH,
     negate: bool = False,
     source: str = "",
+    start_xyyaw: tuple[float, float, float] | None = None,
 ) -> World:
     """A World from pixel values (H, W) on a 0..255 scale, row 0 at the top (largest y).
 
-    ``origin_xyyaw`` = (x m, y m, yaw rad) of the lower-left image corner in the world.
+    ``origin_xyyaw`` = (x m, y m, yaw rad) of the lower-left image corner in the world;
+    ``start_xyyaw`` (x m, y m, yaw rad), when given, is the start instead of the one found.
     """
     where = source or name
     if not (math.isfinite(resolution_m_per_px) and resolution_m_per_px > 0):
@@ -139,8 +143,10 @@ def floorplan_world(
         corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
         prisms.append(Prism(se2_transform_points(origin, corners), 0.0, wall_height_m, "wall", f"px_rect_{i}"))
     start: tuple[float, float, float, float] | None = None
-    pix = _start_pixel(free)
-    if pix is not None:
+    pix = None if start_xyyaw is not None else _start_pixel(free)
+    if start_xyyaw is not None:
+        start = (float(start_xyyaw[0]), float(start_xyyaw[1]), min(START_HEIGHT_M, 0.5 * wall_height_m), float(start_xyyaw[2]))
+    elif pix is not None:
         r, col = pix
         sx, sy = se2_transform_points(origin, np.array([[(col + 0.5) * res, (h - 1 - r + 0.5) * res]]))[0]
         start = (float(sx), float(sy), min(START_HEIGHT_M, 0.5 * wall_height_m), float(origin[2]))
@@ -201,6 +207,16 @@ def _load_map_yaml(path: Path, resolution_m_per_px: float | None, wall_height_m:
         raise WorldError(f"{where}: negate: expected 0 or 1, got {negate!r}")
     occ = _yaml_number(data, "occupied_thresh", where, 0.65)
     free = _yaml_number(data, "free_thresh", where, DEFAULT_FREE_THRESH)
+    start: tuple[float, float, float] | None = None
+    if data.get("start") is not None:
+        st = data["start"]
+        if (
+            not isinstance(st, list)
+            or len(st) != 3
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in st)
+        ):
+            raise WorldError(f"{where}: start: expected [x, y, yaw_deg] numbers, got {st!r}")
+        start = (float(st[0]), float(st[1]), math.radians(float(st[2])))
     image_path = Path(data["image"])
     if not image_path.is_absolute():
         image_path = path.parent / image_path
@@ -215,6 +231,7 @@ def _load_map_yaml(path: Path, resolution_m_per_px: float | None, wall_height_m:
         free_threshold=free,
         negate=bool(negate),
         source=where,
+        start_xyyaw=start,
     )
 
 

@@ -143,6 +143,8 @@ def write_plan(plan: LogPlan, path: str | Path) -> tuple[Path, Path]:
         "occupied_thresh": YAML_OCCUPIED_THRESH,
         "free_thresh": YAML_FREE_THRESH,
         "mode": "trinary",
+        # The log's first corrected pose (where the robot was, so free): the world's start.
+        "start": [round(float(plan.start_xyt[0]), 3), round(float(plan.start_xyt[1]), 3), round(math.degrees(float(plan.start_xyt[2])), 2)],
     }
     yaml_path.write_text(yaml.safe_dump(meta, sort_keys=False))
     return yaml_path, png_path

@@ -1,0 +1,35 @@
+# Exploration over the building corpus (issue 23): the 24 development buildings (generated, kinds x
+# seeds 1-6: where the mechanisms were chosen), the five floor plans of real logs (benchmarks/plans/real,
+# made by benchmarks/real_floorplans.py) and the 12 held-apart buildings (kinds x seeds 901-903, never
+# used for a choice), 2 seeds each, 20 minutes of flight at most, the paper's strategy.
+#   hoverfly campaign benchmarks/campaigns/corpus.yaml --out runs/corpus --jobs 2
+#   .venv/bin/python benchmarks/corpus_explore.py runs/corpus       # the tables, held-apart apart
+# About 1 min 20 s of one core a flight (6-8x real time): about 2 h of CPU in all.
+name: corpus
+description: paper's exploration strategy over 41 buildings (24 development, 5 real plans, 12 held apart), seeds 1-2, 1200 s
+pipeline: explore
+set:
+  duration_s: 1200
+  write_log: false
+axes:
+  worlds:
+    [office-1, office-2, office-3, office-4, office-5, office-6,
+     lab-1, lab-2, lab-3, lab-4, lab-5, lab-6,
+     atrium-1, atrium-2, atrium-3, atrium-4, atrium-5, atrium-6,
+     corridor-1, corridor-2, corridor-3, corridor-4, corridor-5, corridor-6,
+     ../plans/real/intel.yaml, ../plans/real/aces.yaml, ../plans/real/fhw.yaml,
+     ../plans/real/orebro.yaml, ../plans/real/freiburg-101.yaml,
+     office-901, office-902, office-903, lab-901, lab-902, lab-903,
+     atrium-901, atrium-902, atrium-903, corridor-901, corridor-902, corridor-903]
+  seeds: 1..2
+metrics:
+  - explored_fraction
+  - time_to_90pct_s
+  - distance_to_90pct_m
+  - duration_s
+  - distance_m
+  - collisions
+  - reactive_stops
+  - pos_error_mean_m
+  - nees_fraction_in_bounds
+  - realtime_factor
