@@ -21,6 +21,7 @@ Run: ``.venv/bin/python benchmarks/slam_sim.py [--worlds hallways lab] [--seeds 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import statistics
@@ -35,6 +36,7 @@ import numpy as np
 from hoverfly.config import preset_config
 from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.maps import score_grid
+from hoverfly.eval.mission import slam_metrics
 from hoverfly.harness import run_mission
 from hoverfly.mapping.grid import OccupancyGrid
 from hoverfly.pipelines.fly import default_model, default_pattern
@@ -45,25 +47,29 @@ from hoverfly.world.occupancy import true_occupancy
 HEIGHT_M = 1.0
 
 
-def route(world_name: str) -> tuple[np.ndarray, tuple[float, float, float, float]]:
+def route(world_name: str, laps: int = 1) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     world = builtin_world(world_name)
     assert world.start_xyz_yaw is not None
     sx, sy, _, syaw = world.start_xyz_yaw
     if world_name == "hallways":
         c = np.asarray(HALLWAYS_CORRIDOR_CENTRELINE_XY_M, dtype=float)  # SW, SE, NE, NW, SW
-        xy = np.array([[sx, sy], c[3], c[2], c[1], c[0], [sx, sy]])
+        xy = np.array([[sx, sy], *([c[3], c[2], c[1], c[0]] * laps), [sx, sy]])
         wp = np.column_stack([xy, np.full(len(xy), HEIGHT_M)])
     else:
         wp = default_pattern(world, (sx, sy), HEIGHT_M, 90.0, 0.5, 0.8)
     return wp, (float(wp[0, 0]), float(wp[0, 1]), HEIGHT_M, syaw)
 
 
-def run(world_name: str, seed: int) -> dict[str, float]:
+def run(
+    world_name: str, seed: int, preset: str = "flight", laps: int = 1, corrections: bool = True, plot: bool = True
+) -> dict[str, float]:
     world = builtin_world(world_name)
-    cfg = preset_config("flight")
-    wp, start = route(world_name)
+    cfg = preset_config(preset)
+    if not corrections:
+        cfg = dataclasses.replace(cfg, slam=dataclasses.replace(cfg.slam, apply_corrections=False))
+    wp, start = route(world_name, laps)
     t0 = time.perf_counter()
-    m, res = run_mission(world, cfg, default_model(), start, seed, 400.0, route_xyz=wp)
+    m, res = run_mission(world, cfg, default_model(), start, seed, 400.0 * laps, route_xyz=wp)
     wall = time.perf_counter() - t0
     log = m.stack.log
     t = np.array(log.t_s)
@@ -88,7 +94,7 @@ def run(world_name: str, seed: int) -> dict[str, float]:
     for (scan, roll, pitch), pose in zip(m.slam.scans, traj, strict=True):
         slam_grid.insert_laser_scan(pose, scan, roll, pitch)
     slam_map = score_grid(slam_grid, truth)
-    if world_name in ("hallways", "lab"):
+    if plot and world_name in ("hallways", "lab"):
         from hoverfly.viz.exploration_plot import plot_exploration
 
         Path("docs/img").mkdir(parents=True, exist_ok=True)
@@ -115,6 +121,7 @@ def run(world_name: str, seed: int) -> dict[str, float]:
         "slam_vs_estimate_mean_m": float(np.mean(m.log.slam_disagreement_m)),
         "corrections_applied": float(len(m.log.corrections)),
         "corrections_skipped": float(m.log.corrections_skipped),
+        **{k: float(v) for k, v in slam_metrics(m, res).items()},
         "map_precision_estimate": est_map.precision,
         "map_recall_estimate": est_map.recall,
         "map_precision_slam": slam_map.precision,
@@ -129,11 +136,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     ap.add_argument("--worlds", nargs="+", default=["hallways", "lab"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 2, 3])
+    ap.add_argument("--preset", default="flight", help="flight (the ideal simulator) or realistic")
+    ap.add_argument("--laps", type=int, default=1, help="hallways: times round the ring (3: about 300 m)")
+    ap.add_argument("--no-corrections", action="store_true", help="SLAM runs, no correction is applied")
     a = ap.parse_args()
     for w in a.worlds:
         rows = []
         for s in a.seeds:
-            r = run(w, s)
+            r = run(w, s, a.preset, a.laps, not a.no_corrections, plot=a.preset == "flight" and a.laps == 1)
             rows.append(r)
             print(f"{w} seed {s}: " + ", ".join(f"{k} {v:.3f}" for k, v in r.items()), flush=True)
         print(f"\n{w}: {len(rows)} seeds (mean, worst)")

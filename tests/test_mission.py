@@ -155,3 +155,43 @@ def test_an_unreachable_operator_goal_is_skipped_after_its_failures() -> None:
     assert m.ended == "complete", m.reason
     assert [i for i, _ in m.log.skipped_goals] == [0] and "outside the map" in m.log.skipped_goals[0][1]
     assert np.hypot(*(res.positions_m[-1, :2] - goals[1])) < 0.6
+
+
+def _graph_result(m, stamp: float, pose: np.ndarray, std_m: float):  # type: ignore[no-untyped-def]
+    from hoverfly.mapping.online_graph import GraphCorrection
+    from hoverfly.runtime.slam import SlamResult
+
+    cov = np.diag([std_m**2, std_m**2, math.radians(0.2) ** 2])
+    return SlamResult(10_000, stamp, pose, cov, 0.0, GraphCorrection(0, pose, cov, 0), True, pose, pose)
+
+
+def test_a_graph_correction_that_would_make_the_estimate_worse_is_refused_and_a_right_one_applied() -> None:
+    """After a short flight in room (estimate within centimetres of the truth): a loop correction 2 m from
+    the estimate after 3 m of travel is more than the odometry can have drifted, a wrong loop, and is refused;
+    one 0.2 m off, within the bound, is applied and moves the estimate."""
+    world = builtin_world("room")
+    sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
+    cfg = dataclasses.replace(FLIGHT, slam=dataclasses.replace(FLIGHT.slam, run_in="inline"))
+    m, res = run_mission(world, cfg, default_model(), (sx, sy, 1.0, syaw), 0, 6.0, np.array([[sx + 1.0, sy]]))
+    stamp = m.t_s - 0.5
+    ekf = m.stack.estimator.laser_pose_at(stamp)
+    assert ekf is not None
+    before = m.stack.estimator.estimate().position_m.copy()
+    m._travel_since_correction_m = 3.0
+    applied = len(m.log.corrections)
+    m._apply_slam(_graph_result(m, stamp, ekf + np.array([2.0, 0.0, 0.0]), 0.0005), m.t_s)
+    assert m.log.corrections_refused == 1 and len(m.log.corrections) == applied
+    np.testing.assert_array_equal(m.stack.estimator.estimate().position_m, before)
+    m._apply_slam(_graph_result(m, stamp, ekf + np.array([0.2, 0.0, 0.0]), 0.0005), m.t_s)
+    assert m.log.corrections_refused == 1 and len(m.log.corrections) == applied + 1
+    assert m.log.corrections[-1].accepted
+    moved = m.stack.estimator.estimate().position_m - before
+    assert abs(moved[0] - 0.2) < 0.03 and abs(moved[1]) < 0.03, moved
+    assert m._travel_since_correction_m == 0.0
+    # With corrections off, the same result is only counted as skipped.
+    off = dataclasses.replace(cfg, slam=dataclasses.replace(cfg.slam, apply_corrections=False))
+    m2, _ = run_mission(world, off, default_model(), (sx, sy, 1.0, syaw), 0, 3.0, np.array([[sx + 1.0, sy]]))
+    skipped = m2.log.corrections_skipped
+    p2 = m2.stack.estimator.estimate().position_m.copy()
+    m2._apply_slam(_graph_result(m2, m2.t_s - 0.5, np.array([p2[0] + 0.2, p2[1], 0.0]), 0.0005), m2.t_s)
+    assert m2.log.corrections_skipped == skipped + 1 and not m2.log.corrections

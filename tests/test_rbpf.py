@@ -425,3 +425,106 @@ def test_threads_do_not_change_the_filter_and_it_pickles() -> None:
     assert np.array_equal(a.best_trajectory()[1], b.best_trajectory()[1])
     assert np.array_equal(a.particle_poses(), b.particle_poses()) and np.array_equal(a.weights, b.weights)
     assert (a.matches, a.loop_matches, a.failed_matches) == (b.matches, b.loop_matches, b.failed_matches)
+
+
+def test_the_online_graph_closes_the_loop_as_it_comes_and_agrees_with_the_batch_graph() -> None:
+    """The synthetic loop's scans fed one at a time with the odometry bent by 0.2° a step (about 13° by the
+    return): the in-flight graph confirms loop edges when the loop comes back, its end is back near the
+    truth where the odometry's is not, and its poses agree with one batch least squares over the same edges."""
+    from hoverfly.mapping.online_graph import OnlineGraphConfig, OnlinePoseGraph
+
+    f, _, truth = _laser_only_loop()
+    odom = _bent(truth, math.radians(-0.2))
+    scans = f.reference_scans()
+    loops = PoseGraphConfig(loop_gap_scans=20)
+    g = OnlinePoseGraph(OnlineGraphConfig(), loops, truth[0])
+    closed = [g.add(s, o) for s, o in zip(scans, odom, strict=True)]
+    assert any(closed) and g.counters.loop_edges > 0 and g.counters.rounds > 0
+    inc = g.trajectory()
+    end_odom = float(np.hypot(*(odom[-1, :2] - truth[-1, :2])))
+    end_inc = float(np.hypot(*(inc[-1, :2] - truth[-1, :2])))
+    assert end_odom > 0.5 and end_inc < 0.15, (end_odom, end_inc)
+    batch, _ = optimize_poses(
+        odom, np.asarray(g.chain), g.loop_pairs(), np.asarray(g.rel), loops, np.asarray(g.chain_std)
+    )
+    assert float(np.hypot(*(inc[:, :2] - batch[:, :2]).T).max()) < 0.01
+    c = g.correction()
+    assert c is not None and c.node == len(scans) - 1 and np.allclose(c.pose_xyt, inc[-1])
+    assert np.allclose(g.odometry_pose(), odom[-1])
+
+
+def test_the_online_graph_knows_nothing_beyond_the_odometry_without_a_loop() -> None:
+    from hoverfly.mapping.online_graph import OnlineGraphConfig, OnlinePoseGraph
+
+    f, _, truth = _laser_only_loop()
+    odom = _bent(truth, math.radians(-0.2))
+    g = OnlinePoseGraph(OnlineGraphConfig(), PoseGraphConfig(loop_gap_scans=20), truth[0])
+    for s, o in list(zip(f.reference_scans(), odom, strict=True))[:25]:  # the first side and a half: no return
+        assert not g.add(s, o)
+    assert g.correction() is None and g.counters.loop_edges == 0
+    assert np.allclose(g.trajectory(), odom[:25], atol=1e-9)
+
+
+def test_the_pose_graph_jacobian_is_the_residuals_derivative() -> None:
+    """The analytic sparse Jacobian of the edge residuals against central finite differences (the reference)."""
+    from hoverfly.mapping.posegraph import _EdgeProblem
+
+    rng = np.random.default_rng(3)
+    x = np.column_stack([rng.uniform(-5, 5, 12), rng.uniform(-5, 5, 12), rng.uniform(-3, 3, 12)])
+    a = np.array([*range(11), 0, 3, 7])
+    b = np.array([*range(1, 12), 9, 11, 2])
+    z = rng.normal(0.0, 0.5, (a.size, 3))
+    w = rng.uniform(1.0, 50.0, (a.size, 3))
+    p = _EdgeProblem(x[0], a, b, z, w)
+    v = x[1:].ravel()
+    jac = p.jacobian(v).toarray()
+    h = 1e-6
+    num = np.column_stack([(p.residuals(v + h * e) - p.residuals(v - h * e)) / (2 * h) for e in np.eye(v.size)])
+    assert jac.shape == num.shape == (3 * a.size, 33)
+    assert np.allclose(jac, num, atol=1e-5 * np.abs(num).max())
+
+
+def test_incremental_rounds_agree_with_one_batch_round_on_a_long_flight() -> None:
+    """Two and a half laps of a 96 m ring, 0.4 m a node, the odometry losing 0.1° and 0.5 % a step: each
+    lap-on-lap loop edge (every 5th node) taken as it comes in an incremental round (the window from 50
+    nodes before its old node, the rest held; a full round every 20th) ends where one batch round over all
+    the edges does to within 0.2 m, as accurate to within half again, and both take out 96 % of the drift."""
+    from hoverfly.mapping.posegraph import optimize_window
+
+    n, per_lap = 600, 240
+    a = np.arange(n) * 2 * math.pi / per_lap
+    r = 96.0 / (2 * math.pi)
+    truth = np.column_stack([r * np.cos(a), r * np.sin(a), wrap_angle(a + math.pi / 2)])
+    steps = np.asarray(se2_relative(truth[:-1], truth[1:]))
+    steps[:, :2] *= 1.005
+    steps[:, 2] += math.radians(0.1)
+    odom = [truth[0]]
+    for d in steps:
+        odom.append(se2_compose(odom[-1], d))
+    odom_a = np.array(odom)
+    sd = np.tile([0.02, 0.02, math.radians(0.3)], (n - 1, 1))
+    cfg = PoseGraphConfig()
+    j = np.arange(per_lap, n, 5)
+    pairs = np.column_stack([j - per_lap, j])
+    rel = np.asarray(se2_relative(truth[pairs[:, 0]], truth[pairs[:, 1]]))
+    x = odom_a.copy()
+    for k in range(pairs.shape[0]):
+        m = int(pairs[k, 1]) + 1  # the graph as it was when node j came
+        grown = np.vstack([x[: m - 1], se2_compose(x[m - 2], steps[m - 2])]) if k else odom_a[:m]
+        if k:
+            grown[pairs[k - 1, 1] + 1 : m] = [grown[pairs[k - 1, 1]]] * (m - pairs[k - 1, 1] - 1)
+            for q in range(pairs[k - 1, 1] + 1, m):
+                grown[q] = se2_compose(grown[q - 1], steps[q - 1])
+        k0 = 0 if (k + 1) % 20 == 0 else max(0, int(pairs[k, 0]) - 50)
+        x_new, _ = optimize_window(grown, k0, steps[: m - 1], sd[: m - 1], pairs[: k + 1], rel[: k + 1], cfg)
+        x = np.vstack([x_new, odom_a[m:]])
+    m = int(pairs[-1, 1]) + 1
+    batch, _ = optimize_poses(odom_a[:m], steps[: m - 1], pairs, rel, cfg, sd[: m - 1])
+    inc = x[:m]
+    err = lambda p: np.hypot(*(p[:, :2] - truth[:m, :2]).T)  # noqa: E731
+    assert err(odom_a[:m]).mean() > 2.0
+    assert err(batch).mean() < 0.04 * err(odom_a[:m]).mean() and err(inc).mean() < 0.04 * err(odom_a[:m]).mean()
+    # Measured: odometry 7.55 m mean error, batch 0.189 m, incremental 0.242 m; they differ by 0.127 m at most
+    # (the nodes held in a round keep what the rounds before gave them, with fewer edges).
+    assert err(inc).mean() < 1.5 * err(batch).mean()
+    assert float(np.hypot(*(inc[:, :2] - batch[:, :2]).T).max()) < 0.2

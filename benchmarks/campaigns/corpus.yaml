@@ -12,15 +12,14 @@ set:
   duration_s: 1200
   write_log: false
 axes:
-  worlds:
-    [office-1, office-2, office-3, office-4, office-5, office-6,
-     lab-1, lab-2, lab-3, lab-4, lab-5, lab-6,
-     atrium-1, atrium-2, atrium-3, atrium-4, atrium-5, atrium-6,
-     corridor-1, corridor-2, corridor-3, corridor-4, corridor-5, corridor-6,
-     ../plans/real/intel.yaml, ../plans/real/aces.yaml, ../plans/real/fhw.yaml,
-     ../plans/real/orebro.yaml, ../plans/real/freiburg-101.yaml,
-     office-901, office-902, office-903, lab-901, lab-902, lab-903,
-     atrium-901, atrium-902, atrium-903, corridor-901, corridor-902, corridor-903]
+  worlds:  # the sets interleaved (2 development, 1 held apart, 1 real plan, ...): a campaign stopped early has some of each
+    [office-1, lab-1, office-901, ../plans/real/intel.yaml, atrium-1, corridor-1,
+     lab-901, ../plans/real/aces.yaml, office-2, lab-2, atrium-901, ../plans/real/fhw.yaml,
+     atrium-2, corridor-2, corridor-901, ../plans/real/orebro.yaml, office-3, lab-3,
+     office-902, ../plans/real/freiburg-101.yaml, atrium-3, corridor-3, lab-902, office-4,
+     lab-4, atrium-902, atrium-4, corridor-4, corridor-902, office-5,
+     lab-5, office-903, atrium-5, corridor-5, lab-903, office-6,
+     lab-6, atrium-903, atrium-6, corridor-6, corridor-903]
   seeds: 1..2
 metrics:
   - explored_fraction

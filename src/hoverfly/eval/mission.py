@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from hoverfly.eval.coverage import explored_fraction, explored_fraction_of, reachable_free
+from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.flight import flight_metrics
 from hoverfly.eval.maps import score_grid
 from hoverfly.runtime.mission import Mission
@@ -78,6 +79,46 @@ def _frontier_metrics(m: Mission) -> dict[str, Any]:
     }
 
 
+def _true_laser_xy(res: FlightResult, offset_body_m: Any, stamps: Any) -> Any:
+    """(K, 2) the true laser position at ``stamps``: the body's, moved by the mount offset."""
+    pos = interpolate_truth(res.stamps_s, res.positions_m, stamps)
+    yaw = np.interp(stamps, res.stamps_s, np.unwrap(res.rpy_rad[:, 2]))
+    off = np.asarray(offset_body_m, dtype=float)
+    return np.column_stack(
+        [
+            pos[:, 0] + np.cos(yaw) * off[0] - np.sin(yaw) * off[1],
+            pos[:, 1] + np.sin(yaw) * off[0] + np.cos(yaw) * off[1],
+        ]
+    )
+
+
+def slam_metrics(m: Mission, res: FlightResult) -> dict[str, Any]:
+    """SLAM's own error against the truth at each processed scan: the pose graph's pose of the scan as it
+    was then (``slam_pos_error_*``), the best particle's (``slam_particle_pos_error_*``) and the onboard
+    odometry's alone, with no correction (``odometry_pos_error_*``); loops closed, corrections refused."""
+    out: dict[str, Any] = {
+        "slam_loops_closed": m.log.loops_closed,
+        "slam_corrections_refused": m.log.corrections_refused,
+    }
+    rows = m.log.slam_results
+    names = ("slam_pos_error", "slam_particle_pos_error", "odometry_pos_error")
+    if not rows or res.stamps_s.size == 0:
+        out.update({f"{n}_{k}_m": math.nan for n in names for k in ("mean", "final")})
+        return out
+    stamps = np.array([r[0] for r in rows])
+    ok = (stamps >= res.stamps_s[0]) & (stamps <= res.stamps_s[-1])
+    true_xy = _true_laser_xy(res, m.cfg.sim.laser.offset_body_m, stamps[ok])
+    for name, col in zip(names, (2, 1, 3), strict=True):
+        poses = [r[col] for r, k in zip(rows, ok, strict=True) if k]
+        if not poses or any(p is None for p in poses):
+            out[f"{name}_mean_m"] = out[f"{name}_final_m"] = math.nan
+            continue
+        e = np.hypot(*(np.array(poses)[:, :2] - true_xy).T)
+        out[f"{name}_mean_m"] = float(e.mean())
+        out[f"{name}_final_m"] = float(e[-1])
+    return out
+
+
 def mission_metrics(
     world: World, m: Mission, res: FlightResult, start: tuple[float, float, float, float]
 ) -> dict[str, Any]:
@@ -126,6 +167,7 @@ def mission_metrics(
             "slam_wait_s": slam.wait_s if slam else 0.0,
             "slam_corrections_applied": len(m.log.corrections),
             "slam_corrections_skipped": m.log.corrections_skipped,
+            **slam_metrics(m, res),
             "slam_disagreement_mean_m": float(np.mean(m.log.slam_disagreement_m))
             if m.log.slam_disagreement_m
             else math.nan,

@@ -16,9 +16,10 @@ a graph SLAM back end does (docs/slam.md, "Pose graph", has the reasons and the 
    ``min_inlier_fraction``, standard deviations ``loop_std_xy_m`` / ``loop_std_theta_rad``, and only if
    ``consistency_min`` other edges of the same return ask for the same correction (:func:`consistent_loops`:
    lone false matches in repeated structure otherwise bend the map).
-3. *Least squares* over every pose but the first (trust-region reflective, sparse Jacobian) of the whitened
-   residuals under a soft-L1 loss of scale ``robust_scale`` standard deviations, so that a wrong loop edge
-   pulls less than a right one.
+3. *Least squares* over every pose but the first of the whitened residuals under a soft-L1 loss of scale
+   ``robust_scale`` standard deviations, so that a wrong loop edge pulls less than a right one: Gauss-Newton
+   on the sparse normal equations with the analytic Jacobian, reweighted by the loss, Levenberg-damped
+   (:func:`_gauss_newton`; ``max_evaluations`` iterations at most).
 
 Steps 2 and 3 run up to ``rounds`` times, searching again around the refined poses, and stop early when a
 search finds the same pairs as the one before.  :func:`refine_trajectory` is the stage; its input is a
@@ -35,8 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix, diags, identity
+from scipy.sparse.linalg import spsolve
 
 from hoverfly import signals
 from hoverfly.mapping.rbpf import default_proposal_matcher
@@ -44,7 +45,7 @@ from hoverfly.messages import ScanReference
 from hoverfly.scan_matching.batch import Query, match_query
 from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import table_from_points
-from hoverfly.transform import se2_relative, se2_transform_points, wrap_angle
+from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
 from hoverfly.validation import ConfigError, check_int, check_number
 
 FloatArray = NDArray[np.float64]
@@ -237,6 +238,147 @@ def consistent_loops(
     return np.asarray(agree >= cfg.consistency_min)
 
 
+class _EdgeProblem:
+    """The whitened residuals (3 per edge: x, y, theta of ``se2_relative(x_a, x_b) - z``, times ``w``) of
+    relative-pose edges a -> b over poses [fixed (F, 3); free], indices into that stack: the free poses are
+    the variables.  Their Jacobian is analytic and sparse, a 3 x 3 block per edge end on a free pose
+    (``tests/test_rbpf.py`` checks it against finite differences)."""
+
+    def __init__(self, fixed: FloatArray, a: IntArray, b: IntArray, z: FloatArray, w: FloatArray) -> None:
+        self.fixed = np.asarray(fixed, dtype=np.float64).reshape(-1, 3)
+        self.a, self.b, self.z, self.w = a, b, z, w
+        nf = self.fixed.shape[0]
+        n_var = 3 * max(int(max(a.max(initial=0), b.max(initial=0))) + 1 - nf, 0)
+        rows: list[IntArray] = []
+        cols: list[IntArray] = []
+        self._ends: list[IntArray] = []
+        for ends in (a, b):
+            e = np.flatnonzero(ends >= nf)
+            rows.append((3 * e[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2).ravel())
+            cols.append((3 * (ends[e] - nf)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1).ravel())
+            self._ends.append(e)
+        self._rows = np.concatenate(rows)
+        self._cols = np.concatenate(cols)
+        self._shape = (3 * a.size, n_var)
+
+    def _poses(self, v: FloatArray) -> FloatArray:
+        return np.vstack([self.fixed, v.reshape(-1, 3)])
+
+    def residuals(self, v: FloatArray) -> FloatArray:
+        xs = self._poses(v)
+        r = np.asarray(se2_relative(xs[self.a], xs[self.b])) - self.z
+        r[:, 2] = wrap_angle(r[:, 2])
+        return np.asarray((r * self.w).ravel())
+
+    def jacobian(self, v: FloatArray) -> csr_matrix:
+        xs = self._poses(v)
+        pa, pb = xs[self.a], xs[self.b]
+        c, s = np.cos(pa[:, 2]), np.sin(pa[:, 2])
+        dx, dy = pb[:, 0] - pa[:, 0], pb[:, 1] - pa[:, 1]
+        k = self.a.size
+        ja = np.zeros((k, 3, 3))
+        ja[:, 0, 0], ja[:, 0, 1], ja[:, 0, 2] = -c, -s, -s * dx + c * dy
+        ja[:, 1, 0], ja[:, 1, 1], ja[:, 1, 2] = s, -c, -c * dx - s * dy
+        ja[:, 2, 2] = -1.0
+        jb = np.zeros((k, 3, 3))
+        jb[:, 0, 0], jb[:, 0, 1] = c, s
+        jb[:, 1, 0], jb[:, 1, 1] = -s, c
+        jb[:, 2, 2] = 1.0
+        ja *= self.w[:, :, None]
+        jb *= self.w[:, :, None]
+        data = np.concatenate([ja[self._ends[0]].ravel(), jb[self._ends[1]].ravel()])
+        return csr_matrix((data, (self._rows, self._cols)), shape=self._shape)
+
+
+def _robust_cost(f: FloatArray, scale: float) -> float:
+    """Half the sum of the soft-L1 losses of the residuals ``f``: scale^2 * 2 (sqrt(1 + (f/scale)^2) - 1) each."""
+    z = (f / scale) ** 2
+    return float(0.5 * scale**2 * np.sum(2.0 * (np.sqrt(1.0 + z) - 1.0)))
+
+
+def _gauss_newton(problem: _EdgeProblem, v0: FloatArray, scale: float, max_iterations: int) -> tuple[FloatArray, float]:
+    """Minimise the soft-L1 cost of ``problem``'s residuals from ``v0``: iteratively reweighted Gauss-Newton
+    (each residual weighted by the loss's slope, 1 / sqrt(1 + (f/scale)^2)) on the sparse normal equations,
+    solved directly (SuperLU), with Levenberg damping that grows when a step does not lower the cost.
+    Stops when a step changes no coordinate by more than 1e-7 or the cost by less than 1e-10 of itself."""
+    v = v0.copy()
+    f = problem.residuals(v)
+    cost = _robust_cost(f, scale)
+    lam = 1e-6
+    n = v.size
+    if n == 0:
+        return v, cost
+    eye = identity(n, format="csc")
+    for _ in range(max_iterations):
+        jac = problem.jacobian(v)
+        wts = 1.0 / np.sqrt(1.0 + (f / scale) ** 2)
+        jw = jac.multiply(wts[:, None]).tocsr()
+        h = (jac.T @ jw).tocsc()
+        g = jac.T @ (wts * f)
+        diag = h.diagonal()
+        while True:
+            step = spsolve(h + lam * diags(np.maximum(diag, 1e-12), format="csc") + 1e-12 * eye, -g)
+            v_new = v + step
+            f_new = problem.residuals(v_new)
+            c_new = _robust_cost(f_new, scale)
+            if np.isfinite(c_new) and c_new <= cost:
+                break
+            lam *= 10.0
+            if lam > 1e8:
+                return v, cost
+        done = float(np.max(np.abs(step))) < 1e-7 or cost - c_new <= 1e-10 * max(cost, 1e-300)
+        v, f, cost = v_new, f_new, c_new
+        lam = max(lam / 10.0, 1e-9)
+        if done:
+            break
+    return v, cost
+
+
+def optimize_window(
+    poses_xyt: FloatArray,
+    free_from: int,
+    chain_xyt: FloatArray,
+    chain_std_xyt: FloatArray,
+    loop_pairs: IntArray,
+    loop_relative_xyt: FloatArray,
+    cfg: PoseGraphConfig,
+) -> tuple[FloatArray, float]:
+    """An incremental round: the poses (N, 3) with those after ``free_from`` re-optimised and the rest held,
+    over the chain edges among them and every loop edge with an end among them (its other end held where
+    it is).  Pose ``free_from`` itself is held (the gauge).  The free poses start from the chain composed
+    from it, not from where earlier rounds left them: a robust loss makes the optimum depend on the start,
+    and one round after another from their own results ended at a higher cost than one batch round (the
+    synthetic loop of tests/test_rbpf.py: 12.7 against 8.7).  Returns all N poses and the cost."""
+    x = np.asarray(poses_xyt, dtype=np.float64)
+    n = x.shape[0]
+    k0 = int(free_from)
+    lp = np.asarray(loop_pairs, dtype=np.int64).reshape(-1, 2)
+    lz = np.asarray(loop_relative_xyt, dtype=np.float64).reshape(-1, 3)
+    if n - k0 < 2:
+        return x.copy(), 0.0
+    sel = lp[:, 1] > k0  # a loop edge's later end is the free one (i < j)
+    lp, lz = lp[sel], lz[sel]
+    held = np.unique(np.concatenate([[k0], lp[:, 0][lp[:, 0] <= k0]]))
+    index = {int(k): q for q, k in enumerate(held)}
+    nf = held.size
+    for k in range(k0 + 1, n):
+        index[k] = nf + k - k0 - 1
+    a = np.array([index[k] for k in range(k0, n - 1)] + [index[int(i)] for i in lp[:, 0]], dtype=np.int64)
+    b = np.array([index[k] for k in range(k0 + 1, n)] + [index[int(j)] for j in lp[:, 1]], dtype=np.int64)
+    z = np.vstack([np.asarray(chain_xyt, dtype=np.float64)[k0 : n - 1], lz])
+    w_loop = [1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_theta_rad]
+    w = np.vstack([1.0 / np.asarray(chain_std_xyt, dtype=np.float64)[k0 : n - 1], np.tile(w_loop, (lp.shape[0], 1))])
+    problem = _EdgeProblem(x[held], a, b, z, w)
+    start = [x[k0]]
+    for d in np.asarray(chain_xyt, dtype=np.float64)[k0 : n - 1]:
+        start.append(se2_compose(start[-1], d))
+    v, cost = _gauss_newton(problem, np.array(start[1:]).ravel(), cfg.robust_scale, cfg.max_evaluations)
+    out = x.copy()
+    out[k0 + 1 :] = v.reshape(-1, 3)
+    out[:, 2] = wrap_angle(out[:, 2])
+    return out, cost
+
+
 def optimize_poses(
     initial_xyt: ArrayLike,
     chain_xyt: ArrayLike,
@@ -264,39 +406,12 @@ def optimize_poses(
             raise ValueError(f"optimize_poses: chain_std_xyt must be positive ({n - 1}, 3), got shape {sd.shape}")
     w_loop = [1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_xy_m, 1.0 / cfg.loop_std_theta_rad]
     w = np.vstack([1.0 / sd, np.tile(w_loop, (lp.shape[0], 1))])
+    problem = _EdgeProblem(x0[:1], a, b, z, w)
+    v, cost = _gauss_newton(problem, x0[1:].ravel(), cfg.robust_scale, cfg.max_evaluations)
     first = x0[0]
-
-    def residuals(v: FloatArray) -> FloatArray:
-        xs = np.vstack([first, v.reshape(-1, 3)])
-        r = np.asarray(se2_relative(xs[a], xs[b])) - z
-        r[:, 2] = wrap_angle(r[:, 2])
-        return np.asarray((r * w).ravel())
-
-    # Each edge's 3 residuals depend on the 3 coordinates of each of its poses but the fixed first.
-    rows: list[IntArray] = []
-    cols: list[IntArray] = []
-    for ends in (a, b):
-        e = np.flatnonzero(ends > 0)
-        rr = (3 * e[:, None, None] + np.arange(3)[None, :, None]).repeat(3, axis=2)
-        cc = (3 * (ends[e] - 1)[:, None, None] + np.arange(3)[None, None, :]).repeat(3, axis=1)
-        rows.append(rr.ravel())
-        cols.append(cc.ravel())
-    r_idx = np.concatenate(rows)
-    c_idx = np.concatenate(cols)
-    sparsity = coo_matrix((np.ones(r_idx.size, dtype=np.int8), (r_idx, c_idx)), shape=(3 * a.size, 3 * (n - 1)))
-    sol = least_squares(
-        residuals,
-        x0[1:].ravel(),
-        jac_sparsity=sparsity.tocsr(),
-        loss="soft_l1",
-        f_scale=cfg.robust_scale,
-        method="trf",
-        x_scale="jac",
-        max_nfev=cfg.max_evaluations,
-    )
-    out = np.vstack([first, sol.x.reshape(-1, 3)])
+    out = np.vstack([first, v.reshape(-1, 3)])
     out[:, 2] = wrap_angle(out[:, 2])
-    return out, float(sol.cost)
+    return out, cost
 
 
 def refine_trajectory(

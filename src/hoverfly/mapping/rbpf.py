@@ -490,6 +490,11 @@ class Rbpf:
         what :func:`hoverfly.mapping.posegraph.refine_trajectory` matches along :meth:`best_trajectory`."""
         return [ScanReference(s.points, s.starts, s.query) for s in self._scans]
 
+    def reference_scan(self, k: int) -> ScanReference:
+        """Processed scan ``k`` (negative: from the end) in its sensor frame, as :meth:`reference_scans` gives it."""
+        s = self._scans[k]
+        return ScanReference(s.points, s.starts, s.query)
+
     def particle_poses(self) -> FloatArray:
         """Poses (N, 3) of every particle at the last processed scan."""
         if self._k == 0:

@@ -201,7 +201,11 @@ class MissionLog:
     correction_t_s: list[float] = field(default_factory=list)
     planning_compute_s: list[float] = field(default_factory=list)
     corrections_skipped: int = 0
+    corrections_refused: int = 0  # implausible: more than the odometry can have drifted (SlamConfig.refuse_*)
     slam_disagreement_m: list[float] = field(default_factory=list)
+    # Each SLAM result: (stamp s, best particle pose (3,), graph pose (3,) or None, odometry-alone pose or None).
+    slam_results: list[tuple[float, FloatArray, FloatArray | None, FloatArray | None]] = field(default_factory=list)
+    loops_closed: int = 0
     reactive_stops: int = 0
     reactive_backoffs: int = 0
     look_arounds: int = 0
@@ -257,6 +261,8 @@ class Mission:
         self._goal_i = 0
         self._goal_failures = 0
         self._disagreements: list[FloatArray] = []
+        self._odometry_at: FloatArray | None = None  # the last SLAM result's odometry pose
+        self._travel_since_correction_m = 0.0
         self._path_goal: tuple[float, float] | None = None
         self._costmap: Costmap | None = None
         self._plans: DelayedQueue[tuple[float, ExplorationDecision | Plan | str | None]] = DelayedQueue(
@@ -412,6 +418,62 @@ class Mission:
     def _apply_slam(self, r: SlamResult, t: float) -> None:
         assert self.slam is not None
         c = self.slam_cfg
+        self.log.slam_results.append((r.stamp_s, r.pose_xyt, r.graph_pose_xyt, r.odometry_pose_xyt))
+        self.log.loops_closed += int(r.loop_closed)
+        if r.odometry_pose_xyt is not None:
+            if self._odometry_at is not None:
+                self._travel_since_correction_m += math.hypot(*(r.odometry_pose_xyt[:2] - self._odometry_at[:2]))
+            self._odometry_at = r.odometry_pose_xyt
+        if not c.apply_corrections:
+            self.log.corrections_skipped += 1
+        elif c.correction_source == "graph":
+            self._apply_graph(r, t)
+        else:
+            self._apply_particle(r, t)
+        if self.mcfg.map_source == "slam":
+            self.map.update(self.slam.scans, self.slam.best_trajectory()[: r.index + 1])
+
+    def _apply_graph(self, r: SlamResult, t: float) -> None:
+        """The pose graph's pose of the scan as a correction, when a loop was closed lately (``r.graph``) and
+        it matters (beyond ``apply_sigmas`` of its std and ``apply_min_*``) and is plausible (within
+        ``refuse_margin_m`` + ``refuse_drift_per_m`` x the odometry's travel since the last correction:
+        a larger jump is a wrong loop, refused).  Unlike a particle's, it is not weighed against the filter's
+        covariance: the filter's drift model is calibrated in the ideal simulator, and under the realistic one
+        it claims 1-3 cm while it is 0.2 m off (docs/slam.md, "The pose graph in flight")."""
+        c = self.slam_cfg
+        g = r.graph
+        ekf_pose = self.stack.estimator.laser_pose_at(r.stamp_s)
+        if g is None or ekf_pose is None:
+            self.log.corrections_skipped += 1
+            return
+        d = g.pose_xyt - ekf_pose
+        d[2] = wrap_angle(d[2])
+        dist = math.hypot(float(d[0]), float(d[1]))
+        self.log.slam_disagreement_m.append(dist)
+        sxy = math.sqrt(max(float(g.cov[0, 0]), float(g.cov[1, 1])))
+        sth = math.sqrt(float(g.cov[2, 2]))
+        matters = dist > max(c.apply_sigmas * sxy, c.apply_min_xy_m) or abs(float(d[2])) > max(
+            c.apply_sigmas * sth, c.apply_min_theta_rad
+        )
+        if not matters:
+            self.log.corrections_skipped += 1
+            return
+        bound = c.refuse_margin_m + c.refuse_drift_per_m * self._travel_since_correction_m
+        if dist > bound or abs(float(d[2])) > c.refuse_margin_theta_rad + c.refuse_drift_theta_per_m * (
+            self._travel_since_correction_m
+        ):
+            self.log.corrections_refused += 1
+            return
+        res = self.stack.correction(r.stamp_s, g.pose_xyt, g.cov)
+        self.log.corrections.append(res)
+        self.log.correction_t_s.append(t)
+        if res.accepted:
+            self._travel_since_correction_m = 0.0
+
+    def _apply_particle(self, r: SlamResult, t: float) -> None:
+        """The best particle's pose as a correction (``correction_source: particle``), the rule of
+        :class:`~hoverfly.runtime.slam.SlamConfig`."""
+        c = self.slam_cfg
         ekf_pose = self.stack.estimator.laser_pose_at(r.stamp_s)
         apply = ekf_pose is None
         if ekf_pose is not None:
@@ -442,8 +504,6 @@ class Mission:
             self.log.correction_t_s.append(t)
         else:
             self.log.corrections_skipped += 1
-        if self.mcfg.map_source == "slam":
-            self.map.update(self.slam.scans, self.slam.best_trajectory()[: r.index + 1])
 
     def _pose_cov(self) -> tuple[FloatArray, FloatArray]:
         est = self.stack.estimator.estimate()

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.mapping.grid import GridConfig
+from hoverfly.mapping.online_graph import GraphCorrection, OnlineGraphConfig, OnlinePoseGraph
 from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import LaserScan
@@ -58,7 +59,15 @@ class SlamConfig:
     ``rebuild_shift_m`` how far the best trajectory may move before the map is rebuilt; ``run_in``
     "worker" (a separate process) or "inline" (see the module docstring).
 
-    A correction replaces the EKF's pose (§5.3) and carries SLAM's own noise, so it is applied only
+    Corrections come from the in-flight pose graph (``correction_source: graph``, default:
+    :class:`hoverfly.mapping.online_graph.OnlinePoseGraph`, the rule in
+    :meth:`hoverfly.runtime.mission.Mission._apply_graph`: it matters, it is no larger than the odometry
+    can have drifted -- ``refuse_margin_m`` + ``refuse_drift_per_m`` x the travel since the last correction,
+    and the same for the heading, else refused as a wrong loop)
+    or from the best particle (``particle``, the rule below); ``apply_corrections: false`` runs SLAM and
+    applies none (to measure what they do).
+
+    A particle correction replaces the EKF's pose (§5.3) and carries SLAM's own noise, so it is applied only
     when it matters: the SLAM pose and the filter's differ by more than ``apply_sigmas`` of the
     correction's std and at least ``apply_min_xy_m`` or ``apply_min_theta_rad``; ``apply_persistence``
     results in a row agree within ``apply_consistency_m`` (drift is persistent, a wrong particle
@@ -71,6 +80,7 @@ class SlamConfig:
     latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 1.0))
     grid: GridConfig = field(default_factory=GridConfig)
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
+    online_graph: OnlineGraphConfig = field(default_factory=OnlineGraphConfig)
     run_in: str = "worker"
     motion_std_xy_m: float = 0.003
     motion_std_theta_rad: float = math.radians(0.2)
@@ -83,6 +93,12 @@ class SlamConfig:
     apply_sigmas: float = 3.0
     apply_persistence: int = 5
     apply_consistency_m: float = 0.05
+    apply_corrections: bool = True
+    correction_source: str = "graph"
+    refuse_margin_m: float = 0.3
+    refuse_drift_per_m: float = 0.1
+    refuse_margin_theta_rad: float = math.radians(10.0)
+    refuse_drift_theta_per_m: float = math.radians(1.0)
 
     def __post_init__(self) -> None:
         for name in (
@@ -96,12 +112,24 @@ class SlamConfig:
             "apply_min_theta_rad",
             "apply_sigmas",
             "apply_consistency_m",
+            "refuse_margin_m",
+            "refuse_drift_per_m",
+            "refuse_margin_theta_rad",
+            "refuse_drift_theta_per_m",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
                 raise ConfigError(f"SlamConfig.{name} = {v!r}: must be a positive number")
         if not isinstance(self.apply_persistence, int) or self.apply_persistence < 1:
             raise ConfigError(f"SlamConfig.apply_persistence = {self.apply_persistence!r}: must be an integer >= 1")
+        if not isinstance(self.apply_corrections, bool):
+            raise ConfigError(f"SlamConfig.apply_corrections = {self.apply_corrections!r}: must be true or false")
+        if self.correction_source not in ("graph", "particle"):
+            raise ConfigError(
+                f"SlamConfig.correction_source = {self.correction_source!r}: must be 'graph' or 'particle'"
+            )
+        if self.correction_source == "graph" and not self.online_graph.enabled:
+            raise ConfigError("SlamConfig.correction_source = 'graph' needs online_graph.enabled")
         if self.run_in not in ("worker", "inline"):
             raise ConfigError(f"SlamConfig.run_in = {self.run_in!r}: must be 'worker' or 'inline'")
         if self.run_in == "worker" and self.latency.mode == "measured":
@@ -113,13 +141,22 @@ class SlamConfig:
 
 @dataclass(frozen=True)
 class SlamResult:
-    """One processed scan's SLAM output: the laser pose (3,) world at ``stamp_s`` and its covariance (3, 3)."""
+    """One processed scan's SLAM output: the best particle's laser pose (3,) world at ``stamp_s`` and the
+    particles' covariance (3, 3); ``graph`` the in-flight pose graph's pose of the scan when a loop edge
+    was confirmed lately (:meth:`hoverfly.mapping.online_graph.OnlinePoseGraph.correction`), else None;
+    ``loop_closed`` whether this scan confirmed one; ``graph_pose_xyt`` the graph's pose of the scan in any
+    case and ``odometry_pose_xyt`` the onboard odometry's alone (its steps from the initial pose), both
+    world frame (None without the graph)."""
 
     index: int
     stamp_s: float
     pose_xyt: FloatArray
     cov: FloatArray
     compute_s: float
+    graph: GraphCorrection | None = None
+    loop_closed: bool = False
+    graph_pose_xyt: FloatArray | None = None
+    odometry_pose_xyt: FloatArray | None = None
 
 
 class SlamCore:
@@ -128,6 +165,11 @@ class SlamCore:
     def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
         self.cfg = cfg
         self.rbpf = Rbpf(cfg.rbpf, initial_laser_pose_xyt)
+        self.graph = (
+            OnlinePoseGraph(cfg.online_graph, cfg.pose_graph, initial_laser_pose_xyt)
+            if cfg.online_graph.enabled
+            else None
+        )
         self._last_odom: FloatArray | None = None
         self.n_processed = 0
 
@@ -149,7 +191,6 @@ class SlamCore:
         processed = self.rbpf.process(scan, d, cov, roll_rad, pitch_rad)
         if not processed:
             return None
-        compute = time.perf_counter() - t0
         poses = self.rbpf.particle_poses()
         w = np.asarray(self.rbpf.weights, dtype=np.float64)
         best = np.asarray(self.rbpf.best_pose(), dtype=np.float64)
@@ -157,9 +198,27 @@ class SlamCore:
         dp[:, 2] = wrap_angle(dp[:, 2])
         cov_p = (dp * w[:, None]).T @ dp / max(float(w.sum()), 1e-300)
         cov_p += np.diag([c.correction_floor_xy_m**2, c.correction_floor_xy_m**2, c.correction_floor_theta_rad**2])
+        if self.graph is None:
+            compute = time.perf_counter() - t0
+            k = self.n_processed
+            self.n_processed += 1
+            return SlamResult(k, scan.stamp_s, best, cov_p, compute)
+        closed = self.graph.add(self.rbpf.reference_scan(-1), odom_pose_xyt)
+        graph = self.graph.correction()
+        compute = time.perf_counter() - t0
         k = self.n_processed
         self.n_processed += 1
-        return SlamResult(k, scan.stamp_s, best, cov_p, compute)
+        return SlamResult(
+            k,
+            scan.stamp_s,
+            best,
+            cov_p,
+            compute,
+            graph,
+            closed,
+            self.graph.poses[-1].copy(),
+            self.graph.odometry_pose(),
+        )
 
 
 class _SlamResults:
