@@ -440,6 +440,7 @@ def test_the_online_graph_closes_the_loop_as_it_comes_and_agrees_with_the_batch_
     g = OnlinePoseGraph(OnlineGraphConfig(), loops, truth[0])
     closed = [g.add(s, o) for s, o in zip(scans, odom, strict=True)]
     assert any(closed) and g.counters.loop_edges > 0 and g.counters.rounds > 0
+    g.finish()  # the edges of the last nodes wait for their round (one every round_every_nodes along a revisit)
     inc = g.trajectory()
     end_odom = float(np.hypot(*(odom[-1, :2] - truth[-1, :2])))
     end_inc = float(np.hypot(*(inc[-1, :2] - truth[-1, :2])))

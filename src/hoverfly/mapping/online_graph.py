@@ -14,6 +14,8 @@ while the vehicle flies:
 * an edge is **confirmed** when :func:`~hoverfly.mapping.posegraph.consistent_loops` finds
   ``consistency_min`` others of the same return that ask for the same correction; unconfirmed edges of
   the last ``consistency_scans`` nodes wait for their confirmation;
+* confirmed edges are taken in by a round at once after a stretch of more than ``fresh_nodes`` nodes
+  without loops, and along a revisit (an edge every node) one round every ``round_every_nodes`` nodes;
 * each confirmed edge triggers an **incremental round**: least squares
   (:func:`~hoverfly.mapping.posegraph.optimize_window`) over the nodes from ``window_margin_nodes`` before
   the oldest one the new edges touch, the nodes before held (older loop edges into the window keep their
@@ -56,6 +58,7 @@ class OnlineGraphConfig:
     step_std_per_rad: float = 0.02
     fresh_nodes: int = 30
     window_margin_nodes: int = 50
+    round_every_nodes: int = 5
     full_round_every: int = 20
 
     def __post_init__(self) -> None:
@@ -68,6 +71,7 @@ class OnlineGraphConfig:
         check_int(n, "fresh_nodes", self.fresh_nodes, 1, 100_000)
         check_int(n, "full_round_every", self.full_round_every, 0, 100_000)
         check_int(n, "window_margin_nodes", self.window_margin_nodes, 0, 100_000)
+        check_int(n, "round_every_nodes", self.round_every_nodes, 1, 100_000)
 
 
 @dataclass(frozen=True)
@@ -109,7 +113,8 @@ class OnlinePoseGraph:
         self._pending: list[tuple[int, int, FloatArray]] = []  # found, awaiting confirmation
         self._last_odom: FloatArray | None = None
         self._first_odom: FloatArray | None = None
-        self._last_loop_node: int | None = None
+        self._last_loop_node: int | None = None  # the newest node when a round last took in new loop edges
+        self._unrounded_from: int | None = None  # the oldest node of confirmed edges no round has taken in yet
         self.counters = OnlineGraphCounters()
 
     # ---------------------------------------------------------------------------- nodes
@@ -171,24 +176,45 @@ class OnlinePoseGraph:
         return out
 
     def _confirm(self) -> bool:
-        if not self._pending:
+        """Confirm the pending edges that agree with others (:func:`consistent_loops`, against the pending and
+        the confirmed edges of the last ``2 consistency_scans`` nodes); run a round when one is due."""
+        j = len(self.poses) - 1
+        if self._pending:
+            x = np.asarray(self.poses)
+            near = [k for k, (_, pj) in enumerate(self.pairs) if pj >= j - 2 * self.loops.consistency_scans]
+            pend = np.array([(i, pj) for i, pj, _ in self._pending], dtype=np.int64)
+            prel = np.array([z for _, _, z in self._pending])
+            allp = np.vstack([np.array([self.pairs[k] for k in near], dtype=np.int64).reshape(-1, 2), pend])
+            allr = np.vstack([np.array([self.rel[k] for k in near]).reshape(-1, 3), prel])
+            ok = consistent_loops(x, allp, allr, self.loops)[len(near) :]
+            new = [p for p, k in zip(self._pending, ok, strict=True) if k]
+            self._pending = [p for p, k in zip(self._pending, ok, strict=True) if not k]
+            for i, pj, z in new:
+                self.pairs.append((i, pj))
+                self.rel.append(z)
+            if new:
+                self.counters.loop_edges += len(new)
+                oldest = min(i for i, _, _ in new)
+                self._unrounded_from = oldest if self._unrounded_from is None else min(self._unrounded_from, oldest)
+        if self._unrounded_from is None:
             return False
-        x = np.asarray(self.poses)
-        pend = np.array([(i, j) for i, j, _ in self._pending], dtype=np.int64)
-        prel = np.array([z for _, _, z in self._pending])
-        allp = np.vstack([np.array(self.pairs, dtype=np.int64).reshape(-1, 2), pend])
-        allr = np.vstack([np.array(self.rel).reshape(-1, 3), prel])
-        ok = consistent_loops(x, allp, allr, self.loops)[len(self.pairs) :]
-        if not ok.any():
+        # A return after a stretch without loops (the correction it brings may be large) is taken in at once;
+        # along a revisit, whose edges come every node, one round every round_every_nodes.
+        first_after_gap = self._last_loop_node is None or j - self._last_loop_node > self.cfg.fresh_nodes
+        if not first_after_gap and j - self._last_loop_node < self.cfg.round_every_nodes:  # type: ignore[operator]
             return False
-        new = [p for p, k in zip(self._pending, ok, strict=True) if k]
-        self._pending = [p for p, k in zip(self._pending, ok, strict=True) if not k]
-        for i, j, z in new:
-            self.pairs.append((i, j))
-            self.rel.append(z)
-        self.counters.loop_edges += len(new)
-        self._last_loop_node = max(j for _, j, _ in new)
-        self._round(min(i for i, _, _ in new))
+        self._round(self._unrounded_from)
+        self._unrounded_from = None
+        self._last_loop_node = j
+        return True
+
+    def finish(self) -> bool:
+        """Take in the confirmed edges that wait for their round (the end of a flight); True if a round ran."""
+        if self._unrounded_from is None:
+            return False
+        self._round(self._unrounded_from)
+        self._unrounded_from = None
+        self._last_loop_node = len(self.poses) - 1
         return True
 
     def _round(self, first: int) -> None:
