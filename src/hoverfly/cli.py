@@ -328,6 +328,30 @@ def replay(
         int | None, typer.Option("--particles", help="Number of particles (default: slam.rbpf.particles, 30).")
     ] = None,
     max_scans: Annotated[int | None, typer.Option("--max-scans", help="Stop after this many scans.")] = None,
+    start_scan: Annotated[
+        int | None, typer.Option("--start-scan", help="Start at this scan of the log (0-based; default 0).")
+    ] = None,
+    save_state: Annotated[
+        bool | None,
+        typer.Option(
+            "--save-state/--no-save-state",
+            help="Write the SLAM state (map, pose graph, keyframes) as slam_state.npz (default on).",
+        ),
+    ] = None,
+    continue_from: Annotated[
+        Path | None,
+        typer.Option("--continue-from", help="Continue mapping from the SLAM state saved in this run folder."),
+    ] = None,
+    localize_on: Annotated[
+        Path | None,
+        typer.Option("--localize-on", help="Localize on the map saved in this run folder, without mapping."),
+    ] = None,
+    start: Annotated[
+        str | None,
+        typer.Option(
+            "--start", help="With --localize-on: x,y,yaw_deg in the saved map's frame (default its first node)."
+        ),
+    ] = None,
     pose_graph: Annotated[
         bool | None,
         typer.Option(
@@ -339,7 +363,10 @@ def replay(
     preset: PresetOpt = None,
     sets: SetOpt = None,
 ) -> None:
-    """Particle-filter SLAM over a log; writes the map, the trajectory and the relation errors."""
+    """Particle-filter SLAM over a log; writes the map, the trajectory, the relation errors and the SLAM state.
+
+    With --localize-on RUN, localization on RUN's saved map instead (no mapping); with --continue-from RUN,
+    SLAM that continues RUN's saved map."""
     from hoverfly.eval.relations import RelationsFormatError
     from hoverfly.io.carmen import CarmenFormatError
     from hoverfly.io.gfs import GfsFormatError
@@ -353,12 +380,19 @@ def replay(
         "run.gfs_json": None if gfs_json is None else str(gfs_json),
         "slam.rbpf.particles": particles,
         "run.max_scans": max_scans,
+        "run.start_scan": start_scan,
+        "replay.save_state": save_state,
+        "run.continue_from": None if continue_from is None else str(continue_from),
+        "run.localize_on": None if localize_on is None else str(localize_on),
+        "run.start_in_map": start,
         "replay.pose_graph": pose_graph,
         "run.scan_topic": scan_topic,
         "run.imu_topic": imu_topic,
         "run.odom_topic": odom_topic,
     }
     cfg = _config("replay", preset, config_file, sets, flags)
+    if start is not None and cfg.run.localize_on is None:
+        _fail("--start: only with --localize-on (the start pose in the saved map)")
     run = _run_dir("replay", out)
     try:
         run_replay(log, run, cfg)
@@ -373,7 +407,12 @@ def replay(
         _fail(str(e))
     except EOFError:
         _fail(f"{log}: the compressed file ends early (truncated?)")
-    _summary(run, ["ended", "scans", "trans_error_mean_m", "rot_error_mean_deg", "relations_used", "realtime_factor"])
+    if cfg.run.localize_on is not None:
+        keys = ["ended", "scans", "localization_lost_fraction", "converged_after_scans", "converged_after_s"]
+        _summary(run, [*keys, "map_trajectory_error_mean_m", "trans_error_mean_m", "time_per_scan_ms_mean"])
+    else:
+        keys = ["ended", "scans", "trans_error_mean_m", "rot_error_mean_deg", "relations_used", "realtime_factor"]
+        _summary(run, keys)
 
 
 @app.command()

@@ -41,6 +41,18 @@ from hoverfly.validation import ConfigError, check_number, choices
 COMMANDS = ("simulate", "fly", "explore", "scanmatch", "replay", "sysid", "demo")
 
 
+def parse_start_in_map(text: str, where: str = "--start") -> tuple[float, float, float]:
+    """ "x,y,yaw_deg" -> (x m, y m, yaw rad); a ConfigError naming ``where`` unless three finite numbers."""
+    parts = str(text).split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise ConfigError(f"{where} = {text!r}: expected x,y,yaw_deg (three numbers: m, m, degrees)")
+    return vals[0], vals[1], math.radians(vals[2])
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """What a run was given besides the components' settings: its inputs.
@@ -51,8 +63,11 @@ class RunConfig:
     supported format); ``adapt`` lets ``scanmatch`` fit its search to the log (the choice is then
     written into the other sections and ``adapt`` turned off, so the written config repeats the run);
     ``scan_topic``, ``imu_topic``, ``odom_topic`` a ROS bag's topics (None: the bag's only topic of the
-    type); ``write_log`` writes the flight log (``flight.log.gz``) of a simulated run; the rest as the
-    command's flags of the same name say.  None: the command's default.
+    type); ``write_log`` writes the flight log (``flight.log.gz``) of a simulated run; ``start_scan`` the first
+    scan of the log that ``replay`` processes (``max_scans`` counts from it); ``continue_from`` a run folder (or
+    state file) whose saved SLAM state ``replay`` continues; ``localize_on`` one that ``replay`` localizes on
+    without mapping, from ``start_in_map`` "x,y,yaw_deg" (m, m, degrees, the saved map's frame; None: its first
+    node); the rest as the command's flags of the same name say.  None: the command's default.
     """
 
     command: str = ""
@@ -73,6 +88,10 @@ class RunConfig:
     time_offset_s: float = 0.0
     gfs_json: str | None = None
     max_scans: int | None = None
+    start_scan: int = 0
+    continue_from: str | None = None
+    localize_on: str | None = None
+    start_in_map: str | None = None
     fov_deg: float | None = None
     scan_topic: str | None = None
     imu_topic: str | None = None
@@ -90,6 +109,12 @@ class RunConfig:
             check_number(n, "duration_s", self.duration_s, 0.0, 1e6, lo_open=True)
         if self.max_scans is not None and (not isinstance(self.max_scans, int) or self.max_scans < 1):
             raise ConfigError(f"{n}.max_scans = {self.max_scans!r}: must be an integer >= 1")
+        if not isinstance(self.start_scan, int) or isinstance(self.start_scan, bool) or self.start_scan < 0:
+            raise ConfigError(f"{n}.start_scan = {self.start_scan!r}: must be an integer >= 0")
+        if self.continue_from is not None and self.localize_on is not None:
+            raise ConfigError(f"{n}: continue_from and localize_on exclude each other (continue mapping, or localize)")
+        if self.start_in_map is not None:
+            parse_start_in_map(self.start_in_map, f"{n}.start_in_map")
         check_number(n, "time_offset_s", self.time_offset_s)
         for name in ("height_m", "speed_mps", "resolution_m_per_px", "fov_deg"):
             v = getattr(self, name)

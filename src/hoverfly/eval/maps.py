@@ -143,3 +143,46 @@ def score_grid(grid: OccupancyGrid, truth: OccupancyTruth, tolerance_cells: int 
 def explored_area_m2(grid: OccupancyGrid) -> float:
     """Area (m²) of the cells the grid calls free or occupied."""
     return float((grid.occupied_mask() | grid.free_mask()).sum()) * grid.resolution_m**2
+
+
+def _classes_in(grid: OccupancyGrid, box: tuple[int, int, int, int]) -> NDArray[np.int8]:
+    """Per cell of the global box (r0, r1, c0, c1): 1 occupied, -1 free, 0 unknown or outside the grid."""
+    r0, r1, c0, c1 = box
+    out = np.zeros((r1 - r0 + 1, c1 - c0 + 1), dtype=np.int8)
+    b = grid.cell_bounds
+    if b is None:
+        return out
+    cls = np.where(grid.occupied_mask(), 1, np.where(grid.free_mask(), -1, 0)).astype(np.int8)
+    lo_r, hi_r = max(r0, b[0]), min(r1, b[1])
+    lo_c, hi_c = max(c0, b[2]), min(c1, b[3])
+    if lo_r <= hi_r and lo_c <= hi_c:
+        out[lo_r - r0 : hi_r - r0 + 1, lo_c - c0 : hi_c - c0 + 1] = cls[
+            lo_r - b[0] : hi_r - b[0] + 1, lo_c - b[2] : hi_c - b[2] + 1
+        ]
+    return out
+
+
+def grid_agreement(a: OccupancyGrid, b: OccupancyGrid) -> tuple[int, float, float]:
+    """How two maps of one place in one frame agree (a saved map and the map continued from it): the cells that
+    both call occupied or free, the fraction of those on which they agree, and the fraction of ``a``'s occupied
+    cells among them with an occupied cell of ``b`` within one cell (NaN when there are none).  The grids must
+    share their resolution and cell anchor (:attr:`~hoverfly.mapping.grid.OccupancyGrid.anchor_xy_m`)."""
+    if a.resolution_m != b.resolution_m or a.anchor_xy_m != b.anchor_xy_m:
+        raise ValueError(
+            f"grid_agreement: the grids must share resolution and anchor, got {a.resolution_m} m at {a.anchor_xy_m} "
+            f"and {b.resolution_m} m at {b.anchor_xy_m}"
+        )
+    ba, bb = a.cell_bounds, b.cell_bounds
+    if ba is None or bb is None:
+        return 0, math.nan, math.nan
+    box = (min(ba[0], bb[0]), max(ba[1], bb[1]), min(ba[2], bb[2]), max(ba[3], bb[3]))
+    ca, cb = _classes_in(a, box), _classes_in(b, box)
+    both = (ca != 0) & (cb != 0)
+    n = int(np.count_nonzero(both))
+    if n == 0:
+        return 0, math.nan, math.nan
+    agree = float(np.count_nonzero(both & (ca == cb))) / n
+    occ_a = both & (ca == 1)
+    near = _dilate(cb == 1, 1)
+    occ = float(np.count_nonzero(occ_a & near)) / int(np.count_nonzero(occ_a)) if occ_a.any() else math.nan
+    return n, agree, occ

@@ -17,6 +17,7 @@ which cells are occupied or free is decided at export by the grid's own threshol
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -242,8 +243,10 @@ def map_picture(
     resolution_m: float = 1.0,
     trajectory_xy_m: ArrayLike | None = None,
     scale: int = 1,
+    marks_xy_m: Sequence[tuple[ArrayLike, tuple[int, int, int]]] = (),
 ) -> Image.Image:
-    """RGB picture: grey unknown, white free, black occupied, top = largest y; optional red trajectory (K, 2) m."""
+    """RGB picture: grey unknown, white free, black occupied, top = largest y; optional red trajectory (K, 2) m
+    and ``marks_xy_m``, dots at points (M, 2) m in an RGB colour each."""
     if not isinstance(scale, int) or scale < 1:
         raise ValueError(f"map_picture: scale = {scale!r}: must be an integer >= 1")
     img = trinary_image(occupied, free)
@@ -266,17 +269,32 @@ def map_picture(
             x, y = pts[-1]
             r = max(2, scale)
             draw.ellipse((x - r, y - r, x + r, y + r), outline=(30, 60, 220), width=max(1, scale // 2))
+    if marks_xy_m:
+        draw = ImageDraw.Draw(pic)
+        ny = img.shape[0]
+        r = max(2, scale)
+        for pts_xy, colour in marks_xy_m:
+            m = np.asarray(pts_xy, dtype=np.float64).reshape(-1, 2)
+            for x, y in m:
+                u = (x - origin_xy_m[0]) / resolution_m * scale
+                v = (ny - (y - origin_xy_m[1]) / resolution_m) * scale
+                if math.isfinite(u) and math.isfinite(v):
+                    draw.ellipse((u - r, v - r, u + r, v + r), fill=colour)
     return pic
 
 
 def write_map_png(
-    path: str | Path, grid: OccupancyGrid, trajectory_xy_m: ArrayLike | None = None, scale: int = 1
+    path: str | Path,
+    grid: OccupancyGrid,
+    trajectory_xy_m: ArrayLike | None = None,
+    scale: int = 1,
+    marks_xy_m: Sequence[tuple[ArrayLike, tuple[int, int, int]]] = (),
 ) -> Path:
     """Write a PNG picture of ``grid`` (see :func:`map_picture`); returns the path."""
     if grid.shape == (0, 0):
         raise MapFileError(f"{path}: the grid is empty (no scan inserted); nothing to draw")
     pic = map_picture(
-        grid.occupied_mask(), grid.free_mask(), grid.origin_xy_m, grid.resolution_m, trajectory_xy_m, scale
+        grid.occupied_mask(), grid.free_mask(), grid.origin_xy_m, grid.resolution_m, trajectory_xy_m, scale, marks_xy_m
     )
     p = Path(path)
     with atomic_path(p) as tmp:

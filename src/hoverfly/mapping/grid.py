@@ -382,6 +382,51 @@ class OccupancyGrid:
             out[ra : ra + chunk, cb : cb + chunk] = self._tiles[(a, b)]
         return out
 
+    # ------------------------------------------------------------------ saved grids
+
+    @property
+    def anchor_xy_m(self) -> tuple[float, float]:
+        """World (x, y) m of the lower-left corner of global cell (0, 0), fixed at construction (the
+        origin of the global indices, unlike :attr:`origin_xy_m`, which follows the map's extent)."""
+        return self._anchor
+
+    @property
+    def cell_bounds(self) -> tuple[int, int, int, int] | None:
+        """Global (row min, row max, col min, col max) of the cells updated so far, or None when empty."""
+        return self._bounds
+
+    @classmethod
+    def from_tiles(
+        cls,
+        cfg: GridConfig,
+        anchor_xy_m: tuple[float, float],
+        tiles: Mapping[tuple[int, int], NDArray[np.float32]],
+        cell_bounds: tuple[int, int, int, int] | None,
+        n_scans: int = 0,
+    ) -> OccupancyGrid:
+        """The grid whose :attr:`anchor_xy_m`, :meth:`tiles`, :attr:`cell_bounds` and ``n_scans`` are these (a
+        saved grid read back: the same cells bit for bit).  Each tile must be (chunk_cells, chunk_cells) float32."""
+        g = cls(cfg, anchor_xy_m)
+        shape = (cfg.chunk_cells, cfg.chunk_cells)
+        for key, tile in tiles.items():
+            t = np.asarray(tile)
+            if t.dtype != np.float32 or t.shape != shape:
+                raise ValueError(
+                    f"OccupancyGrid.from_tiles: tile {key} must be {shape} float32, got {t.shape} {t.dtype}"
+                )
+            g._tiles[(int(key[0]), int(key[1]))] = t.copy()
+        if cell_bounds is not None:
+            r0, r1, c0, c1 = (int(v) for v in cell_bounds)
+            if r1 < r0 or c1 < c0:
+                raise ValueError(
+                    f"from_tiles: cell_bounds {cell_bounds!r} must be (r0, r1, c0, c1) with r0 <= r1, c0 <= c1"
+                )
+            g._bounds = (r0, r1, c0, c1)
+        elif g._tiles:
+            raise ValueError("OccupancyGrid.from_tiles: tiles given without cell_bounds")
+        g.n_scans = int(n_scans)
+        return g
+
     # ------------------------------------------------------------------ copies and memory
 
     def copy(self) -> OccupancyGrid:

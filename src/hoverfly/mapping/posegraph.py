@@ -135,7 +135,8 @@ class PoseGraphResult:
     """The refined poses (N, 3), the loop edges of the last round (K, 2) scan pairs (i, j) with their
     relative poses (K, 3) (i to j, i's frame), the loop edges found in each round, the final cost (half the
     sum of the robust losses), the stage's wall time and how many chain edges are scan matches
-    (:func:`local_edges`; 0 without ``local_edges``)."""
+    (:func:`local_edges`; 0 without ``local_edges``); the chain edges' relative poses (N - 1, 3) and standard
+    deviations (N - 1, 3) (empty when not computed)."""
 
     poses_xyt: FloatArray
     loop_pairs: IntArray
@@ -144,6 +145,8 @@ class PoseGraphResult:
     cost: float
     wall_s: float
     local_edges: int = 0
+    chain_relative_xyt: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    chain_std_xyt: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def _chain_std(cfg: PoseGraphConfig, n: int) -> FloatArray:
@@ -337,4 +340,5 @@ def refine_trajectory(
         if pairs.shape[0] == 0 or (len(counts) > 1 and np.array_equal(pairs, prev)):
             break
         cur, cost = optimize_poses(cur, chain, pairs, rel, cfg, sd)
-    return PoseGraphResult(cur, pairs, rel, tuple(counts), cost, time.perf_counter() - t0, int(matched.sum()))
+    wall_s = time.perf_counter() - t0
+    return PoseGraphResult(cur, pairs, rel, tuple(counts), cost, wall_s, int(matched.sum()), chain, sd)

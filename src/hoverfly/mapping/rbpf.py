@@ -37,7 +37,7 @@ from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import LikelihoodTable, chain_starts, table_from_points
 from hoverfly.scan_matching.matcher import MatchResult, match_table, wide_window_config
 from hoverfly.scan_matching.points import scan_points, thin_points
-from hoverfly.transform import se2_compose, se2_transform_points, wrap_angle
+from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
 from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
@@ -490,6 +490,12 @@ class Rbpf:
         what :func:`hoverfly.mapping.posegraph.refine_trajectory` matches along :meth:`best_trajectory`."""
         return [ScanReference(s.points, s.starts, s.query) for s in self._scans]
 
+    def keyframes(self) -> tuple[tuple[LaserScan, ...], FloatArray]:
+        """The processed scans as given to :meth:`process` (or :meth:`start_from`), in order, and the roll and
+        pitch (K, 2) rad they were levelled with: the scans a saved state keeps at its nodes."""
+        rp = np.array([(s.roll_rad, s.pitch_rad) for s in self._scans], dtype=np.float64).reshape(-1, 2)
+        return tuple(s.scan for s in self._scans), rp
+
     def particle_poses(self) -> FloatArray:
         """Poses (N, 3) of every particle at the last processed scan."""
         if self._k == 0:
@@ -525,6 +531,40 @@ class Rbpf:
             else:
                 grid.insert_ranges(pose, sc.ranges_m, sc.angles_rad(), sc.range_max_m * 0.99)
         return grid
+
+    def start_from(
+        self, scans: Sequence[LaserScan], poses_xyt: ArrayLike, roll_pitch_rad: ArrayLike | None = None
+    ) -> None:
+        """Start from a saved map instead of an empty one: every particle's trajectory begins with ``scans`` (K)
+        placed at ``poses_xyt`` (K, 3) (e.g. a saved pose graph's nodes, :mod:`hoverfly.mapping.state`),
+        levelled by ``roll_pitch_rad`` (K, 2).  The next scan given to :meth:`process` continues from the last
+        of them: its laser odometry matches it against that scan, its particles against their recent and old
+        scans as usual, so the map grows from the saved one.  Only before the first :meth:`process`."""
+        if self._k or self.counters.scans_seen:
+            raise ValueError("Rbpf.start_from: the filter has already processed scans")
+        poses = np.asarray(poses_xyt, dtype=np.float64)
+        k = len(scans)
+        if k < 1 or poses.shape != (k, 3) or not np.all(np.isfinite(poses)):
+            raise ValueError(f"Rbpf.start_from: poses must be finite ({k}, 3) for {k} >= 1 scans, got {poses.shape}")
+        rp = np.zeros((k, 2)) if roll_pitch_rad is None else np.asarray(roll_pitch_rad, dtype=np.float64)
+        if rp.shape != (k, 2) or not np.all(np.isfinite(rp)):
+            raise ValueError(f"Rbpf.start_from: roll_pitch_rad must be finite ({k}, 2), got {rp.shape}")
+        self._scans = [self._scan_data(sc, float(r), float(p)) for sc, (r, p) in zip(scans, rp, strict=True)]
+        while self._cap < k:
+            self._cap *= 2
+        self._poses = np.zeros((self.cfg.particles, self._cap, 3))
+        self._poses[:, :k] = poses
+        self._k = k
+        self._p0 = poses[0].copy()
+        recent = [self._world(self._scans[j], poses[j]) for j in range(max(0, k - self.cfg.ref_recent_scans), k)]
+        self._recent_world = [list(recent) for _ in range(self.cfg.particles)]
+        # The constant-velocity prior from the last saved steps; the laser odometry's reference is the last scan.
+        steps = np.asarray(se2_relative(poses[:-1], poses[1:])).reshape(-1, 3)
+        self._motions = [d.copy() for d in steps[-self.cfg.motion_prior_scans :]]
+        lc = self.cfg.laser_odometry
+        pts = scan_points(scans[-1], lc.range_max_m)
+        if pts.shape[0] >= lc.min_points:
+            self._lo_table = table_from_points(pts, chain_starts(pts, lc.contour_gap_m, lc.contour_gap_ratio), lc)
 
     # ------------------------------------------------------------------ filter
 
@@ -651,6 +691,13 @@ class Rbpf:
             d, cov = _fuse(d, cov, d_cv, cov_cv)
         self._remember(d)
         return d, cov, True
+
+    def laser_motion(self, scan: LaserScan) -> tuple[FloatArray, FloatArray, bool]:
+        """The laser odometry that :meth:`process` uses without wheel odometry, alone: the motion (3,) from the
+        previous scan given here to ``scan``, its covariance (3, 3) in the previous scan's frame, and whether a
+        match measured it (else it is the constant-velocity prior).  For a filter used as laser odometry only
+        (localization on a fixed map); not to be mixed with :meth:`process` on the same filter."""
+        return self._laser_motion(scan)
 
     def process(
         self,

@@ -58,20 +58,24 @@ from numpy.typing import NDArray
 
 from hoverfly import signals
 from hoverfly.config import HoverflyConfig, dump_config, with_run
-from hoverfly.eval.relations import DEFAULT_OFFSETS, near_pair_errors, read_relations, relation_errors
+from hoverfly.eval.maps import grid_agreement
+from hoverfly.eval.relations import DEFAULT_OFFSETS, Relations, near_pair_errors, read_relations, relation_errors
 from hoverfly.eval.trajectory import ate_se2, path_length_m, relative_errors
 from hoverfly.io.carmen_log import odom_before_scans, odometry_increments
-from hoverfly.io.logs import load_scan_log
+from hoverfly.io.logs import ScanLog, load_scan_log
+from hoverfly.io.slam_state import STATE_FILE, read_slam_state, write_slam_state
 from hoverfly.io.tum import write_tum_xyt
-from hoverfly.mapping.posegraph import refine_trajectory
+from hoverfly.mapping.grid import OccupancyGrid
+from hoverfly.mapping.posegraph import PoseGraphConfig, PoseGraphResult, refine_trajectory
 from hoverfly.mapping.rbpf import Rbpf
+from hoverfly.mapping.state import SlamState
 from hoverfly.progress import Progress
 from hoverfly.rundir import write_metrics
 from hoverfly.transform import se2_compose, se2_relative
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["dense_log", "odom_before_scans", "odometry_increments", "run_replay"]
+__all__ = ["dense_log", "odom_before_scans", "odometry_increments", "run_replay", "slam_state_of"]
 
 
 def _match_json(
@@ -106,11 +110,14 @@ def run_replay(
     are the refined trajectory's, ``trajectory_filter.tum`` the filter's, and ``wall_s`` (and the real-time
     factor) counts both stages.  ``run`` fields given as keywords override ``cfg.run``.
     """
-    from hoverfly.io.gfs import read_gfs_json
     from hoverfly.io.mapfiles import write_map_png, write_map_server
 
     root = with_run(config, command="replay", log=str(log_path), **run)
     r = root.run
+    if r.localize_on is not None:
+        from hoverfly.pipelines.localize import run_localize
+
+        return run_localize(log_path, out, root, quiet)
     root = dataclasses.replace(
         root, slam=dataclasses.replace(root.slam, rbpf=dataclasses.replace(root.slam.rbpf, seed=r.seed))
     )
@@ -118,7 +125,8 @@ def run_replay(
     grid_cfg = root.slam.grid
     odometry = root.replay.odometry
     pose_graph = root.slam.pose_graph if root.replay.pose_graph else None
-    relations_path, time_offset_s, gfs_json, max_scans = r.relations, r.time_offset_s, r.gfs_json, r.max_scans
+    time_offset_s, max_scans = r.time_offset_s, r.max_scans
+    start_scan = r.start_scan
     out.mkdir(parents=True, exist_ok=True)
     dump_config(root, out / "config.yaml")
     metrics: dict[str, Any] = {
@@ -127,28 +135,13 @@ def run_replay(
         "mode": "odometry" if odometry else "laser-only",
     }
     try:
-        log = load_scan_log(log_path, r.fov_deg, r.scan_topic, r.imu_topic, r.odom_topic)
-        rels = read_relations(relations_path).shifted(time_offset_s) if relations_path is not None else None
-        exact = False
-        stamps_all = log.raw_stamps_s.copy() if log.stamps_from_log else np.arange(len(log.scans), dtype=np.float64)
-        increments = None
-        if gfs_json is not None:
-            js = read_gfs_json(gfs_json)
-            j = _match_json(log.raw_stamps_s + time_offset_s, js.stamps_s, str(gfs_json), root.replay.json_match_s)
-            stamps_all = js.stamps_s[j] - time_offset_s
-            exact = True
-            if odometry:
-                increments = np.zeros((len(log.scans), 3))
-                increments[1:] = se2_relative(js.pose_xyt[j[:-1]], js.pose_xyt[j[1:]])
-        if odometry and increments is None:
-            if log.odometry_increments_xyt is None:
-                raise ValueError(f"--odometry: {log.odometry_note or f'{log.path}: no odometry in this log'}")
-            increments = log.odometry_increments_xyt
+        prior = read_slam_state(r.continue_from) if r.continue_from is not None else None
+        log, rels, stamps_all, increments, exact = load_replay_inputs(root, log_path)
     except BaseException as e:
         metrics["ended"] = signals.ended() if isinstance(e, KeyboardInterrupt) else "crashed"
         write_metrics(out, metrics)
         raise
-    n = len(log.scans) if max_scans is None else min(len(log.scans), max_scans)
+    n = len(log.scans) if max_scans is None else min(len(log.scans), start_scan + max_scans)
     rp = root.replay
     if dense_log(log.raw_stamps_s if log.stamps_from_log else None, rp.dense_period_s) and cfg.linear_update_m == 0.0:
         # A flight log (tens of scans a second, centimetres apart): SLAM as the RBPF runs in flight.
@@ -176,13 +169,20 @@ def run_replay(
             f"hoverfly: SLAM ({mode}, {cfg.particles} particles) over {n} scans of {log.path} -> {out}", file=sys.stderr
         )
     f = Rbpf(cfg)
-    bar = Progress(n, "scans", quiet)
+    k0 = 0
+    if prior is not None:
+        # Continue the saved map: every particle starts with the saved nodes and their scans.
+        f.start_from(prior.keyframes, prior.node_poses_xyt, prior.keyframe_roll_pitch_rad)
+        k0 = prior.n_nodes
+        grid_cfg = prior.grid.cfg
+        metrics.update({"continued_from": str(r.continue_from), "continued_nodes": k0})
+    bar = Progress(n - start_scan, "scans", quiet)
     processed: list[int] = []
     no_returns = 0
     ended = "complete"
     t_wall = time.perf_counter()
     try:
-        for i in range(n):
+        for i in range(start_scan, n):
             signals.checkpoint()
             d = increments[i] if (increments is not None and i > 0) else None
             if int(np.count_nonzero(np.isfinite(log.scans[i].ranges_m))) < cfg.proposal.min_points:
@@ -193,7 +193,7 @@ def run_replay(
                 continue
             if f.process(log.scans[i], d):
                 processed.append(i)
-            bar.update(i + 1, f"N_eff {f.neff:5.1f}  resampled {f.resamples}")
+            bar.update(i + 1 - start_scan, f"N_eff {f.neff:5.1f}  resampled {f.resamples}")
     except KeyboardInterrupt:
         ended = signals.ended()
     except Exception:
@@ -206,10 +206,21 @@ def run_replay(
 
     idx = np.array(processed, dtype=np.int64)
     _, est = f.best_trajectory()
-    est = est[: idx.size]
+    est = est[: k0 + idx.size]
     stamps = stamps_all[idx]
+    if prior is not None:
+        # The saved nodes come first; they are scored with the new ones when they are scans of this same log.
+        same_log = bool(
+            prior.node_scan_index.size
+            and int(prior.node_scan_index.max()) < len(log.scans)
+            and np.allclose(stamps_all[prior.node_scan_index], prior.node_stamps_s, rtol=0.0, atol=1e-6)
+        )
+        metrics["continued_same_log"] = same_log
+        stamps = np.concatenate([prior.node_stamps_s, stamps])
+        idx = np.concatenate([prior.node_scan_index if same_log else np.full(k0, -1, dtype=np.int64), idx])
     k = int(idx.size)
     est_filter = est
+    pg_result: PoseGraphResult | None = None
     if pose_graph is not None and k > 1 and ended == "complete":
         # After Ctrl-C the run stops with the filter's trajectory (here too: the folder stays consistent).
         if not quiet:
@@ -220,6 +231,7 @@ def run_replay(
             ended = signals.ended()
         else:
             est = pg.poses_xyt
+            pg_result = pg
             if not quiet:
                 rounds = ", ".join(str(v) for v in pg.loops_per_round)
                 print(
@@ -254,13 +266,18 @@ def run_replay(
         }
     )
     if log.stamps_from_log and k > 1:
-        dur = float(np.max(stamps_all[: idx.max() + 1]) - np.min(stamps_all[: idx.max() + 1]))
+        span = stamps_all[start_scan : int(np.max(processed, initial=start_scan)) + 1]
+        dur = float(np.max(span) - np.min(span))
         metrics["log_duration_s"] = dur
         metrics["realtime_factor"] = dur / wall_s if wall_s > 0 else math.nan
     if k > 0:
         write_tum_xyt(out / "trajectory.tum", stamps, est, sort=True)
         if pose_graph is not None:
             write_tum_xyt(out / "trajectory_filter.tum", stamps, est_filter, sort=True)
+    est_all, stamps_all_nodes, idx_nodes = est, stamps, idx
+    if prior is not None and metrics.get("continued_same_log") is False:
+        # The saved nodes are scans of another log: score the new ones alone.
+        est, stamps, idx, k = est[k0:], stamps[k0:], idx[k0:], k - k0
     has_ref = log.reference_xyt is not None and log.reference_kind in ("corrected", "truth")
     ref = log.reference_xyt[idx] if has_ref and log.reference_xyt is not None else None
     if ref is not None and k > 0:
@@ -314,16 +331,95 @@ def run_replay(
             metrics["path_length_m"] = path_length_m(ref)
             order = np.argsort(stamps, kind="stable")  # the rows of trajectory.tum and reference.tum
             metrics.update(near_pair_errors(est[order], ref[order]))
-    if k > 0:
+    est, stamps = est_all, stamps_all_nodes
+    if est.shape[0] > 0:
         grid = f.map_along(est, grid_cfg)
         if grid.shape != (0, 0):
             write_map_server(out / "map.yaml", grid)
             write_map_png(out / "map.png", grid, est[:, :2], scale=2 if max(grid.shape) < 2000 else 1)
             metrics["map_cells"] = int(grid.shape[0] * grid.shape[1])
             metrics["map_memory_mb"] = grid.memory_bytes() / 2**20
+            if prior is not None:
+                both, agree, occ = grid_agreement(prior.grid, grid)
+                metrics["map_cells_known_in_both"] = both
+                metrics["map_agreement_with_saved"] = agree
+                metrics["map_occupied_kept_within_1_cell"] = occ
+            if root.replay.save_state:
+                state = slam_state_of(f, est, stamps, idx_nodes, grid, pg_result, root.slam.pose_graph)
+                state = dataclasses.replace(state, source_log=str(log_path), mode=str(metrics["mode"]))
+                path = write_slam_state(out / STATE_FILE, state, {"command": "replay", "seed": r.seed})
+                metrics["slam_state_mb"] = path.stat().st_size / 2**20
     metrics["peak_memory_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     write_metrics(out, metrics)
     return metrics
+
+
+def load_replay_inputs(
+    root: HoverflyConfig, log_path: str | Path
+) -> tuple[ScanLog, Relations | None, FloatArray, FloatArray | None, bool]:
+    """The log, the relations (shifted to log time), each scan's stamp (s; the JSON's exact ones with
+    ``run.gfs_json``, else the log's, else its index), the odometry increments (K, 3) with
+    ``replay.odometry`` (else None) and whether the stamps are exact; ValueError for a bad input."""
+    from hoverfly.io.gfs import read_gfs_json
+
+    r = root.run
+    log = load_scan_log(log_path, r.fov_deg, r.scan_topic, r.imu_topic, r.odom_topic)
+    if r.start_scan >= len(log.scans):
+        raise ValueError(f"--start-scan {r.start_scan}: the log has {len(log.scans)} scans")
+    rels = read_relations(r.relations).shifted(r.time_offset_s) if r.relations is not None else None
+    exact = False
+    stamps_all = log.raw_stamps_s.copy() if log.stamps_from_log else np.arange(len(log.scans), dtype=np.float64)
+    increments = None
+    if r.gfs_json is not None:
+        js = read_gfs_json(r.gfs_json)
+        j = _match_json(log.raw_stamps_s + r.time_offset_s, js.stamps_s, str(r.gfs_json), root.replay.json_match_s)
+        stamps_all = js.stamps_s[j] - r.time_offset_s
+        exact = True
+        if root.replay.odometry:
+            increments = np.zeros((len(log.scans), 3))
+            increments[1:] = se2_relative(js.pose_xyt[j[:-1]], js.pose_xyt[j[1:]])
+    if root.replay.odometry and increments is None:
+        if log.odometry_increments_xyt is None:
+            raise ValueError(f"--odometry: {log.odometry_note or f'{log.path}: no odometry in this log'}")
+        increments = log.odometry_increments_xyt
+    return log, rels, stamps_all, increments, exact
+
+
+def slam_state_of(
+    f: Rbpf,
+    poses_xyt: FloatArray,
+    stamps_s: FloatArray,
+    scan_index: NDArray[np.int64],
+    grid: OccupancyGrid,
+    pose_graph: PoseGraphResult | None,
+    pg_cfg: PoseGraphConfig,
+) -> SlamState:
+    """The state to save of a filter ``f`` whose nodes are ``poses_xyt`` (K, 3) (the refined trajectory, or the
+    filter's), at ``stamps_s`` (K,), scans ``scan_index`` (K,) of the log, and whose map is ``grid``.  The edges
+    are the pose graph's (chain and loops), or without one the trajectory's own steps at the chain's std."""
+    scans, rp = f.keyframes()
+    k = int(poses_xyt.shape[0])
+    if pose_graph is not None and pose_graph.chain_relative_xyt.shape[0] == k - 1:
+        chain, chain_sd = pose_graph.chain_relative_xyt, pose_graph.chain_std_xyt
+        loops, loop_rel = pose_graph.loop_pairs, pose_graph.loop_relative_xyt
+    else:
+        chain = np.asarray(se2_relative(poses_xyt[:-1], poses_xyt[1:])).reshape(-1, 3)
+        chain_sd = np.tile([pg_cfg.chain_std_xy_m, pg_cfg.chain_std_xy_m, pg_cfg.chain_std_theta_rad], (k - 1, 1))
+        loops, loop_rel = np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3))
+    loop_sd = np.tile([pg_cfg.loop_std_xy_m, pg_cfg.loop_std_xy_m, pg_cfg.loop_std_theta_rad], (loops.shape[0], 1))
+    steps = np.column_stack([np.arange(k - 1), np.arange(1, k)]).astype(np.int64)
+    return SlamState(
+        grid=grid,
+        node_poses_xyt=np.asarray(poses_xyt, dtype=np.float64).copy(),
+        node_stamps_s=np.asarray(stamps_s, dtype=np.float64).copy(),
+        node_scan_index=np.asarray(scan_index, dtype=np.int64).copy(),
+        keyframes=scans[:k],
+        keyframe_roll_pitch_rad=rp[:k],
+        edge_pairs=np.vstack([steps, loops]).astype(np.int64),
+        edge_relative_xyt=np.vstack([chain, loop_rel]),
+        edge_std_xyt=np.vstack([chain_sd, loop_sd]),
+        edge_loop=np.concatenate([np.zeros(k - 1, dtype=bool), np.ones(loops.shape[0], dtype=bool)]),
+    )
 
 
 def dense_log(stamps_s: FloatArray | None, period_s: float = 0.2) -> bool:

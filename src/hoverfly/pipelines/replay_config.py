@@ -18,6 +18,9 @@ class ReplayConfig:
     second) are processed as the RBPF runs in flight: a scan every ``dense_linear_update_m``
     or ``dense_angular_update_rad``, the laser odometry with ``dense_laser_odometry``.  This
     applies only while the RBPF processes every scan (``slam.rbpf.linear_update_m`` 0).
+
+    ``save_state`` writes the SLAM state (map, pose graph, the scans at its nodes) to the run folder as
+    ``slam_state.npz`` (:mod:`hoverfly.io.slam_state`), for ``--localize-on`` and ``--continue-from``.
     """
 
     odometry: bool = False
@@ -27,11 +30,13 @@ class ReplayConfig:
     dense_linear_update_m: float = 0.4
     dense_angular_update_rad: float = 0.3
     dense_laser_odometry: MatchConfig = field(default_factory=MatchConfig)
+    save_state: bool = True
 
     def __post_init__(self) -> None:
         n = type(self).__name__
         check_bool(n, "odometry", self.odometry)
         check_bool(n, "pose_graph", self.pose_graph)
+        check_bool(n, "save_state", self.save_state)
         check_number(n, "json_match_s", self.json_match_s, 0.0, 10.0, lo_open=True)
         check_number(n, "dense_period_s", self.dense_period_s, 0.0, 10.0)
         check_number(n, "dense_linear_update_m", self.dense_linear_update_m, 0.0, 100.0)

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.mapping.grid import GridConfig
+from hoverfly.mapping.localization import LocalizationConfig
 from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import LaserScan
@@ -71,6 +72,7 @@ class SlamConfig:
     latency: LatencyConfig = field(default_factory=lambda: LatencyConfig("fixed", 1.0))
     grid: GridConfig = field(default_factory=GridConfig)
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     run_in: str = "worker"
     motion_std_xy_m: float = 0.003
     motion_std_theta_rad: float = math.radians(0.2)
