@@ -12,9 +12,10 @@ Scoring: ``localization_lost_fraction`` (scans reported lost over scans), ``conv
 ``converged_after_s`` (the first scan of the first ``converge_scans`` good scans in a row, counted from 1,
 and its time after the first scan), time per scan (the odometry and the localization), and the error
 against two references where they exist: the saved run's own trajectory (``map_trajectory_*``: the scans
-that are nodes of the saved map, matched by stamp, position and heading differences after convergence, in
-the map frame, no alignment) and the log's (``trans_error_*`` against a relations file as ``replay``
-scores, ``ate_m`` after SE(2) alignment to the log's corrected poses).
+that are nodes of the saved map, matched by scan index when the log is the saved run's log file, else by
+stamp; position and heading differences after convergence, in the map frame, no alignment) and the log's
+(``trans_error_*`` against a relations file as ``replay`` scores, ``ate_m`` after SE(2) alignment to the
+log's corrected poses).
 
 Run folder: ``config.yaml``, ``trajectory.tum`` (laser pose per scan, map frame), ``localization.csv`` (per
 scan: index, stamp, pose, status ok / weak / lost, score per point, inlier fraction, whether it searched,
@@ -180,15 +181,27 @@ def run_localize(
     if log.stamps_from_log and k > 1:
         metrics["realtime_factor"] = float(stamps.max() - stamps.min()) / max(float(ms_all.sum()) / 1e3, 1e-9)
     after = np.arange(k) >= (converged_at - 1 if converged_at is not None else k)
-    # The saved run's own trajectory, where a localized scan is one of its nodes (same log, same stamp).
-    order = np.argsort(state.node_stamps_s, kind="stable")
-    ns = state.node_stamps_s[order]
-    if k and ns.size:
-        j = np.clip(np.searchsorted(ns, stamps), 0, ns.size - 1)
-        j_lo = np.clip(j - 1, 0, ns.size - 1)
-        j = np.where(np.abs(ns[j_lo] - stamps) < np.abs(ns[j] - stamps), j_lo, j)
-        hit = np.abs(ns[j] - stamps) <= 1e-6
-        node = state.node_poses_xyt[order[j]]
+    # The saved run's own trajectory, where a localized scan is one of its nodes: the same scan of the same log
+    # file, else the same stamp.
+    same_file = bool(state.source_log) and Path(state.source_log).resolve() == Path(log_path).resolve()
+    if same_file:
+        node_of = np.full(len(log.scans), -1, dtype=np.int64)
+        ok_idx = (state.node_scan_index >= 0) & (state.node_scan_index < len(log.scans))
+        node_of[state.node_scan_index[ok_idx]] = np.flatnonzero(ok_idx)
+        j = node_of[idx] if k else np.zeros(0, dtype=np.int64)
+        hit = j >= 0
+        j = np.maximum(j, 0)
+    else:
+        order = np.argsort(state.node_stamps_s, kind="stable")
+        ns = state.node_stamps_s[order]
+        jj = np.clip(np.searchsorted(ns, stamps), 0, ns.size - 1)
+        j_lo = np.clip(jj - 1, 0, ns.size - 1)
+        jj = np.where(np.abs(ns[j_lo] - stamps) < np.abs(ns[jj] - stamps), j_lo, jj)
+        hit = np.abs(ns[jj] - stamps) <= 1e-6
+        j = order[jj]
+    metrics["map_trajectory_matched_by"] = "scan index (the same log)" if same_file else "stamp"
+    if k and state.n_nodes:
+        node = state.node_poses_xyt[j]
         d_xy = np.hypot(est_xyt[:, 0] - node[:, 0], est_xyt[:, 1] - node[:, 1])
         d_t = np.degrees(np.abs(wrap_angle(est_xyt[:, 2] - node[:, 2])))
         sel = hit & after

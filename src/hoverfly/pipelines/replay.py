@@ -38,8 +38,16 @@ on logs that have no relations file.
 
 Run folder: ``config.yaml`` (first), ``trajectory.tum`` (best particle, laser pose per
 processed scan), ``reference.tum``, ``map.pgm`` + ``map.yaml`` (map_server), ``map.png`` (map
-with the best trajectory in red), ``metrics.json``.  Ctrl-C stops after the current scan and
-writes everything for the scans done (``ended`` "interrupted").
+with the best trajectory in red), ``slam_state.npz`` (with ``replay.save_state``: the map, the pose
+graph and the scans at its nodes, :mod:`hoverfly.io.slam_state`), ``metrics.json``.  Ctrl-C stops
+after the current scan and writes everything for the scans done (``ended`` "interrupted").
+
+Reusing a map.  ``run.continue_from`` (a run folder holding a saved state) starts the filter from the
+saved nodes and their scans (:meth:`hoverfly.mapping.rbpf.Rbpf.start_from`); the log's scans from
+``run.start_scan`` continue it, and the trajectory, map and state written cover the saved nodes and the
+new ones (scored together when the saved nodes are scans of this log; ``map_agreement_with_saved``
+compares the two maps).  ``run.localize_on`` runs :func:`hoverfly.pipelines.localize.run_localize`
+instead: localization on the saved map, no mapping.
 """
 
 from __future__ import annotations

@@ -59,6 +59,9 @@ class SlamConfig:
     ``rebuild_shift_m`` how far the best trajectory may move before the map is rebuilt; ``run_in``
     "worker" (a separate process) or "inline" (see the module docstring).
 
+    ``localization`` is used by ``replay --localize-on`` only (localization on a saved map,
+    :mod:`hoverfly.mapping.localization`).
+
     A correction replaces the EKF's pose (§5.3) and carries SLAM's own noise, so it is applied only
     when it matters: the SLAM pose and the filter's differ by more than ``apply_sigmas`` of the
     correction's std and at least ``apply_min_xy_m`` or ``apply_min_theta_rad``; ``apply_persistence``
