@@ -41,7 +41,7 @@ def _world() -> np.ndarray:
 
 def _other_world() -> np.ndarray:
     """Another building: a long corridor with doors."""
-    segs = _box(-10, -1.2, 10, 1.2) + [[-3, 1.2, -3, 4], [3, -1.2, 3, -4], [0.0, 0.5, 0.5, 0.5]]
+    segs = [*_box(-10, -1.2, 10, 1.2), [-3, 1.2, -3, 4], [3, -1.2, 3, -4], [0.0, 0.5, 0.5, 0.5]]
     return np.array(segs, dtype=float)
 
 
@@ -239,7 +239,7 @@ def test_scans_of_another_building_are_reported_lost() -> None:
 def test_localization_config_errors() -> None:
     with pytest.raises(ConfigError, match=r"LocalizationConfig.lost_scans = 0: must be an integer in \[1, 100000\]"):
         LocalizationConfig(lost_scans=0)
-    with pytest.raises(ConfigError, match="recovery_radius_m = 0.1: must be >= the tracking window"):
+    with pytest.raises(ConfigError, match=r"recovery_radius_m = 0\.1: must be >= the tracking window"):
         LocalizationConfig(recovery_radius_m=0.1)
     with pytest.raises(ConfigError, match="exclude each other"):
         RunConfig(localize_on="a", continue_from="b")
@@ -292,9 +292,8 @@ def test_cli_localize_on_a_saved_map(tmp_path: Path) -> None:
     res = runner.invoke(app, ["replay", str(log), "--out", str(tmp_path / "map"), "--particles", "4"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "map" / STATE_FILE).is_file()
-    res = runner.invoke(
-        app, ["replay", str(log), "--localize-on", str(tmp_path / "map"), "--start", "1,0,20", "--out", str(tmp_path / "loc")]
-    )
+    loc = ["--localize-on", str(tmp_path / "map"), "--start", "1,0,20", "--out", str(tmp_path / "loc")]
+    res = runner.invoke(app, ["replay", str(log), *loc])
     assert res.exit_code == 0, res.output
     m = json.loads((tmp_path / "loc" / "metrics.json").read_text())
     assert m["converged"] and m["converged_after_scans"] == 1 and m["localization_lost_fraction"] == 0.0

@@ -26,7 +26,9 @@ around the pose predicted by the motion since the previous scan (laser or wheel 
   |dy| <= the radius) and ``recovery_theta_rad``; the first window whose match scores at least
   ``recovery_score_per_point`` (a higher bar than tracking: a wider window finds more false matches) is
   taken.  So a wrong start pose within the radius and angle is recovered on the first scan that matches.
-* **Converged**: ``converge_scans`` good scans in a row (once; later losses are counted separately).
+* **Converged**: ``converge_scans`` good scans in a row (once; later losses are counted separately).  Five:
+  on Intel and ACES a false re-localization (scans of the other building, or a start 90° off) was followed
+  by at most 3 good scans before it was lost again.
 
 Deviation from AMCL (a particle filter on the same field): a single hypothesis with a search instead of a
 particle cloud.  The search is exhaustive inside its window (branch and bound), so within the stated radius
@@ -75,7 +77,7 @@ class LocalizationConfig:
     recovery_radius_m: float = 2.0
     recovery_theta_rad: float = math.radians(45.0)
     recovery_score_per_point: float = 0.55
-    converge_scans: int = 3
+    converge_scans: int = 5
     motion_std_xy_m: float = 0.05
     motion_std_per_m: float = 0.1
     motion_std_theta_rad: float = math.radians(1.0)
