@@ -189,6 +189,8 @@ def read_slam_state(path: str | Path) -> SlamState:
 
 
 def _read(f: Path, header_only: bool = False) -> tuple[dict[str, Any], dict[str, NDArray[Any]]]:
+    if not zipfile.is_zipfile(f):
+        raise SlamStateError(f"{f}: not a hoverfly SLAM state (not an .npz archive)")
     try:
         with np.load(f, allow_pickle=False) as z:
             if "header" not in z.files:
