@@ -154,8 +154,13 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
             curves = np.array([np.interp(grid, r["t"], r["e"], left=0.0, right=r["e"][-1]) for r in sel])
             for c in curves:
                 ax.plot(grid / 60.0, c, lw=0.5, alpha=0.35, color="C0" if strategy == "paper" else "C1")
-            ax.plot(grid / 60.0, np.median(curves, axis=0), lw=2, label=f"{strategy} median ({len(sel)} runs)",
-                    color="C0" if strategy == "paper" else "C1")
+            ax.plot(
+                grid / 60.0,
+                np.median(curves, axis=0),
+                lw=2,
+                label=f"{strategy} median ({len(sel)} runs)",
+                color="C0" if strategy == "paper" else "C1",
+            )
         ax.axhline(TARGET_FRACTION, color="k", lw=0.6, ls="--")
         ax.set_title(group)
         ax.set_xlabel("flight time (min)")

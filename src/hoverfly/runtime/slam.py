@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.mapping.grid import GridConfig
+from hoverfly.mapping.localization import LocalizationConfig
 from hoverfly.mapping.online_graph import GraphCorrection, OnlineGraphConfig, OnlinePoseGraph
 from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
@@ -67,6 +68,9 @@ class SlamConfig:
     or from the best particle (``particle``, the rule below); ``apply_corrections: false`` runs SLAM and
     applies none (to measure what they do).
 
+    ``localization`` is used by ``replay --localize-on`` only (localization on a saved map,
+    :mod:`hoverfly.mapping.localization`).
+
     A particle correction replaces the EKF's pose (§5.3) and carries SLAM's own noise, so it is applied only
     when it matters: the SLAM pose and the filter's differ by more than ``apply_sigmas`` of the
     correction's std and at least ``apply_min_xy_m`` or ``apply_min_theta_rad``; ``apply_persistence``
@@ -81,6 +85,7 @@ class SlamConfig:
     grid: GridConfig = field(default_factory=GridConfig)
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
     online_graph: OnlineGraphConfig = field(default_factory=OnlineGraphConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     run_in: str = "worker"
     motion_std_xy_m: float = 0.003
     motion_std_theta_rad: float = math.radians(0.2)

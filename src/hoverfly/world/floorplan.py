@@ -145,7 +145,12 @@ def floorplan_world(
     start: tuple[float, float, float, float] | None = None
     pix = None if start_xyyaw is not None else _start_pixel(free)
     if start_xyyaw is not None:
-        start = (float(start_xyyaw[0]), float(start_xyyaw[1]), min(START_HEIGHT_M, 0.5 * wall_height_m), float(start_xyyaw[2]))
+        start = (
+            float(start_xyyaw[0]),
+            float(start_xyyaw[1]),
+            min(START_HEIGHT_M, 0.5 * wall_height_m),
+            float(start_xyyaw[2]),
+        )
     elif pix is not None:
         r, col = pix
         sx, sy = se2_transform_points(origin, np.array([[(col + 0.5) * res, (h - 1 - r + 0.5) * res]]))[0]

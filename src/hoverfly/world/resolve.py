@@ -60,8 +60,10 @@ def resolve_world(spec: str | Path, *, resolution_m_per_px: float | None = None,
 def _load(text: str, resolution_m_per_px: float | None, wall_height_m: float) -> World:
     path = Path(text)
     if not path.is_file():
-        raise WorldError(f"unknown world {text!r}: not a built-in world ({', '.join(BUILTIN_WORLDS)}), "
-            "not a generated building (KIND-SEED, KIND one of office, lab, atrium, corridor) and no such file")
+        raise WorldError(
+            f"unknown world {text!r}: not a built-in world ({', '.join(BUILTIN_WORLDS)}), "
+            "not a generated building (KIND-SEED, KIND one of office, lab, atrium, corridor) and no such file"
+        )
     suffix = path.suffix.lower()
     if suffix in IMAGE_SUFFIXES:
         return load_floorplan(path, resolution_m_per_px=resolution_m_per_px, wall_height_m=wall_height_m)
