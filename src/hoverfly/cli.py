@@ -117,7 +117,15 @@ def _config(
 
 
 # Exit codes: how a run ended, for scripts and campaign runners.
-EXIT_ENDED = {"complete": 0, "timeout": 0, "crashed": 1, "collision": 3, "lost": 3, **signals.EXIT_CODES}
+EXIT_ENDED = {
+    "complete": 0,
+    "timeout": 0,
+    "crashed": 1,
+    "collision": 3,
+    "lost": 3,
+    "landed_failsafe": 5,
+    **signals.EXIT_CODES,
+}
 EXIT_DISK = 4
 
 

@@ -39,8 +39,12 @@ def run_mission(
     ``progress(t)`` and ``observer(t, mission)`` are called once per simulated second (the observer is
     for evaluation, e.g. coverage over time; it must not change the mission).  ``tap(mission)`` returns
     what the simulator drives instead of the mission: a wrapper that passes every call on (the ground
-    station's, :mod:`hoverfly.station.link`, watches the mission and paces it)."""
-    m = Mission(cfg, model, start_xyz_yaw, goals_xy, seed, max_duration_s, route_xyz)
+    station's, :mod:`hoverfly.station.link`, watches the mission and paces it).
+
+    The ``slam_*`` faults of ``cfg.sim.faults`` go to the mission (its SLAM module applies them), the
+    others to the simulator.  A floor contact while the mission's failsafe lands it
+    (:attr:`Mission.landing`) is its touchdown: the mission ends ``landed_failsafe``."""
+    m = Mission(cfg, model, start_xyz_yaw, goals_xy, seed, max_duration_s, route_xyz, cfg.sim.faults)
 
     def tick(t: float) -> None:
         if progress is not None:
@@ -64,6 +68,8 @@ def run_mission(
     finally:
         if m.slam is not None:
             m.slam.close()
+    if res.touchdown is not None:
+        m.touchdown(*res.touchdown)
     if not m.ended:
         if res.collision is not None:
             m.ended, m.reason = "collision", f"collided with {res.collision.what}"

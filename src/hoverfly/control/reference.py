@@ -151,6 +151,12 @@ class PathReference:
         f = (s - cum[i]) / L
         return [a[k] + f * (b[k] - a[k]) for k in range(3)], [(b[k] - a[k]) / L for k in range(3)]
 
+    def restart_from_rest(self) -> None:
+        """Go on from where the reference stopped, from rest (after a pause in which it was not updated:
+        the next update must not advance it by the pause's length)."""
+        self._v = 0.0
+        self._t_last = None
+
     @property
     def done(self) -> bool:
         return self.reached >= len(self.waypoints_m) and self._spin_left == 0.0

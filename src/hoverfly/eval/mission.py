@@ -78,6 +78,26 @@ def _frontier_metrics(m: Mission) -> dict[str, Any]:
     }
 
 
+def failsafe_metrics(m: Mission) -> dict[str, Any]:
+    """The failsafe events (runtime/mission.py) flat: ``failsafe_events`` "t_s kind; ..." in order, their
+    count, and the first hold's or SLAM event's reason."""
+    ev = m.events
+    return {
+        "failsafe_events": "; ".join(f"{t:.1f} {kind}" for t, kind, _ in ev),
+        "failsafe_event_count": len(ev),
+        "failsafe_reason": ev[0][2] if ev else "",
+        "failsafe_first_t_s": ev[0][0] if ev else math.nan,
+    }
+
+
+def write_failsafe_events(path: Path, m: Mission) -> None:
+    """``failsafe_events.csv``: t_s, event, reason (one row per event)."""
+    with path.open("w") as f:
+        f.write("t_s,event,reason\n")
+        for t, kind, reason in m.events:
+            f.write(f'{t:.3f},{kind},"{reason.replace(chr(34), chr(39))}"\n')
+
+
 def mission_metrics(
     world: World, m: Mission, res: FlightResult, start: tuple[float, float, float, float]
 ) -> dict[str, Any]:
@@ -133,6 +153,10 @@ def mission_metrics(
             "planning_compute_mean_s": float(np.mean(m.log.planning_compute_s))
             if m.log.planning_compute_s
             else math.nan,
+            "slam_state": m.slam_state if slam else "off",
+            "slam_results_stale": m.slam_results_stale,
+            "slam_scans_dropped": slam.scans_dropped if slam else 0,
+            **failsafe_metrics(m),
             "scan_matches_failed": fm["scan_matches_failed"],
             "wall_s": fm["wall_s"],
             "realtime_factor": fm["realtime_factor"],

@@ -4,8 +4,8 @@ Every level flies (:mod:`hoverfly.runtime.mission`): the simulator, the real-tim
 onboard sensors, SLAM with late corrections, the planner and the explorer.  The run folder:
 ``config.yaml``, ``flight.log.gz`` (read by ``hoverfly replay``; ``--no-flight-log`` skips it), ``estimate.tum`` and
 ``truth.tum``, ``map.pgm`` + ``map.yaml`` (map_server) and ``map.png``, ``exploration.png``
-(the paper's Figure 7: map, estimated path in red, goals in blue), ``plans.csv`` and ``goals.csv``,
-``metrics.json``.  A crash
+(the paper's Figure 7: map, estimated path in red, goals in blue), ``plans.csv``, ``goals.csv``,
+``failsafe_events.csv`` (runtime/mission.py's failsafes), ``metrics.json``.  A crash
 or Ctrl-C still writes every file it can and ``metrics.json`` with ``ended``.
 """
 
@@ -22,7 +22,7 @@ import numpy as np
 
 from hoverfly.config import HoverflyConfig, dump_config, with_run
 from hoverfly.control.model import LinearModel
-from hoverfly.eval.mission import CoverageRecorder, mission_metrics
+from hoverfly.eval.mission import CoverageRecorder, mission_metrics, write_failsafe_events
 from hoverfly.harness import run_mission
 from hoverfly.io.flightlog import FLIGHT_LOG_NAME
 from hoverfly.io.mapfiles import write_map_png, write_map_server
@@ -175,6 +175,7 @@ def run_explore(
     metrics.update(coverage.metrics(m))
     write_metrics(out, metrics)
     coverage.write_csv(out / "coverage.csv")
+    write_failsafe_events(out / "failsafe_events.csv", m)
     write_plans_and_goals(out, m)
     grid = m.map.grid
     if grid.shape != (0, 0):

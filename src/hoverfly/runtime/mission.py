@@ -20,9 +20,29 @@ Real-time level (every sensor event, no waiting): the :class:`~hoverfly.runtime.
   vehicle (holds its position and replans) when anything is inside the safety radius.
 
 A mission ends ``complete`` (no reachable frontier remains, or every goal was visited),
-``timeout``, ``collision`` (the simulator's truth), ``lost`` (the onboard estimate's
-horizontal position std exceeded ``lost_std_m``, or ``lost_failed_scans`` consecutive scans
-failed to match) or ``landed`` (the operator said so).
+``timeout``, ``collision`` (the simulator's truth), ``landed_failsafe`` (the failsafes below
+landed it), ``lost`` (only with ``failsafe: false``: the estimate was lost, see below) or
+``landed`` (the operator said so).
+
+Failsafes (``MissionConfig.failsafe``, on by default; docs/failsafes.md):
+
+* **Estimate lost or laser gone: hold, then land.**  The estimate is lost when its horizontal
+  position std exceeds ``lost_std_m`` or ``lost_failed_scans`` consecutive scans failed to match;
+  the laser is gone when no scan with at least ``failsafe_min_returns`` returns arrived for
+  ``failsafe_laser_timeout_s``.  The vehicle then holds where it thinks it is (no planning, no
+  reactive moves); if every condition clears within ``failsafe_hold_s`` it resumes the path it
+  was flying, else it descends at ``failsafe_descent_mps`` until it touches the floor (the
+  simulator reports the contact, :attr:`Mission.landing`) and the mission ends ``landed_failsafe``.
+  With ``failsafe: false`` a lost estimate ends the mission ``lost`` at once (the earlier behaviour).
+* **SLAM stalled, late or dead: fly on the onboard estimate.**  SLAM is stalled when a scan offered
+  to it stays unanswered for its latency plus ``slam_stall_timeout_s``; a result that late is stale
+  and skipped (it would move the estimate to where the vehicle was long ago); a worker that died
+  (:class:`~hoverfly.runtime.slam.SlamWorkerError`) is dropped.  Corrections stop, the map is built
+  from the onboard estimate, and the mission goes on.
+
+Each failsafe step is an event ``(t_s, kind, reason)`` in :attr:`Mission.events` (the flight log's
+``EVENT`` lines and ``failsafe_events`` in metrics.json): ``failsafe_hold``, ``failsafe_resume``,
+``failsafe_land``, ``touchdown``, ``slam_stalled``, ``slam_late``, ``slam_resumed``, ``slam_lost``.
 
 Operator commands (:meth:`Mission.send`, from any thread, e.g. the ground station's) wait in a
 thread-safe inbox that the control tick empties; a mission sent none flies exactly as before.
@@ -51,16 +71,28 @@ from hoverfly.planning.exploration import ExplorationDecision, Explorer
 from hoverfly.planning.reactive import ReactiveConfig, check_motion, check_scan
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
-from hoverfly.runtime.slam import SlamModule, SlamResult, SlamWorker, make_slam
+from hoverfly.runtime.slam import SlamFaults, SlamModule, SlamResult, SlamWorker, SlamWorkerError, make_slam
 from hoverfly.transform import wrap_angle
-from hoverfly.validation import ConfigError
+from hoverfly.validation import ConfigError, check_bool, check_int, check_number
 
 if TYPE_CHECKING:
     from hoverfly.config import HoverflyConfig
+    from hoverfly.sim.config import FaultSpec
 
 FloatArray = NDArray[np.float64]
 
-ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted", "terminated", "landed")
+ENDINGS = ("complete", "timeout", "collision", "lost", "interrupted", "terminated", "landed", "landed_failsafe")
+FAILSAFE_EVENTS = (
+    "failsafe_hold",
+    "failsafe_resume",
+    "failsafe_land",
+    "touchdown",
+    "slam_stalled",
+    "slam_late",
+    "slam_resumed",
+    "slam_lost",
+)
+LAND_BELOW_M = 0.5  # the descent aims this far below the estimate's floor: it ends at the contact
 OPERATOR_COMMANDS = ("goal", "clear", "explore", "no-explore", "hold", "resume", "land")
 
 
@@ -72,7 +104,12 @@ class MissionConfig:
     onboard estimate's laser pose ("estimate", default: the scan matcher keeps it to centimetres over
     the 96 m of ``hallways``, and the SLAM corrections that disagree with it move it), or from the
     SLAM-processed scans at the best particle's poses ("slam", the paper's GMapping map; measured
-    less precise in flight: docs/results.md)."""
+    less precise in flight: docs/results.md).
+
+    The failsafes (module docstring): ``failsafe`` on or off, ``failsafe_laser_timeout_s`` and
+    ``failsafe_min_returns`` (the laser is gone), ``failsafe_hold_s`` (hold before landing),
+    ``failsafe_descent_mps`` (the landing's descent), ``slam_stall_timeout_s`` (SLAM stalled or late
+    beyond its latency)."""
 
     # Inside the cost map's inflation, so a path through a 0.9 m door (0.45 m to each jamb) does not trigger it.
     reactive: ReactiveConfig = field(default_factory=lambda: ReactiveConfig(safety_radius_m=0.30))
@@ -102,8 +139,21 @@ class MissionConfig:
     turn_first_rad: float = 1.0
     brake_mps2: float = 0.3
     look_around_m: float = 1.5
+    failsafe: bool = True
+    failsafe_laser_timeout_s: float = 0.5
+    failsafe_min_returns: int = 20
+    failsafe_hold_s: float = 3.0
+    failsafe_descent_mps: float = 0.3
+    slam_stall_timeout_s: float = 3.0
 
     def __post_init__(self) -> None:
+        n = type(self).__name__
+        check_bool(n, "failsafe", self.failsafe)
+        check_number(n, "failsafe_laser_timeout_s", self.failsafe_laser_timeout_s, 0.0, 60.0, lo_open=True)
+        check_int(n, "failsafe_min_returns", self.failsafe_min_returns, 1, 100_000)
+        check_number(n, "failsafe_hold_s", self.failsafe_hold_s, 0.0, 600.0)
+        check_number(n, "failsafe_descent_mps", self.failsafe_descent_mps, 0.05, 1.0)
+        check_number(n, "slam_stall_timeout_s", self.slam_stall_timeout_s, 0.0, 600.0, lo_open=True)
         if self.map_source not in ("estimate", "slam"):
             raise ConfigError(f"MissionConfig.map_source = {self.map_source!r}: must be 'estimate' or 'slam'")
         if not isinstance(self.map_every_scans, int) or self.map_every_scans < 1:
@@ -216,7 +266,8 @@ class Mission:
 
     ``goals_xy`` (K, 2): fly to these operator goals in turn (paper §6.1) instead of exploring;
     ``route_xyz`` (K, 3): fly this fixed route (no planning; SLAM and the map still run) and end
-    when its last waypoint is reached.
+    when its last waypoint is reached.  ``faults``: the injected faults of the flight; the mission
+    applies the ``slam_*`` kinds (:class:`~hoverfly.runtime.slam.SlamFaults`), the simulator the others.
     """
 
     def __init__(
@@ -228,6 +279,7 @@ class Mission:
         seed: int = 0,
         max_duration_s: float = 600.0,
         route_xyz: FloatArray | None = None,
+        faults: tuple[FaultSpec, ...] = (),
     ) -> None:
         self.cfg = cfg
         self.mcfg = cfg.mission
@@ -247,7 +299,9 @@ class Mission:
         self.slam_cfg = dataclasses.replace(cfg.slam, rbpf=dataclasses.replace(cfg.slam.rbpf, seed=seed))
         sc = self.slam_cfg
         laser0 = self.stack.estimator.ekf.laser_pose_xyt()
-        self.slam: SlamModule | SlamWorker | None = make_slam(sc, laser0) if sc.enabled else None
+        self.slam: SlamModule | SlamWorker | None = (
+            make_slam(sc, laser0, SlamFaults.from_specs(faults)) if sc.enabled else None
+        )
         self.map = MapBuilder(sc.grid, (float(laser0[0]), float(laser0[1])), sc.rebuild_shift_m)
         self.route = None if route_xyz is None else np.asarray(route_xyz, dtype=np.float64).reshape(-1, 3)
         if self.route is not None:
@@ -278,6 +332,37 @@ class Mission:
         self.reason: str = ""
         self.t_s = 0.0
         self.log = MissionLog()
+        # The failsafes (module docstring).
+        self.failsafe = ""  # "" (none), "hold" or "land"
+        self.failsafe_reason = ""
+        self._failsafe_since_s = 0.0
+        self._failsafe_resume: PathReference | None = None
+        self._last_valid_scan_s = 0.0
+        self._land_timeout_s = math.inf
+        self.slam_state = "ok"  # "ok", "stalled", "late" or "lost" (see the module docstring)
+        self.slam_results_stale = 0
+        self._last_stale_t = -math.inf
+        self.events: list[tuple[float, str, str]] = []
+        self._events_new = 0  # events not yet drained to the flight log
+
+    @property
+    def landing(self) -> bool:
+        """True while the failsafe lands the vehicle: a floor contact now is its touchdown, not a crash."""
+        return self.failsafe == "land" and not self.ended
+
+    def event(self, t: float, kind: str, reason: str) -> None:
+        """Record a failsafe event (:data:`FAILSAFE_EVENTS`)."""
+        self.events.append((t, kind, reason))
+
+    def drain_events(self) -> list[tuple[float, str, str]]:
+        """The events recorded since the last call (for the simulator's flight log)."""
+        out = self.events[self._events_new :]
+        self._events_new = len(self.events)
+        return out
+
+    @property
+    def _map_from_estimate(self) -> bool:
+        return self.slam is None or self.slam_state == "lost" or self.mcfg.map_source == "estimate"
 
     @property
     def queued_goals_xy(self) -> FloatArray:
@@ -302,11 +387,16 @@ class Mission:
         self._scans_seen += 1
         ok = st.scan_log.ok[-1]
         self._failed_run = 0 if ok else self._failed_run + 1
-        roll, pitch = st.attitude_smoother.at(scan.stamp_s)
-        if self.slam is not None and ok:
-            self.slam.offer(scan, st.scan_log.pose_xyt[-1], roll, pitch)
         m = self.mcfg
-        if ok and (self.slam is None or m.map_source == "estimate") and self._scans_seen % m.map_every_scans == 0:
+        if np.count_nonzero(np.isfinite(scan.ranges_m)) >= m.failsafe_min_returns:
+            self._last_valid_scan_s = scan.stamp_s
+        roll, pitch = st.attitude_smoother.at(scan.stamp_s)
+        if self.slam is not None and ok and self.slam_state != "lost":
+            try:
+                self.slam.offer(scan, st.scan_log.pose_xyt[-1], roll, pitch)
+            except SlamWorkerError as e:
+                self._slam_lost(scan.stamp_s, e)
+        if ok and self._map_from_estimate and self._scans_seen % m.map_every_scans == 0:
             # The map at the onboard estimate's laser pose of the scan (corrected by SLAM when it disagrees).
             pose = st.estimator.laser_pose_at(scan.stamp_s)
             if pose is not None:
@@ -326,7 +416,7 @@ class Mission:
         else:
             r = check_scan(scan, m.reactive)
         act = r.stop or r.too_close
-        if act and self.route is not None:
+        if act and (self.route is not None or self.failsafe):  # a failsafe holds or lands: no reactive moves
             self.log.reactive_stops += 1
         elif act and scan.stamp_s > self._hold_until_s:
             self.log.reactive_stops += 1
@@ -344,7 +434,7 @@ class Mission:
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
             if self.explorer is not None and r.stop:
                 self.log.last_reason = self.explorer.report_blocked()
-            if ok and (self.slam is None or m.map_source == "estimate"):
+            if ok and self._map_from_estimate:
                 # The planner must know what stopped the vehicle: this scan goes into its map now, as often
                 # as it takes one return to mark a cell occupied that the map had as free as it can be.
                 # Only its returns near the vehicle: the far ones may be the floor of a tilted scan plane.
@@ -395,12 +485,13 @@ class Mission:
         self.t_s = t
         if self.inbox:
             self._take_commands(t)
-        if self.slam is not None:
-            for r in self.slam.ready(t):
-                self._apply_slam(r, t)
+        if self.slam is not None and self.slam_state != "lost":
+            self._take_slam(t)
         for p in self._plans.pop_ready(t):
             self._apply_plan(p)
-        if self.route is not None:
+        if self.failsafe:
+            pass  # no planning, and the route is not done: the failsafe flies the vehicle
+        elif self.route is not None:
             if self.stack.reference.done and not self.ended:
                 self._end("complete", "the last waypoint of the route was reached")
         elif t >= self._next_plan_s:
@@ -408,6 +499,47 @@ class Mission:
             self._plan(t)
         self._check_lost(t)
         return self.stack.command(t)
+
+    # --- SLAM, and flying on without it ---------------------------------------------
+    def _take_slam(self, t: float) -> None:
+        """Apply the SLAM results released by ``t``; note when SLAM goes silent, late, back, or dies."""
+        assert self.slam is not None
+        m, delay = self.mcfg, self.slam_cfg.latency.delay_s
+        try:
+            for r in self.slam.ready(t):
+                if t - r.stamp_s > delay + m.slam_stall_timeout_s:
+                    # Stale: where the vehicle was that long ago; the onboard estimate knows better by now.
+                    self.slam_results_stale += 1
+                    self.log.corrections_skipped += 1
+                    self._last_stale_t = t
+                    if self.slam_state == "ok":
+                        self.slam_state = "late"
+                        self.event(t, "slam_late", f"a SLAM result came {t - r.stamp_s:.1f} s after its scan")
+                    continue
+                # Back to "ok" with a result on time, once no stale one came for the stall timeout (late and
+                # timely results interleave while a latency spike's results come out).
+                if self.slam_state != "ok" and t - self._last_stale_t >= m.slam_stall_timeout_s:
+                    self.event(t, "slam_resumed", f"SLAM results on time again ({t - r.stamp_s:.1f} s after the scan)")
+                    self.slam_state = "ok"
+                self._apply_slam(r, t)
+        except SlamWorkerError as e:
+            self._slam_lost(t, e)
+            return
+        oldest = self.slam.oldest_unanswered_s()
+        silent = oldest is not None and t - oldest > delay + m.slam_stall_timeout_s
+        if silent and self.slam_state in ("ok", "late"):
+            self.slam_state = "stalled"
+            self.event(t, "slam_stalled", f"SLAM has not answered a scan of {t - (oldest or t):.1f} s ago")
+        elif not silent and self.slam_state == "stalled":
+            self.slam_state = "late"  # answering again: "ok" with the first result on time
+
+    def _slam_lost(self, t: float, e: SlamWorkerError) -> None:
+        """SLAM died: fly on the onboard estimate (no more corrections), the map from the estimate."""
+        self.slam_state = "lost"
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        self.event(t, "slam_lost", f"{first}; flying on the onboard estimate")
+        assert self.slam is not None
+        self.slam.close()
 
     def _apply_slam(self, r: SlamResult, t: float) -> None:
         assert self.slam is not None
@@ -452,7 +584,7 @@ class Mission:
         return pose, np.asarray(est.covariance[np.ix_(idx, idx)], dtype=np.float64)
 
     def _plan(self, t: float) -> None:
-        if self.ended or self.held or self.map.grid.shape[0] == 0:
+        if self.ended or self.held or self.failsafe or self.map.grid.shape[0] == 0:
             return
         pose, cov = self._pose_cov()
         w = time.perf_counter()
@@ -507,7 +639,7 @@ class Mission:
 
     def _apply_plan(self, item: tuple[float, ExplorationDecision | Plan | str | None]) -> None:
         t_made, d = item
-        if self.ended or t_made < self._command_t_s:
+        if self.ended or self.failsafe or t_made < self._command_t_s:
             return
         if isinstance(d, str):
             self._end("complete", d)
@@ -602,17 +734,78 @@ class Mission:
         free = np.clip((d - self.cfg.sim.vehicle.radius_m) / m.slow_clearance_m, 0.0, 1.0)
         return np.asarray(np.maximum(m.cruise_speed_mps * free, m.slow_speed_mps), dtype=np.float64)
 
+    def _lost_reason(self, t: float) -> str:
+        """Why the estimate is lost or the laser gone now ("" if neither)."""
+        m = self.mcfg
+        if m.failsafe and t - self._last_valid_scan_s > m.failsafe_laser_timeout_s:
+            return f"laser gone: no scan with {m.failsafe_min_returns} returns for {t - self._last_valid_scan_s:.1f} s"
+        if self._failed_run >= m.lost_failed_scans:
+            return f"estimate lost: {self._failed_run} consecutive scans failed to match"
+        est = self.stack.estimator.estimate()
+        std = math.sqrt(max(float(est.covariance[0, 0]), float(est.covariance[1, 1])))
+        if std > m.lost_std_m:
+            return f"estimate lost: the onboard position std reached {std:.2f} m > lost_std_m {m.lost_std_m}"
+        return ""
+
     def _check_lost(self, t: float) -> None:
         if self.ended:
             return
-        est = self.stack.estimator.estimate()
-        std = math.sqrt(max(float(est.covariance[0, 0]), float(est.covariance[1, 1])))
-        if std > self.mcfg.lost_std_m:
-            self._end("lost", f"the onboard position std reached {std:.2f} m > lost_std_m {self.mcfg.lost_std_m}")
-        elif self._failed_run >= self.mcfg.lost_failed_scans:
-            self._end("lost", f"{self._failed_run} consecutive scans failed to match")
-        elif t >= self.max_duration_s:
+        m = self.mcfg
+        why = self._lost_reason(t)
+        if not m.failsafe:
+            if why:
+                self._end("lost", why.partition(": ")[2])
+        elif not self.failsafe:
+            if why:
+                self._failsafe_hold(t, why)
+        elif self.failsafe == "hold":
+            if not why:
+                self._failsafe_clear(t)
+            elif t - self._failsafe_since_s >= m.failsafe_hold_s:
+                self._failsafe_land(t, why)
+        elif t - self._failsafe_since_s > self._land_timeout_s:
+            self._end("landed_failsafe", f"{self.failsafe_reason}; no touchdown within {self._land_timeout_s:.0f} s")
+        if not self.ended and t >= self.max_duration_s:
             self._end("timeout", f"the mission reached its maximum duration of {self.max_duration_s:.0f} s")
+
+    def _failsafe_hold(self, t: float, why: str) -> None:
+        """Hold where the estimate says the vehicle is; keep what it was flying, to resume it."""
+        self.failsafe, self.failsafe_reason, self._failsafe_since_s = "hold", why, t
+        self._failsafe_resume = self.stack.reference
+        est = self.stack.estimator.estimate()
+        self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
+        self.event(t, "failsafe_hold", why)
+
+    def _failsafe_clear(self, t: float) -> None:
+        """Every condition cleared during the hold: fly on from where the vehicle is, from rest."""
+        self.event(t, "failsafe_resume", f"cleared after {t - self._failsafe_since_s:.1f} s ({self.failsafe_reason})")
+        self.failsafe = ""
+        ref = self._failsafe_resume
+        self._failsafe_resume = None
+        if ref is not None:
+            ref.restart_from_rest()
+            self.stack.set_reference(ref)
+        self._next_plan_s = min(self._next_plan_s, t)
+
+    def _failsafe_land(self, t: float, why: str) -> None:
+        """Descend where the vehicle is, at failsafe_descent_mps, until the floor (the simulator's contact)."""
+        m = self.mcfg
+        self.failsafe, self._failsafe_since_s = "land", t
+        self._failsafe_resume = None
+        est = self.stack.estimator.estimate()
+        x, y, z = (float(v) for v in est.position_m)
+        wp = np.array([[x, y, z], [x, y, -LAND_BELOW_M]])
+        cfg = dataclasses.replace(self._ref_cfg, cruise_speed_mps=m.failsafe_descent_mps)
+        self.stack.set_reference(PathReference(wp, cfg, est.yaw_rad))
+        self._path_goal = None
+        self._land_timeout_s = (max(z, 0.0) + LAND_BELOW_M) / m.failsafe_descent_mps + 5.0
+        self.event(t, "failsafe_land", f"not cleared within failsafe_hold_s {m.failsafe_hold_s:g} s: {why}")
+
+    def touchdown(self, t: float, speed_mps: float) -> None:
+        """The floor contact of a failsafe landing (the harness tells): the mission ends ``landed_failsafe``."""
+        self.event(t, "touchdown", f"touched the floor at {speed_mps:.2f} m/s")
+        if not self.ended:
+            self.ended, self.reason = "landed_failsafe", f"landed by the failsafe: {self.failsafe_reason}"
 
     def _end(self, how: str, reason: str) -> None:
         if not self.ended:

@@ -104,9 +104,10 @@ class DelayedQueue(Generic[T]):
         """How late a result computed in ``compute_s`` of wall time arrives (see :class:`LatencyConfig`)."""
         return self.cfg.delay_s + (compute_s * self.cfg.measured_scale if self.cfg.mode == "measured" else 0.0)
 
-    def push(self, t_s: float, value: T, compute_s: float) -> float:
-        """Queue ``value``, computed from the data of time ``t_s`` in ``compute_s``; returns its delay."""
-        delay = self.delay_s(compute_s)
+    def push(self, t_s: float, value: T, compute_s: float, extra_s: float = 0.0) -> float:
+        """Queue ``value``, computed from the data of time ``t_s`` in ``compute_s``, ``extra_s`` later than
+        its latency (an injected delay); returns its delay."""
+        delay = self.delay_s(compute_s) + max(0.0, extra_s)
         self.latencies_s.append(delay)
         heapq.heappush(self._heap, _Item(t_s + delay, next(self._seq), value))
         return delay

@@ -15,6 +15,22 @@ Where it runs (``SlamConfig.run_in``):
   ``"inline"``'s: the RBPF sees the same scans in the same order and is deterministic for its seed.
 * ``"inline"``: in the flight loop's process (required by the "measured" latency, whose delay is
   the compute time of each call in this process).
+
+Injected faults (:class:`SlamFaults`, from the ``slam_*`` kinds of ``SimConfig.faults``; identical in
+both modes):
+
+* ``slam_stall``: from ``start_s`` for ``duration_s`` SLAM answers nothing: no result is released,
+  and the scans offered meanwhile wait unanswered (the worker gets them when the stall ends and
+  catches up; their results are released then at the earliest);
+* ``slam_crash``: at ``start_s`` the worker process is killed (SIGKILL; inline, the module stops);
+  every later call raises :class:`SlamWorkerError`, as a worker that died on its own does;
+* ``slam_latency_spike``: results of the scans stamped in the window are released ``latency_s``
+  later than the configured latency.
+
+A worker that dies on its own is noticed at the next :meth:`SlamWorker.ready`; one that does not
+answer a due result within ``SlamConfig.worker_timeout_s`` of wall time is killed and reported the
+same way, so the flight loop never waits on a hung worker.  What the mission does then is in
+:mod:`hoverfly.runtime.mission` (it flies on the onboard estimate).
 """
 
 from __future__ import annotations
@@ -28,6 +44,7 @@ import signal
 import socket
 import time
 import traceback
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from typing import Any
@@ -40,12 +57,14 @@ from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import LaserScan
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
+from hoverfly.sim.config import FaultKind, FaultSpec
 from hoverfly.transform import se2_relative, wrap_angle
 from hoverfly.validation import ConfigError
 
 FloatArray = NDArray[np.float64]
 
 BATCH_SCANS = 16  # scans per message to the worker (see SlamWorker)
+HELD_SCANS_MAX = 4000  # scans a stalled SLAM keeps for later (100 s at 40 Hz); older ones are dropped
 
 
 @dataclass(frozen=True)
@@ -64,6 +83,9 @@ class SlamConfig:
     results in a row agree within ``apply_consistency_m`` (drift is persistent, a wrong particle
     jumps); and SLAM's horizontal variance is below the filter's own.  Otherwise it is skipped
     (the evidence: docs/experiments.md, "Missions").
+
+    ``worker_timeout_s``: wall seconds the flight loop waits for a due answer of the worker before it
+    kills the worker as hung (:class:`SlamWorkerError`).
     """
 
     enabled: bool = True
@@ -83,6 +105,7 @@ class SlamConfig:
     apply_sigmas: float = 3.0
     apply_persistence: int = 5
     apply_consistency_m: float = 0.05
+    worker_timeout_s: float = 60.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -96,6 +119,7 @@ class SlamConfig:
             "apply_min_theta_rad",
             "apply_sigmas",
             "apply_consistency_m",
+            "worker_timeout_s",
         ):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
@@ -162,22 +186,117 @@ class SlamCore:
         return SlamResult(k, scan.stamp_s, best, cov_p, compute)
 
 
+class SlamWorkerError(RuntimeError):
+    """The SLAM worker failed: it died, hung, raised (its traceback is in the message), or was crashed."""
+
+
+@dataclass(frozen=True)
+class SlamFaults:
+    """The injected SLAM faults of a flight (see the module docstring); times are flight time (s), as the
+    mission's clock (it starts at 0)."""
+
+    stalls_s: tuple[tuple[float, float], ...] = ()  # (start, end)
+    crash_s: float = math.inf
+    spikes_s: tuple[tuple[float, float, float], ...] = ()  # (start, end, extra latency)
+
+    @classmethod
+    def from_specs(cls, faults: Iterable[FaultSpec]) -> SlamFaults:
+        """The ``slam_*`` faults of ``faults`` (the others are the simulator's)."""
+        fs = list(faults)
+        return cls(
+            tuple((f.start_s, f.end_s) for f in fs if f.kind is FaultKind.SLAM_STALL),
+            min((f.start_s for f in fs if f.kind is FaultKind.SLAM_CRASH), default=math.inf),
+            tuple((f.start_s, f.end_s, f.latency_s) for f in fs if f.kind is FaultKind.SLAM_LATENCY_SPIKE),
+        )
+
+    def __bool__(self) -> bool:
+        return bool(self.stalls_s or self.spikes_s or math.isfinite(self.crash_s))
+
+    def stall_end(self, t_s: float) -> float | None:
+        """The end of the stall that lasts at ``t_s`` (the latest end of overlapping ones), else None."""
+        ends = [b for a, b in self.stalls_s if a <= t_s < b]
+        return max(ends) if ends else None
+
+    def extra_latency_s(self, stamp_s: float) -> float:
+        """The latency added to the result of a scan stamped ``stamp_s``."""
+        return sum(x for a, b, x in self.spikes_s if a <= stamp_s < b)
+
+
 class _SlamResults:
     """What both SLAM modules keep of the processed scans: the scans with their roll and pitch, compute
-    times, and the results queued for release after the configured latency."""
+    times, and the results queued for release after the configured latency; and the injected faults."""
 
-    def __init__(self, cfg: SlamConfig) -> None:
+    def __init__(self, cfg: SlamConfig, faults: SlamFaults | None = None) -> None:
         self.cfg = cfg
+        self.faults = faults or SlamFaults()
         self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
         self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
         self.compute_s: list[float] = []
         self.wait_s = 0.0  # wall time the flight loop spent waiting for SLAM (never, inline)
+        # Scans offered during a stall, with the stall's end: offered for real when it is over.
+        self._held: collections.deque[tuple[LaserScan, FloatArray, float, float, float]] = collections.deque()
+        self.scans_dropped = 0  # held scans dropped beyond HELD_SCANS_MAX
+        self.crashed = False
 
-    def _record(self, scan: LaserScan, roll_rad: float, pitch_rad: float, r: SlamResult | None) -> None:
+    def _record(
+        self, scan: LaserScan, roll_rad: float, pitch_rad: float, r: SlamResult | None, floor_s: float = -math.inf
+    ) -> None:
         if r is not None:
             self.scans.append((scan, roll_rad, pitch_rad))
             self.compute_s.append(r.compute_s)
-            self._queue.push(scan.stamp_s, r, r.compute_s)
+            extra = self.faults.extra_latency_s(scan.stamp_s)
+            # A scan held by a stall is answered when the stall ends at the earliest.
+            extra = max(extra, floor_s - scan.stamp_s - self._queue.delay_s(r.compute_s))
+            self._queue.push(scan.stamp_s, r, r.compute_s, extra)
+
+    def _hold(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> bool:
+        """Keep a scan offered during a stall (True), or release the held ones first when none lasts (False)."""
+        end = self.faults.stall_end(scan.stamp_s) if self.faults.stalls_s else None
+        if end is not None:
+            self._held.append((scan, np.asarray(odom_pose_xyt, dtype=np.float64).copy(), roll_rad, pitch_rad, end))
+            if len(self._held) > HELD_SCANS_MAX:
+                self._held.popleft()
+                self.scans_dropped += 1
+            return True
+        self._release_held()
+        return False
+
+    def _release_held(self) -> None:
+        """Offer the scans a stall held, in order (once no stall lasts)."""
+        while self._held:
+            self._offer(*self._held.popleft())
+
+    def _offer(
+        self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float, floor_s: float
+    ) -> None:
+        raise NotImplementedError
+
+    def _stalled(self, now_s: float) -> bool:
+        return bool(self.faults.stalls_s) and self.faults.stall_end(now_s) is not None
+
+    def _check_crash(self, now_s: float) -> None:
+        if not self.crashed and now_s >= self.faults.crash_s:
+            self.crashed = True
+            self._kill()
+        if self.crashed:
+            raise SlamWorkerError(f"the SLAM worker was crashed at t = {self.faults.crash_s:g} s (an injected fault)")
+
+    def _kill(self) -> None:
+        """Stop SLAM dead (the injected crash)."""
+
+    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
+        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
+        if self.faults:
+            self._check_crash(scan.stamp_s)
+            if self._hold(scan, odom_pose_xyt, roll_rad, pitch_rad):
+                return
+        self._offer(scan, odom_pose_xyt, roll_rad, pitch_rad, -math.inf)
+
+    def oldest_unanswered_s(self) -> float | None:
+        """The stamp of the oldest scan SLAM left unanswered past its due time (None: none), the same in
+        both modes: the scans a stall holds.  (The worker's answers not yet due are normal, and a worker
+        that does not give a due answer at all is killed after ``worker_timeout_s``.)"""
+        return self._held[0][0].stamp_s if self._held else None
 
     @property
     def latency_s(self) -> list[float]:
@@ -190,16 +309,22 @@ class SlamModule(_SlamResults):
 
     :class:`SlamWorker` has the same interface and runs the RBPF in another process."""
 
-    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
-        super().__init__(cfg)
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray, faults: SlamFaults | None = None) -> None:
+        super().__init__(cfg, faults)
         self.core = SlamCore(cfg, initial_laser_pose_xyt)
 
-    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
-        """A scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame)."""
-        self._record(scan, roll_rad, pitch_rad, self.core.offer(scan, odom_pose_xyt, roll_rad, pitch_rad))
+    def _offer(
+        self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float, floor_s: float
+    ) -> None:
+        self._record(scan, roll_rad, pitch_rad, self.core.offer(scan, odom_pose_xyt, roll_rad, pitch_rad), floor_s)
 
     def ready(self, now_s: float) -> list[SlamResult]:
         """The results released by ``now_s`` (simulated time), oldest first."""
+        if self.faults:
+            self._check_crash(now_s)
+            if self._stalled(now_s):
+                return []
+            self._release_held()
         return self._queue.pop_ready(now_s)
 
     def best_trajectory(self) -> FloatArray:
@@ -253,20 +378,16 @@ def _grow_buffers(conn: Connection, size: int = 4 << 20) -> None:
                 sock.setsockopt(socket.SOL_SOCKET, opt, size)
 
 
-class SlamWorkerError(RuntimeError):
-    """The SLAM worker process failed (its traceback is in the message)."""
-
-
 class SlamWorker(_SlamResults):
     """SLAM in a separate process ("worker"), with :class:`SlamModule`'s interface and results.
 
     Offered scans are sent to the worker in batches of ``BATCH_SCANS``; :meth:`ready` collects the
     answers, and blocks only for a scan whose result would already be due in simulated time."""
 
-    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> None:
+    def __init__(self, cfg: SlamConfig, initial_laser_pose_xyt: FloatArray, faults: SlamFaults | None = None) -> None:
         if cfg.latency.mode != "fixed":
             raise ConfigError("SlamWorker: needs a fixed latency (SlamConfig.run_in='inline' for 'measured')")
-        super().__init__(cfg)
+        super().__init__(cfg, faults)
         # fork: the child starts at once with the parent's compiled kernels (spawn re-imports everything).
         ctx: Any = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         self._conn, child = ctx.Pipe()
@@ -282,40 +403,66 @@ class SlamWorker(_SlamResults):
         # Scans go in batches: one message per scan cost ~0.14 ms of the flight loop's time (waking the worker
         # each time), one per 16 scans ~0.014 ms per scan.  A batch is sent early when a result is due.
         self._batch: list[tuple[Any, ...]] = []
-        self._pending: collections.deque[tuple[LaserScan, float, float]] = collections.deque()
+        self._pending: collections.deque[tuple[LaserScan, float, float, float]] = collections.deque()
         self._trajectory: FloatArray | None = None
         self._closed = False
 
     # --- messages
+    def _died(self) -> SlamWorkerError:
+        """The error of a worker that ended: its own traceback if it sent one, else its exit code."""
+        self._proc.join(timeout=1.0)
+        with contextlib.suppress(EOFError, OSError):
+            while self._conn.poll():
+                msg = self._conn.recv()
+                if msg[0] == "error":
+                    return SlamWorkerError(f"the SLAM worker failed:\n{msg[1]}")
+        return SlamWorkerError(f"the SLAM worker process ended unexpectedly (exit code {self._proc.exitcode})")
+
     def _flush(self) -> None:
         if self._batch:
-            self._conn.send(("scans", self._batch))
+            try:
+                self._conn.send(("scans", self._batch))
+            except (BrokenPipeError, ConnectionResetError):
+                raise self._died() from None
             self._batch = []
 
     def _recv(self) -> tuple[Any, ...]:
+        # A worker that does not answer within worker_timeout_s is hung: kill it rather than wait for ever.
+        if not self._conn.poll(self.cfg.worker_timeout_s):
+            self._kill()
+            raise SlamWorkerError(
+                f"the SLAM worker did not answer for {self.cfg.worker_timeout_s:g} s of wall time (killed as hung)"
+            )
         try:
             msg: tuple[Any, ...] = self._conn.recv()
-        except EOFError:
-            raise SlamWorkerError(
-                f"the SLAM worker process ended unexpectedly (exit code {self._proc.exitcode})"
-            ) from None
+        except (EOFError, ConnectionResetError):
+            raise self._died() from None
         if msg[0] == "error":
             raise SlamWorkerError(f"the SLAM worker failed:\n{msg[1]}")
         return msg
 
+    def _kill(self) -> None:
+        if self._proc.is_alive():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self._proc.pid, signal.SIGKILL)
+        self._proc.join(timeout=5.0)
+
     def _take(self, msg: tuple[Any, ...]) -> None:
         results: list[SlamResult | None] = msg[1]
         for r in results:
-            self._record(*self._pending.popleft(), r)
+            scan, roll, pitch, floor_s = self._pending.popleft()
+            self._record(scan, roll, pitch, r, floor_s)
 
     def _drain(self) -> None:
         while self._pending and self._conn.poll():
             self._take(self._recv())
 
     # --- the SlamModule interface
-    def offer(self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float) -> None:
+    def _offer(
+        self, scan: LaserScan, odom_pose_xyt: FloatArray, roll_rad: float, pitch_rad: float, floor_s: float
+    ) -> None:
         """Send a scan placed by the scan matcher at ``odom_pose_xyt`` (odometry frame) to the worker."""
-        self._pending.append((scan, roll_rad, pitch_rad))
+        self._pending.append((scan, roll_rad, pitch_rad, floor_s))
         self._batch.append((scan, np.asarray(odom_pose_xyt, dtype=np.float64).copy(), roll_rad, pitch_rad))
         if len(self._batch) >= BATCH_SCANS:
             self._drain()
@@ -325,6 +472,13 @@ class SlamWorker(_SlamResults):
         """The results released by ``now_s`` (simulated time), oldest first; waits for the worker only
         for a scan whose result would be due by now.  (Answers not yet due are collected by :meth:`offer`:
         polling the pipe at every control step cost more than the rest of this.)"""
+        if self.faults:
+            self._check_crash(now_s)
+            if self._stalled(now_s):
+                return []
+            self._release_held()
+        if not self._proc.is_alive():  # died on its own: say so now, not at the next due answer
+            raise self._died()
         due = now_s - self.cfg.latency.delay_s + 1e-12
         if self._pending and self._pending[0][0].stamp_s <= due:
             self._flush()
@@ -370,9 +524,11 @@ class SlamWorker(_SlamResults):
             self._conn.close()
 
 
-def make_slam(cfg: SlamConfig, initial_laser_pose_xyt: FloatArray) -> SlamModule | SlamWorker:
+def make_slam(
+    cfg: SlamConfig, initial_laser_pose_xyt: FloatArray, faults: SlamFaults | None = None
+) -> SlamModule | SlamWorker:
     """The SLAM module ``cfg.run_in`` asks for; inline in a daemonic process (a ``multiprocessing.Pool``
     worker may not start processes of its own), which flies the same (the results are identical)."""
     if cfg.run_in == "worker" and not multiprocessing.current_process().daemon:
-        return SlamWorker(cfg, initial_laser_pose_xyt)
-    return SlamModule(cfg, initial_laser_pose_xyt)
+        return SlamWorker(cfg, initial_laser_pose_xyt, faults)
+    return SlamModule(cfg, initial_laser_pose_xyt, faults)

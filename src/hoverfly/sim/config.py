@@ -45,6 +45,9 @@ class VehicleConfig:
     horizontal "1 - cos" acceleration pulse (the discrete-gust shape of aviation standards) of
     ``gust_duration_s``, in a uniformly random direction, peaking at ``gust_peak_accel_mps2``
     times U(0.5, 1), on top of the Ornstein-Uhlenbeck air disturbance.
+
+    ``touchdown_speed_max_mps``: a floor contact while the onboard stack lands, at most this fast
+    downwards, is a touchdown, not a collision (:func:`hoverfly.sim.simulate.simulate_flight`).
     """
 
     mass_kg: float = 0.71
@@ -65,9 +68,11 @@ class VehicleConfig:
     gust_rate_per_s: float = 0.0
     gust_peak_accel_mps2: float = 0.0
     gust_duration_s: float = 1.0
+    touchdown_speed_max_mps: float = 1.0
 
     def __post_init__(self) -> None:
         n = type(self).__name__
+        _check(n, "touchdown_speed_max_mps", self.touchdown_speed_max_mps, 0.0, 10.0)
         _check(n, "gust_rate_per_s", self.gust_rate_per_s, 0.0, 10.0)
         _check(n, "gust_peak_accel_mps2", self.gust_peak_accel_mps2, 0.0, 20.0)
         _check(n, "gust_duration_s", self.gust_duration_s, 0.01, 60.0)

@@ -99,6 +99,7 @@ class FlightResult:
     snapshot_scans: list[tuple[LaserScan, FloatArray]] = field(default_factory=list)
     scans_lost: int = 0
     fault_events: list[tuple[float, str, str]] = field(default_factory=list)
+    touchdown: tuple[float, float] | None = None  # (t_s, descent speed m/s) of a landing's floor contact
     people_paths_xy_m: list[FloatArray] = field(default_factory=list)
 
     @property
@@ -133,6 +134,12 @@ def simulate_flight(
     Exactly one of ``pilot`` (flies from the truth, at the motion-capture rate) and
     ``onboard`` (fed every sensor message as it is produced; asked for a command at the
     motion-capture rate; never sees the truth) must be given.
+
+    An ``onboard`` may say it is landing (a true ``landing`` attribute): a floor contact then, no
+    faster than ``VehicleConfig.touchdown_speed_max_mps`` downwards, is its touchdown
+    (``res.touchdown``, an ``EVENT touchdown``), not a collision; the flight ends there.  An
+    ``onboard`` with a ``drain_events()`` method has the events it returns (stamp, kind, text)
+    written to the log as ``EVENT`` lines.
     """
     if (pilot is None) == (onboard is None):
         raise ValueError("simulate_flight: give exactly one of pilot (truth) or onboard (sensors only)")
@@ -192,6 +199,7 @@ def simulate_flight(
     if people is not None:
         res.people_paths_xy_m = [p.copy() for p in people.paths_xy_m]
     faults = FaultSchedule(cfg.faults, t0)
+    drain: Callable[[], list[tuple[float, str, str]]] | None = getattr(onboard, "drain_events", None)
     cmd = vehicle.hover_command()
     next_progress = t0 + 1.0
     next_snapshot = t0
@@ -219,11 +227,20 @@ def simulate_flight(
                     people.advance(t, state.position_m, vcfg.radius_m)
                     hit = hit or people.collides(state.position_m, vcfg.radius_m, 0.5 * vcfg.height_m)
                 if hit is not None:
+                    vz = float(state.velocity_mps[2])
+                    if hit == "floor" and getattr(onboard, "landing", False) and -vz <= vcfg.touchdown_speed_max_mps:
+                        res.touchdown = (t, -vz)
+                        if log:
+                            log.event(t, "touchdown", f"landed at {-vz:.2f} m/s")
+                        break
                     res.collision = CollisionEvent(t, state.position_m.copy(), hit)
                     if log:
                         log.event(t, "collision", hit)
                     break
                 cmd = pilot(t, state) if pilot is not None else onboard.command(t)  # type: ignore[union-attr]
+                if log and drain is not None:
+                    for ev in drain():
+                        log.event(*ev)
                 if log:
                     log.mocap(m)
                     log.truth(t, state.position_m, state.velocity_mps, state.rpy_rad)

@@ -121,6 +121,14 @@ class _Tap:
         self._rtf: collections.deque[tuple[float, float]] = collections.deque(maxlen=64)
         self._last_plan: P.PlanView | None = None
 
+    @property
+    def landing(self) -> bool:
+        """The mission's: a failsafe landing's floor contact is a touchdown (hoverfly.sim.simulate)."""
+        return self.m.landing
+
+    def drain_events(self) -> list[tuple[float, str, str]]:
+        return self.m.drain_events()
+
     def on_scan(self, scan: LaserScan) -> None:
         wall = time.time()  # the scan-to-screen latency starts here, before the stack works on it
         self.m.on_scan(scan)
@@ -296,7 +304,7 @@ class _Tap:
             if run >= 1000:
                 break
         faults = [f"operator goal {i + 1} skipped: {why}" for i, why in m.log.skipped_goals]
-        if m.ended in ("collision", "lost"):
+        if m.ended in ("collision", "lost", "landed_failsafe"):
             faults.append(f"{m.ended}: {m.reason}")
         if self.link.dropped:
             faults.append(f"{self.link.dropped} telemetry messages dropped (station queue full)")
