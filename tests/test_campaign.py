@@ -54,7 +54,7 @@ GOOD = {"pipeline": "explore", "axes": {"worlds": ["room"], "seeds": [1]}, "metr
     ("change", "match"),
     [
         ({"axis": {}}, r"spec\.yaml: axis: unknown field"),
-        ({"pipeline": "faults"}, r"spec\.yaml: pipeline: 'faults': must be one of"),
+        ({"pipeline": "soak"}, r"spec\.yaml: pipeline: 'soak': must be one of"),
         ({"axes": {"seeds": "0..x"}}, r"spec\.yaml: axes\.seeds: '0\.\.x': expected a list of integers"),
         ({"axes": {"seeds": [1, 1]}}, r"axes\.seeds: .*a seed appears twice"),
         ({"axes": {"colours": [1]}}, r"axes\.colours: unknown axis 'colours'"),

@@ -27,7 +27,14 @@ world_app = typer.Typer(help="Look at a world.", no_args_is_help=True)
 app.add_typer(world_app, name="world")
 
 # The preset each command starts from when --preset is not given.
-DEFAULT_PRESET = {"simulate": "flight", "fly": "flight", "explore": "flight", "demo": "flight", "replay": "replay"}
+DEFAULT_PRESET = {
+    "simulate": "flight",
+    "fly": "flight",
+    "explore": "flight",
+    "demo": "flight",
+    "faults": "flight",
+    "replay": "replay",
+}
 
 WorldArg = Annotated[
     str, typer.Argument(help="A built-in world name, a world YAML file, a floor-plan image or a map_server YAML.")
@@ -575,6 +582,46 @@ def explore(
     }
     cfg = _config("explore", preset, config_file, sets, flags)
     _explore(_latency(cfg, latency, onboard=False, high_level=True), out, "explore")
+
+
+@app.command()
+def faults(
+    out: OutOpt = None,
+    worlds: Annotated[
+        str | None,
+        typer.Option(
+            "--worlds", help="WORLD[:route|explore],... (default room:route,hallways:explore; the mission is route)."
+        ),
+    ] = None,
+    names: Annotated[
+        str | None, typer.Option("--faults", help="Comma-separated faults of the default set (default: all).")
+    ] = None,
+    duration: Annotated[float, typer.Option("--duration", help="Seconds each run flies at most (default 30).")] = 30.0,
+    seed: SeedOpt = None,
+    no_flight_log: NoLogOpt = False,
+    config_file: ConfigOpt = None,
+    preset: PresetOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    """Fly every injectable fault in short missions in two worlds; write DIR/faults.csv (one row per run)."""
+    from hoverfly.pipelines.faults import parse_kinds, parse_worlds, run_faults
+
+    flags = {"run.seed": seed, "run.write_log": False if no_flight_log else None}
+    cfg = _config("faults", preset, config_file, sets, flags)
+    try:
+        pairs, kinds = parse_worlds(worlds), parse_kinds(names)
+    except ValueError as e:
+        _fail(str(e))
+    for w, _ in pairs:
+        _load_world(w)  # a bad world fails here, before any run
+    run = _run_dir("faults", out)
+    try:
+        run_faults(run, cfg, pairs, kinds, duration, load_world=_load_world)
+    except ValueError as e:
+        _fail(str(e))
+    keys = ["ended", "runs", "collisions", "landed_failsafe", "runs_with_failsafe_events", "logs_intact", "wall_s"]
+    _summary(run, keys)
+    typer.echo(f"table: {run / 'faults.md'}")
 
 
 @app.command()

@@ -38,7 +38,7 @@ from hoverfly.scan_matching.config import MatchConfig, OdometryConfig  # noqa: F
 from hoverfly.sim.config import SimConfig
 from hoverfly.validation import ConfigError, check_number, choices
 
-COMMANDS = ("simulate", "fly", "explore", "scanmatch", "replay", "sysid", "demo")
+COMMANDS = ("simulate", "fly", "explore", "scanmatch", "replay", "sysid", "demo", "faults")
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 A spec is a YAML mapping::
 
-    pipeline: explore             # replay, explore, fly, scanmatch, simulate or sysid
+    pipeline: explore             # replay, explore, fly, scanmatch, simulate, sysid or faults
     preset: flight                # optional; default: the command's (hoverfly.cli.DEFAULT_PRESET)
     set:                          # optional: overrides for every job
       run.duration_s: 600         #   dotted keys of the root config (`hoverfly config`)
@@ -33,7 +33,7 @@ from typing import Any
 
 from hoverfly.validation import ConfigError
 
-PIPELINES = ("replay", "explore", "fly", "scanmatch", "simulate", "sysid")
+PIPELINES = ("replay", "explore", "fly", "scanmatch", "simulate", "sysid", "faults")
 # The preset each pipeline starts from when the spec names none: the CLI's (hoverfly.cli.DEFAULT_PRESET).
 DEFAULT_PRESET: dict[str, str | None] = {
     "replay": "replay",
@@ -42,6 +42,7 @@ DEFAULT_PRESET: dict[str, str | None] = {
     "simulate": "flight",
     "scanmatch": None,
     "sysid": None,
+    "faults": "flight",
 }
 STRATEGY_KEY = {"explore": "exploration.strategy", "fly": "exploration.strategy", "scanmatch": "onboard.match.strategy"}
 # Axis name in the spec -> the column that names its values in tables and job parameters.

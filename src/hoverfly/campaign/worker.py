@@ -42,6 +42,10 @@ def run_job(payload: dict[str, Any], out: Path) -> dict[str, Any]:
         from hoverfly.pipelines.sysid import run_sysid
 
         return run_sysid(out, cfg, quiet=True)
+    if pipeline == "faults":
+        from hoverfly.pipelines.faults import run_faults_job
+
+        return run_faults_job(out, cfg)
     from hoverfly.control.model import load_model
     from hoverfly.world.resolve import resolve_world
 

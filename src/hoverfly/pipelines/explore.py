@@ -118,22 +118,34 @@ def run_explore(
     cfg: HoverflyConfig,
     model: LinearModel | None = None,
     quiet: bool = False,
+    route_xyz: np.ndarray | None = None,
     **run: Any,
 ) -> dict[str, Any]:
-    """Explore ``world`` (or fly to ``run.goals``) and write the run folder; return the metrics.
+    """Explore ``world`` (or fly to ``run.goals``, or along ``route_xyz``) and write the run folder; return
+    the metrics.
 
     ``run.duration_s`` bounds the flight (default 600 s), ``run.start`` "x,y[,yaw]" (default the
-    world's); the strategy is ``cfg.exploration.strategy``, the height ``cfg.mission.height_m``.
-    ``run`` fields given as keywords override ``cfg.run``."""
-    cfg = with_run(cfg, command="explore" if not (run.get("goals") or cfg.run.goals) else "fly", **run)
+    world's; a route starts at its first point); the strategy is ``cfg.exploration.strategy``, the height
+    ``cfg.mission.height_m``.  ``route_xyz`` (K, 3): a fixed route, no planning (SLAM, the map, the
+    reactive check and the failsafes still run).  ``run`` fields given as keywords override ``cfg.run``."""
+    given_command = run.pop("command", None)
+    command = given_command or ("explore" if not (run.get("goals") or cfg.run.goals) and route_xyz is None else "fly")
+    cfg = with_run(cfg, command=command, **run)
     r = cfg.run
     seed, strategy = r.seed, cfg.exploration.strategy
     max_duration_s = r.duration_s or 600.0
     goals = parse_goals(r.goals) if r.goals else None
-    s0 = start_pose(world, r.start, cfg.mission.height_m)
+    if route_xyz is not None:
+        s0 = (float(route_xyz[0, 0]), float(route_xyz[0, 1]), cfg.mission.height_m, 0.0)
+        if world.start_xyz_yaw is not None:
+            s0 = (*s0[:3], world.start_xyz_yaw[3])
+    else:
+        s0 = start_pose(world, r.start, cfg.mission.height_m)
     if goals is not None:
         check_goals(world, goals, cfg.mission.height_m, cfg.sim.vehicle.radius_m, cfg.mission.goal_snap_m)
     what = f"flying to {len(goals)} goals" if goals is not None else f"exploring ({strategy})"
+    if route_xyz is not None:
+        what = f"flying a route of {len(route_xyz)} waypoints"
     metrics: dict[str, Any] = {"world": world.name, "seed": seed, "strategy": strategy, "ended": "crashed"}
     if not quiet:
         print(
@@ -158,6 +170,7 @@ def run_explore(
             log_path=out / FLIGHT_LOG_NAME if r.write_log else None,
             progress=None if bar is None else progress_callback(bar),
             observer=coverage,
+            route_xyz=route_xyz,
         )
     except Exception:
         (out / "error.txt").write_text(traceback.format_exc())
