@@ -38,7 +38,7 @@ from hoverfly.scan_matching.config import MatchConfig, OdometryConfig  # noqa: F
 from hoverfly.sim.config import SimConfig
 from hoverfly.validation import ConfigError, check_number, choices
 
-COMMANDS = ("simulate", "fly", "explore", "scanmatch", "replay", "sysid", "demo")
+COMMANDS = ("simulate", "fly", "explore", "scanmatch", "replay", "sysid", "demo", "faults")
 
 
 def parse_start_in_map(text: str, where: str = "--start") -> tuple[float, float, float]:
