@@ -529,3 +529,20 @@ def test_incremental_rounds_agree_with_one_batch_round_on_a_long_flight() -> Non
     # (the nodes held in a round keep what the rounds before gave them, with fewer edges).
     assert err(inc).mean() < 1.5 * err(batch).mean()
     assert float(np.hypot(*(inc[:, :2] - batch[:, :2]).T).max()) < 0.2
+
+
+def test_a_loop_edge_asking_more_than_the_chain_can_have_drifted_is_gated() -> None:
+    """A match of an alike place nearby asks for a move of metres where the odometry since can have drifted
+    centimetres: the edge that puts node 29 where it is passes the gate, one that moves it 3 m (or 1 m) does
+    not, and with ``gate_sigmas`` 0 every edge passes."""
+    from hoverfly.mapping.online_graph import OnlineGraphConfig, OnlinePoseGraph
+
+    f, _, truth = _laser_only_loop()
+    scans = f.reference_scans()
+    for cfg, expect in ((OnlineGraphConfig(), (True, False, False)), (OnlineGraphConfig(gate_sigmas=0.0), (True,) * 3)):
+        g = OnlinePoseGraph(cfg, PoseGraphConfig(loop_gap_scans=20), truth[0])
+        for s, o in list(zip(scans, truth, strict=True))[:30]:
+            g.add(s, o)
+        z = np.asarray(se2_relative(truth[0], truth[29]))
+        got = tuple(g._plausible(0, 29, z + np.array([dx, 0.0, 0.0])) for dx in (0.0, 3.0, 1.0))
+        assert got == expect, (cfg.gate_sigmas, got)

@@ -11,6 +11,8 @@ while the vehicle flies:
 * **loop edges** searched for the new node only, as :func:`~hoverfly.mapping.posegraph.find_loops`
   does for every scan (``PoseGraphConfig``: candidates within ``candidate_radius_m`` at least
   ``loop_gap_scans`` nodes back, matched against their submap, the same score and inlier bounds);
+* a match that would move the new node by more than ``gate_sigmas`` standard deviations of the odometry
+  chain between the two nodes (plus ``gate_min_m``) is **gated** out: an alike room or door nearby;
 * an edge is **confirmed** when :func:`~hoverfly.mapping.posegraph.consistent_loops` finds
   ``consistency_min`` others of the same return that ask for the same correction; unconfirmed edges of
   the last ``consistency_scans`` nodes wait for their confirmation;
@@ -59,6 +61,8 @@ class OnlineGraphConfig:
     fresh_nodes: int = 30
     window_margin_nodes: int = 50
     round_every_nodes: int = 5
+    gate_sigmas: float = 3.0
+    gate_min_m: float = 0.1
     full_round_every: int = 20
 
     def __post_init__(self) -> None:
@@ -72,6 +76,8 @@ class OnlineGraphConfig:
         check_int(n, "full_round_every", self.full_round_every, 0, 100_000)
         check_int(n, "window_margin_nodes", self.window_margin_nodes, 0, 100_000)
         check_int(n, "round_every_nodes", self.round_every_nodes, 1, 100_000)
+        check_number(n, "gate_sigmas", self.gate_sigmas, 0.0)
+        check_number(n, "gate_min_m", self.gate_min_m, 0.0)
 
 
 @dataclass(frozen=True)
@@ -90,6 +96,7 @@ class OnlineGraphCounters:
     nodes: int = 0
     loop_candidates: int = 0
     loop_matches: int = 0
+    loop_gated: int = 0
     loop_edges: int = 0
     rounds: int = 0
     round_nodes_total: int = 0
@@ -172,8 +179,34 @@ class OnlinePoseGraph:
             r = match_query(table_from_points(pts, st, cfg.matcher, where="online graph"), query, x[j], cfg.matcher)
             if r.ok and r.score_per_point >= cfg.min_score_per_point and r.inlier_fraction >= cfg.min_inlier_fraction:
                 self.counters.loop_matches += 1
-                out.append((int(i), j, np.asarray(se2_relative(x[i], r.pose_xyt), dtype=np.float64)))
+                z = np.asarray(se2_relative(x[i], r.pose_xyt), dtype=np.float64)
+                if self._plausible(int(i), j, z):
+                    out.append((int(i), j, z))
+                else:
+                    self.counters.loop_gated += 1
         return out
+
+    def _plausible(self, i: int, j: int, z: FloatArray) -> bool:
+        """Whether the loop edge i -> j (relative pose ``z``) moves node j by no more than ``gate_sigmas``
+        standard deviations of the chain between them, plus ``gate_min_m``: the chain's steps composed from
+        i with their noise (first order, the heading's noise carried along the lever arm to j).  A match
+        of a neighbouring room, door or column of the same shape (hallways: 30 rooms alike) asks for a
+        move of metres where the odometry since can have drifted decimetres."""
+        c = self.cfg
+        if c.gate_sigmas <= 0.0:
+            return True
+        cov = np.zeros((3, 3))
+        pose = np.zeros(3)
+        for d, sd in zip(self.chain[i:j], self.chain_std[i:j], strict=True):
+            cth, sth = math.cos(pose[2]), math.sin(pose[2])
+            jac = np.array([[1.0, 0.0, -sth * d[0] - cth * d[1]], [0.0, 1.0, cth * d[0] - sth * d[1]], [0.0, 0.0, 1.0]])
+            rot = np.array([[cth, -sth, 0.0], [sth, cth, 0.0], [0.0, 0.0, 1.0]])
+            cov = jac @ cov @ jac.T + rot @ np.diag(sd**2) @ rot.T
+            pose = np.asarray(se2_compose(pose, d), dtype=np.float64)
+        # The move the edge asks of node j (in i's frame): where the edge puts j against where the chain does.
+        move = z[:2] - np.asarray(se2_relative(self.poses[i], self.poses[j]))[:2]
+        sxy = math.sqrt(max(float(np.trace(cov[:2, :2])), 0.0))
+        return float(np.hypot(*move)) <= c.gate_sigmas * sxy + c.gate_min_m
 
     def _confirm(self) -> bool:
         """Confirm the pending edges that agree with others (:func:`consistent_loops`, against the pending and
