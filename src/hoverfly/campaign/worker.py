@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hoverfly import signals
 from hoverfly.campaign.folders import finished
 
 
@@ -86,7 +87,10 @@ def main(argv: list[str]) -> int:
     # SIGINT is how a campaign stops a job; a parent that blocks or ignores it (a Ray worker blocks it, a
     # background shell job ignores it) passes that on to its children.
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # A stop request, taken at the pipelines' next checkpoint: a KeyboardInterrupt raised inside a numba
+    # kernel comes out as a SystemError and the job ended "failed" (corridor-901 of the corpus campaign,
+    # and the Ray Ctrl-C test under load), where it was interrupted.
+    signals.install()
     try:
         _stop_with_parent()
     except KeyboardInterrupt:
@@ -102,7 +106,7 @@ def main(argv: list[str]) -> int:
         return 0
     ended = metrics.get("ended")
     print(f"the run ended {ended!r}", file=sys.stderr)
-    return 130 if ended == "interrupted" else 1
+    return signals.EXIT_CODES.get(str(ended), 1)
 
 
 if __name__ == "__main__":

@@ -596,7 +596,13 @@ class Mission:
         ):
             self.log.corrections_refused += 1
             return
-        res = self.stack.correction(r.stamp_s, g.pose_xyt, g.cov)
+        pose, cov = g.pose_xyt, g.cov
+        if not c.correct_heading:  # the position only: the filter keeps its own heading at the stamp
+            pose = np.array([pose[0], pose[1], ekf_pose[2]])
+            cov = cov.copy()
+            cov[2, :] = cov[:, 2] = 0.0
+            cov[2, 2] = max(float(self.stack.estimator.estimate().covariance[3, 3]), 1e-8)  # (x, y, z, yaw, ...)
+        res = self.stack.correction(r.stamp_s, pose, cov)
         self.log.corrections.append(res)
         self.log.correction_t_s.append(t)
         if res.accepted:

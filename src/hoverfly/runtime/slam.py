@@ -121,6 +121,7 @@ class SlamConfig:
     apply_persistence: int = 5
     apply_consistency_m: float = 0.05
     apply_corrections: bool = True
+    correct_heading: bool = True
     correction_source: str = "graph"
     refuse_margin_m: float = 0.3
     refuse_drift_per_m: float = 0.1
@@ -151,6 +152,8 @@ class SlamConfig:
                 raise ConfigError(f"SlamConfig.{name} = {v!r}: must be a positive number")
         if not isinstance(self.apply_persistence, int) or self.apply_persistence < 1:
             raise ConfigError(f"SlamConfig.apply_persistence = {self.apply_persistence!r}: must be an integer >= 1")
+        if not isinstance(self.correct_heading, bool):
+            raise ConfigError(f"SlamConfig.correct_heading = {self.correct_heading!r}: must be true or false")
         if not isinstance(self.apply_corrections, bool):
             raise ConfigError(f"SlamConfig.apply_corrections = {self.apply_corrections!r}: must be true or false")
         if self.correction_source not in ("graph", "particle"):
