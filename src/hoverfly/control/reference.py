@@ -17,6 +17,11 @@ Options for tight places (all off by default; missions turn them on, docs/planni
   turns first), so the vehicle flies where its laser looks (the laser is blind behind);
 * ``brake_mps2``: the deceleration planned for bends and speed caps (default: ``accel_max_mps2``).
   A gentle one slows the vehicle well before a door instead of at its jamb.
+* ``face_lookahead_m``: the direction faced (and turned to first) is that of the path over its next
+  ``face_lookahead_m``, not the tangent of the segment the reference is on.  A path taken up from the
+  vehicle's position starts with a leg from there to its nearest point on the path, often millimetres
+  long and pointing anywhere: with a new plan every second, the heading chased a new such direction
+  each time and never turned to the path (``office-5`` seed 2, docs/planning.md).
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ class PathReferenceConfig:
     face_speed_min_mps: float = 0.2
     turn_first_rad: float = math.inf
     brake_mps2: float | None = None
+    face_lookahead_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -76,9 +82,10 @@ class PathReferenceConfig:
         b = self.brake_mps2
         if b is not None and not (isinstance(b, (int, float)) and math.isfinite(b) and b > 0):
             raise ValueError(f"PathReferenceConfig.brake_mps2 = {b!r}: must be a positive number or None")
-        v = self.face_speed_min_mps
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-            raise ValueError(f"PathReferenceConfig.face_speed_min_mps = {v!r}: must be a number >= 0")
+        for name in ("face_speed_min_mps", "face_lookahead_m"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"PathReferenceConfig.{name} = {v!r}: must be a number >= 0")
 
 
 class PathReference:
@@ -151,6 +158,19 @@ class PathReference:
         f = (s - cum[i]) / L
         return [a[k] + f * (b[k] - a[k]) for k in range(3)], [(b[k] - a[k]) / L for k in range(3)]
 
+    def _facing(self, s: float, tangent: list[float]) -> tuple[float, float]:
+        """The direction (x, y) to face at arc length s: the chord over the next ``face_lookahead_m``
+        (``tangent`` when that is 0 or the chord has no length)."""
+        la = self.cfg.face_lookahead_m
+        if la > 0.0 and self.length_m > 0.0:
+            q, _ = self._point(min(self.length_m, s + la))
+            p, _ = self._point(s)
+            dx, dy = q[0] - p[0], q[1] - p[1]
+            n = math.hypot(dx, dy)
+            if n > 1e-6:
+                return dx / n, dy / n
+        return tangent[0], tangent[1]
+
     @property
     def done(self) -> bool:
         return self.reached >= len(self.waypoints_m) and self._spin_left == 0.0
@@ -213,7 +233,8 @@ class PathReference:
             v_target = min(v_target, math.sqrt(2.0 * c.accel_max_mps2 * room))
         face = c.face_motion and math.hypot(tangent[0], tangent[1]) > 0.5 and remaining > 1e-6
         if face and math.isfinite(c.turn_first_rad):
-            if abs(wrap_angle(math.atan2(tangent[1], tangent[0]) - self._yaw)) > c.turn_first_rad:
+            fx, fy = self._facing(self._s, tangent)
+            if abs(wrap_angle(math.atan2(fy, fx) - self._yaw)) > c.turn_first_rad:
                 v_target = 0.0
         dv = c.accel_max_mps2 * dt
         self._v += min(max(v_target - self._v, -dv), dv)
@@ -231,7 +252,8 @@ class PathReference:
             # face_speed_min_mps up.
             turning = math.isfinite(c.turn_first_rad) and self.length_m - self._s > 1e-6
             if self._v > c.face_speed_min_mps or turning:
-                want = math.atan2(tangent[1], tangent[0])
+                fx, fy = self._facing(self._s, tangent)
+                want = math.atan2(fy, fx)
                 step = c.yaw_rate_max_radps * dt
                 self._yaw = wrap_angle(self._yaw + min(max(wrap_angle(want - self._yaw), -step), step))
         if self._spin_left != 0.0 and self.length_m - self._s <= 1e-6:

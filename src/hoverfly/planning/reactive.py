@@ -229,6 +229,51 @@ def _distance_to_polyline(pts: FloatArray, path: FloatArray) -> FloatArray:
     return np.asarray(np.min(np.hypot(pts[:, None, 0] - q[..., 0], pts[:, None, 1] - q[..., 1]), axis=1))
 
 
+def backoff_step_ranges(
+    ranges_m: ArrayLike,
+    angles_rad: ArrayLike,
+    length_m: float,
+    valid: ArrayLike | None = None,
+    directions: int = 72,
+    fov_margin_rad: float = 0.35,
+) -> FloatArray:
+    """Where a vehicle too close to something backs off to: the step (2,) body frame m of ``length_m`` whose
+    end is farthest from every valid return, among ``directions`` headings the scan covers (its angle span
+    shrunk by ``fov_margin_rad`` on both sides: behind the laser nothing is known), and along which the
+    vehicle comes no closer to any return than it is now (1 cm spared).  Zeros when no step gains clearance.
+
+    Not ``sidestep_body`` x length: that direction weighs only the returns inside the safety radius, so in a
+    0.74 m door the jamb at 0.29 m pushes the vehicle straight at the other at 0.41 m (``office-5`` seed 2,
+    docs/planning.md)."""
+    r = np.asarray(ranges_m, dtype=np.float64).reshape(-1)
+    a = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
+    ok = np.isfinite(r) & (r > 0.0) if valid is None else np.asarray(valid, dtype=bool).reshape(-1) & np.isfinite(r)
+    if not ok.any() or not (length_m > 0.0) or a.size == 0:
+        return np.zeros(2)
+    lo, hi = float(np.min(a)) + fov_margin_rad, float(np.max(a)) - fov_margin_rad
+    if hi < lo:
+        return np.zeros(2)
+    r, a = r[ok], a[ok]
+    pts = np.column_stack([r * np.cos(a), r * np.sin(a)])
+    now = float(np.min(r))
+    th = np.linspace(lo, hi, directions)
+    best, step = now, np.zeros(2)
+    for t in th:
+        end = length_m * np.array([math.cos(t), math.sin(t)])
+        seg = _distance_to_polyline(pts, np.vstack([np.zeros(2), end]))
+        if float(seg.min()) < now - 0.01:
+            continue
+        clear = float(np.min(np.hypot(pts[:, 0] - end[0], pts[:, 1] - end[1])))
+        if clear > best + 1e-3:
+            best, step = clear, end
+    return step
+
+
+def backoff_step(scan: LaserScan, length_m: float) -> FloatArray:
+    """:func:`backoff_step_ranges` on one :class:`~hoverfly.messages.LaserScan` (its valid planar beams)."""
+    return backoff_step_ranges(scan.ranges_m, scan.angles_rad(), length_m, scan.valid_mask())
+
+
 def check_motion(
     scan: LaserScan,
     velocity_body_mps: ArrayLike,

@@ -48,7 +48,7 @@ from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
 from hoverfly.planning.costmap import Costmap, as_view, build_costmap
 from hoverfly.planning.dp import Plan, nearest_reachable, try_plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer
-from hoverfly.planning.reactive import ReactiveConfig, check_motion, check_scan
+from hoverfly.planning.reactive import ReactiveConfig, backoff_step, check_motion, check_scan
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.runtime.slam import SlamModule, SlamResult, SlamWorker, make_slam
@@ -102,6 +102,11 @@ class MissionConfig:
     turn_first_rad: float = 1.0
     brake_mps2: float = 0.3
     look_around_m: float = 1.5
+    # A back-off goes to where the scan is clearest (reactive.backoff_step; False: along sidestep_body, as
+    # before), and a stop in its way ends it; the follower faces the path's direction over its next
+    # face_lookahead_m (0: the tangent of the segment it is on, which may be millimetres long).
+    backoff_clearest: bool = True
+    face_lookahead_m: float = 0.2
 
     def __post_init__(self) -> None:
         if self.map_source not in ("estimate", "slam"):
@@ -136,6 +141,12 @@ class MissionConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0):
                 raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number (.inf: off)")
+        if not (isinstance(self.face_lookahead_m, (int, float)) and math.isfinite(self.face_lookahead_m)) or (
+            self.face_lookahead_m < 0.0
+        ):
+            raise ConfigError(f"MissionConfig.face_lookahead_m = {self.face_lookahead_m!r}: must be a number >= 0 (0: off)")
+        if not isinstance(self.backoff_clearest, bool):
+            raise ConfigError(f"MissionConfig.backoff_clearest = {self.backoff_clearest!r}: must be true or false")
         if not (math.isfinite(self.reactive_backoff_m) and self.reactive_backoff_m >= 0.0):
             raise ConfigError(f"MissionConfig.reactive_backoff_m = {self.reactive_backoff_m!r}: must be a number >= 0")
         if not isinstance(self.lost_failed_scans, int) or self.lost_failed_scans < 1:
@@ -208,6 +219,7 @@ class MissionLog:
     loops_closed: int = 0
     reactive_stops: int = 0
     reactive_backoffs: int = 0
+    reactive_backoffs_ended: int = 0  # back-offs ended early by a stop in their way
     look_arounds: int = 0
     decisions: int = 0
     skipped_goals: list[tuple[int, str]] = field(default_factory=list)  # (operator goal index, why)
@@ -245,6 +257,7 @@ class Mission:
             yaw_rate_max_radps=m.yaw_rate_max_radps,
             turn_first_rad=m.turn_first_rad,
             brake_mps2=m.brake_mps2,
+            face_lookahead_m=m.face_lookahead_m,
         )
         hold = np.array([[sx, sy, m.height_m]])
         self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0)
@@ -270,6 +283,7 @@ class Mission:
         )
         self._next_plan_s = 1.0  # let the first scans build a map
         self._hold_until_s = -1.0
+        self._backing_off = False  # the hold is a back-off (moving), ended by a stop in its way
         self._failed_run = 0
         self._scans_seen = 0
         self._looked_around: list[FloatArray] = []
@@ -334,17 +348,27 @@ class Mission:
         act = r.stop or r.too_close
         if act and self.route is not None:
             self.log.reactive_stops += 1
+        elif r.stop and self._backing_off and scan.stamp_s <= self._hold_until_s:
+            # A back-off that runs into something in its way (or overshoots towards it) ends where it is:
+            # the hold's stops are not checked otherwise (office-5 seed 2, docs/planning.md).
+            self._backing_off = False
+            self.log.reactive_backoffs_ended += 1
+            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
         elif act and scan.stamp_s > self._hold_until_s:
             self.log.reactive_stops += 1
             self._hold_until_s = scan.stamp_s + m.reactive_hold_s
             hold = np.array(est.position_m[:2], dtype=np.float64)
-            if r.too_close and np.any(r.sidestep_body):
-                # Back away from what is too close, to reactive_backoff_m beyond the safety radius.
-                c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
-                sb = r.sidestep_body
-                away = np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
-                hold = hold + away * max(0.0, m.reactive.safety_radius_m + m.reactive_backoff_m - r.min_range_m)
-                self.log.reactive_backoffs += 1
+            self._backing_off = False
+            if r.too_close:
+                # Back away from what is too close, to reactive_backoff_m beyond the safety radius, to where the
+                # scan is clearest (not along sidestep_body: that sees only the returns inside the radius).
+                length = max(0.0, m.reactive.safety_radius_m + m.reactive_backoff_m - r.min_range_m)
+                sb = backoff_step(scan, length) if m.backoff_clearest else r.sidestep_body * length
+                if np.any(sb):
+                    c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
+                    hold = hold + np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
+                    self.log.reactive_backoffs += 1
+                    self._backing_off = True
             self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False)
             self._path_goal = None
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
