@@ -266,3 +266,31 @@ def test_a_backoff_in_a_door_keeps_its_clearance_and_one_that_meets_the_other_ja
     start, least, hit, backoffs, ended = _hover_in_a_door(clearest=False)
     assert hit is None and backoffs >= 1 and ended >= 1
     assert least > 0.30
+
+
+def test_a_backoff_sideways_is_flown_without_turning_first() -> None:
+    # Held 0.31 m from a wall on its left, heading along it: the back-off is to the right, 90 deg off the
+    # heading.  Turning first to face it (turn_first_rad 1 rad) the vehicle drifted on into the wall meanwhile
+    # (lab-1 seed 2); a back-off keeps the heading and goes at once.
+    from hoverfly.pipelines.fly import default_model
+    from hoverfly.runtime.mission import Mission
+    from hoverfly.sim.simulate import simulate_flight
+
+    walls = (
+        _box(-1.2, 3.6, 4.2, 3.8, "s"),
+        _box(-1.2, 7.8, 4.2, 8.0, "n"),
+        _box(-1.2, 3.6, -1.0, 8.0, "w"),
+        _box(4.0, 3.6, 4.2, 8.0, "e"),
+        _box(0.3, 4.5, 0.6, 4.8, "pillar"),
+        _box(1.0, 5.766, 4.0, 5.889, "wall"),
+    )
+    world = World("wall_room", walls, 0.0, 2.5, (2.5, 5.766 - 0.31, 1.0, 0.0))
+    cfg = _mission_cfg()
+    m = Mission(cfg, default_model(), world.start_xyz_yaw, max_duration_s=6.0)  # type: ignore[arg-type]
+    m.send("hold")
+    m.send("no-explore")
+    res = simulate_flight(world, cfg.sim, None, 6.0, 1, world.start_xyz_yaw, onboard=m, stop_when=m.stop)
+    gap = 5.766 - res.positions_m[:, 1]
+    assert res.collision is None and m.log.reactive_backoffs >= 1
+    assert float(np.max(np.abs(res.rpy_rad[:, 2]))) < 0.2  # no turn
+    assert float(gap.min()) >= 0.31 - 0.005 and float(gap[-1]) > 0.35  # backed off, never nearer

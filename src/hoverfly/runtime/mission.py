@@ -284,6 +284,8 @@ class Mission:
         self._next_plan_s = 1.0  # let the first scans build a map
         self._hold_until_s = -1.0
         self._backing_off = False  # the hold is a back-off (moving), ended by a stop in its way
+        self._backoff_dir = np.zeros(2)  # its direction (world, unit)
+        self._hold_tried = False  # a back-off was tried during the present hold
         self._failed_run = 0
         self._scans_seen = 0
         self._looked_around: list[FloatArray] = []
@@ -348,30 +350,50 @@ class Mission:
         act = r.stop or r.too_close
         if act and self.route is not None:
             self.log.reactive_stops += 1
-        elif r.stop and self._backing_off and scan.stamp_s <= self._hold_until_s:
-            # A back-off that runs into something in its way (or overshoots towards it) ends where it is:
-            # the hold's stops are not checked otherwise (office-5 seed 2, docs/planning.md).
+        elif (
+            r.stop
+            and self._backing_off
+            and scan.stamp_s <= self._hold_until_s
+            and float(np.asarray(est.velocity_mps[:2]) @ self._backoff_dir) > 0.0
+        ):
+            # A back-off that runs into something in its way ends where it is: the hold's stops are not acted
+            # on otherwise (office-5 seed 2, docs/planning.md).  Only while the vehicle moves the back-off's
+            # way: the threats of what it backs away from (it may still drift towards it) are what it leaves.
             self._backing_off = False
             self.log.reactive_backoffs_ended += 1
             self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
-        elif act and scan.stamp_s > self._hold_until_s:
-            self.log.reactive_stops += 1
-            self._hold_until_s = scan.stamp_s + m.reactive_hold_s
-            hold = np.array(est.position_m[:2], dtype=np.float64)
-            self._backing_off = False
+        elif act and (
+            scan.stamp_s > self._hold_until_s or (r.too_close and not self._backing_off and not self._hold_tried)
+        ):
+            in_hold = scan.stamp_s <= self._hold_until_s
+            sb = np.zeros(2)
             if r.too_close:
                 # Back away from what is too close, to reactive_backoff_m beyond the safety radius, to where the
                 # scan is clearest (not along sidestep_body: that sees only the returns inside the radius).
+                # Also once during a hold that is not a back-off: a vehicle held near a wall still drifts in.
+                self._hold_tried = in_hold
                 length = max(0.0, m.reactive.safety_radius_m + m.reactive_backoff_m - r.min_range_m)
                 sb = backoff_step(scan, length) if m.backoff_clearest else r.sidestep_body * length
-                if np.any(sb):
-                    c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
-                    hold = hold + np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
-                    self.log.reactive_backoffs += 1
-                    self._backing_off = True
-            self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False)
+            if in_hold and not np.any(sb):
+                # A hold stays where it was set (re-anchoring it where the vehicle got to crept into walls).
+                return
+            if not in_hold:
+                self.log.reactive_stops += 1
+                self._hold_tried = False
+            self._hold_until_s = scan.stamp_s + m.reactive_hold_s
+            hold = np.array(est.position_m[:2], dtype=np.float64)
+            self._backing_off = bool(np.any(sb))
+            if self._backing_off:
+                c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
+                step = np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
+                hold = hold + step
+                self._backoff_dir = step / float(np.hypot(step[0], step[1]))
+                self.log.reactive_backoffs += 1
+            self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False, face=not self._backing_off)
             self._path_goal = None
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
+            if in_hold:
+                return
             if self.explorer is not None and r.stop:
                 self.log.last_reason = self.explorer.report_blocked()
             if ok and (self.slam is None or m.map_source == "estimate"):
@@ -657,7 +679,10 @@ class Mission:
         self.explorer.reopen()
         return True
 
-    def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True) -> None:
+    def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True, face: bool = True) -> None:
+        """Fly ``xy`` (K, 2) from where the vehicle is; ``face``: facing the path (turning first), else keeping
+        the heading (a back-off: it stays inside the laser's span, and turning first to face it let the
+        vehicle drift into what it was backing off from, ``lab-1`` seed 2, docs/planning.md)."""
         est = self.stack.estimator.estimate()
         wp = np.column_stack([xy, np.full(len(xy), self.mcfg.height_m)])
         # Start from where the vehicle is, so the reference does not jump back along the old path.
@@ -669,7 +694,8 @@ class Mission:
         v_along = float(est.velocity_mps[:2] @ leg) / n if n > 1e-9 else 0.0
         v0 = min(max(v_along, 0.0), self.mcfg.cruise_speed_mps)
         caps = self._clearance_caps(wp[:, :2])
-        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, v0 if keep_speed else 0.0, caps))
+        cfg = self._ref_cfg if face else dataclasses.replace(self._ref_cfg, face_motion=False)
+        self.stack.set_reference(PathReference(wp, cfg, est.yaw_rad, v0 if keep_speed else 0.0, caps))
 
     def _clearance_caps(self, xy: FloatArray) -> FloatArray | None:
         """Speed caps (K,) at path points from the cost map's obstacle distance: cruise speed from
