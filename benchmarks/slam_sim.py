@@ -107,6 +107,7 @@ def run(
                 Path(f"docs/img/slam_sim_{world_name}.png"),
                 f"{world_name}, seed {seed}: the SLAM map (best particle, red) against the true path (green)",
             )
+    print(f"{world_name} seed {seed}: ended {m.ended!r}: {m.reason}", flush=True)
     return {
         "distance_m": res.distance_m,
         "duration_s": res.duration_s,

@@ -68,7 +68,7 @@ from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan
 from hoverfly.planning.costmap import Costmap, as_view, build_costmap
 from hoverfly.planning.dp import Plan, nearest_reachable, try_plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer
-from hoverfly.planning.reactive import ReactiveConfig, check_motion, check_scan
+from hoverfly.planning.reactive import ReactiveConfig, backoff_step, check_motion, check_scan
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.runtime.slam import SlamFaults, SlamModule, SlamResult, SlamWorker, SlamWorkerError, make_slam
@@ -145,6 +145,11 @@ class MissionConfig:
     failsafe_hold_s: float = 3.0
     failsafe_descent_mps: float = 0.3
     slam_stall_timeout_s: float = 3.0
+    # A back-off goes to where the scan is clearest (reactive.backoff_step; False: along sidestep_body, as
+    # before), and a stop in its way ends it; the follower faces the path's direction over its next
+    # face_lookahead_m (0: the tangent of the segment it is on, which may be millimetres long).
+    backoff_clearest: bool = True
+    face_lookahead_m: float = 0.2
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -186,6 +191,14 @@ class MissionConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0.0):
                 raise ConfigError(f"MissionConfig.{name} = {v!r}: must be a positive number (.inf: off)")
+        if not (isinstance(self.face_lookahead_m, (int, float)) and math.isfinite(self.face_lookahead_m)) or (
+            self.face_lookahead_m < 0.0
+        ):
+            raise ConfigError(
+                f"MissionConfig.face_lookahead_m = {self.face_lookahead_m!r}: must be a number >= 0 (0: off)"
+            )
+        if not isinstance(self.backoff_clearest, bool):
+            raise ConfigError(f"MissionConfig.backoff_clearest = {self.backoff_clearest!r}: must be true or false")
         if not (math.isfinite(self.reactive_backoff_m) and self.reactive_backoff_m >= 0.0):
             raise ConfigError(f"MissionConfig.reactive_backoff_m = {self.reactive_backoff_m!r}: must be a number >= 0")
         if not isinstance(self.lost_failed_scans, int) or self.lost_failed_scans < 1:
@@ -258,6 +271,7 @@ class MissionLog:
     loops_closed: int = 0
     reactive_stops: int = 0
     reactive_backoffs: int = 0
+    reactive_backoffs_ended: int = 0  # back-offs ended early by a stop in their way
     look_arounds: int = 0
     decisions: int = 0
     skipped_goals: list[tuple[int, str]] = field(default_factory=list)  # (operator goal index, why)
@@ -297,6 +311,7 @@ class Mission:
             yaw_rate_max_radps=m.yaw_rate_max_radps,
             turn_first_rad=m.turn_first_rad,
             brake_mps2=m.brake_mps2,
+            face_lookahead_m=m.face_lookahead_m,
         )
         hold = np.array([[sx, sy, m.height_m]])
         self.stack = OnboardStack(cfg, model, PathReference(hold, self._ref_cfg, syaw), start_xyz_yaw, 0.0)
@@ -324,6 +339,9 @@ class Mission:
         )
         self._next_plan_s = 1.0  # let the first scans build a map
         self._hold_until_s = -1.0
+        self._backing_off = False  # the hold is a back-off (moving), ended by a stop in its way
+        self._backoff_dir = np.zeros(2)  # its direction (world, unit)
+        self._hold_tried = False  # a back-off was tried during the present hold
         self._failed_run = 0
         self._scans_seen = 0
         self._looked_around: list[FloatArray] = []
@@ -424,20 +442,50 @@ class Mission:
         act = r.stop or r.too_close
         if act and (self.route is not None or self.failsafe):  # a failsafe holds or lands: no reactive moves
             self.log.reactive_stops += 1
-        elif act and scan.stamp_s > self._hold_until_s:
-            self.log.reactive_stops += 1
+        elif (
+            r.stop
+            and self._backing_off
+            and scan.stamp_s <= self._hold_until_s
+            and float(np.asarray(est.velocity_mps[:2]) @ self._backoff_dir) > 0.0
+        ):
+            # A back-off that runs into something in its way ends where it is: the hold's stops are not acted
+            # on otherwise (office-5 seed 2, docs/planning.md).  Only while the vehicle moves the back-off's
+            # way: the threats of what it backs away from (it may still drift towards it) are what it leaves.
+            self._backing_off = False
+            self.log.reactive_backoffs_ended += 1
+            self._set_path(np.array([est.position_m[:2]]), est.yaw_rad, keep_speed=False)
+        elif act and (
+            scan.stamp_s > self._hold_until_s or (r.too_close and not self._backing_off and not self._hold_tried)
+        ):
+            in_hold = scan.stamp_s <= self._hold_until_s
+            sb = np.zeros(2)
+            if r.too_close:
+                # Back away from what is too close, to reactive_backoff_m beyond the safety radius, to where the
+                # scan is clearest (not along sidestep_body: that sees only the returns inside the radius).
+                # Also once during a hold that is not a back-off: a vehicle held near a wall still drifts in.
+                self._hold_tried = in_hold
+                length = max(0.0, m.reactive.safety_radius_m + m.reactive_backoff_m - r.min_range_m)
+                sb = backoff_step(scan, length) if m.backoff_clearest else r.sidestep_body * length
+            if in_hold and not np.any(sb):
+                # A hold stays where it was set (re-anchoring it where the vehicle got to crept into walls).
+                return
+            if not in_hold:
+                self.log.reactive_stops += 1
+                self._hold_tried = False
             self._hold_until_s = scan.stamp_s + m.reactive_hold_s
             hold = np.array(est.position_m[:2], dtype=np.float64)
-            if r.too_close and np.any(r.sidestep_body):
-                # Back away from what is too close, to reactive_backoff_m beyond the safety radius.
+            self._backing_off = bool(np.any(sb))
+            if self._backing_off:
                 c, s = math.cos(est.yaw_rad), math.sin(est.yaw_rad)
-                sb = r.sidestep_body
-                away = np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
-                hold = hold + away * max(0.0, m.reactive.safety_radius_m + m.reactive_backoff_m - r.min_range_m)
+                step = np.array([c * sb[0] - s * sb[1], s * sb[0] + c * sb[1]])
+                hold = hold + step
+                self._backoff_dir = step / float(np.hypot(step[0], step[1]))
                 self.log.reactive_backoffs += 1
-            self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False)
+            self._set_path(np.array([hold]), est.yaw_rad, keep_speed=False, face=not self._backing_off)
             self._path_goal = None
             self._next_plan_s = min(self._next_plan_s, scan.stamp_s)
+            if in_hold:
+                return
             if self.explorer is not None and r.stop:
                 self.log.last_reason = self.explorer.report_blocked()
             if ok and self._map_from_estimate:
@@ -771,7 +819,10 @@ class Mission:
         self.explorer.reopen()
         return True
 
-    def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True) -> None:
+    def _set_path(self, xy: FloatArray, yaw_rad: float | None, keep_speed: bool = True, face: bool = True) -> None:
+        """Fly ``xy`` (K, 2) from where the vehicle is; ``face``: facing the path (turning first), else keeping
+        the heading (a back-off: it stays inside the laser's span, and turning first to face it let the
+        vehicle drift into what it was backing off from, ``lab-1`` seed 2, docs/planning.md)."""
         est = self.stack.estimator.estimate()
         wp = np.column_stack([xy, np.full(len(xy), self.mcfg.height_m)])
         # Start from where the vehicle is, so the reference does not jump back along the old path.
@@ -783,7 +834,8 @@ class Mission:
         v_along = float(est.velocity_mps[:2] @ leg) / n if n > 1e-9 else 0.0
         v0 = min(max(v_along, 0.0), self.mcfg.cruise_speed_mps)
         caps = self._clearance_caps(wp[:, :2])
-        self.stack.set_reference(PathReference(wp, self._ref_cfg, est.yaw_rad, v0 if keep_speed else 0.0, caps))
+        cfg = self._ref_cfg if face else dataclasses.replace(self._ref_cfg, face_motion=False)
+        self.stack.set_reference(PathReference(wp, cfg, est.yaw_rad, v0 if keep_speed else 0.0, caps))
 
     def _clearance_caps(self, xy: FloatArray) -> FloatArray | None:
         """Speed caps (K,) at path points from the cost map's obstacle distance: cruise speed from
