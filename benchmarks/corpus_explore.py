@@ -8,7 +8,8 @@ The runs are a campaign (``benchmarks/campaigns/corpus.yaml``, any strategy or s
   hoverfly campaign benchmarks/campaigns/corpus.yaml --out runs/corpus --jobs 2
   .venv/bin/python benchmarks/corpus_explore.py runs/corpus            # tables (markdown) + corpus_coverage.png
 
-Per run: how it ended and why, explored fraction at 300/600/900/1200 s, time and path to 90 %,
+Runs that were stopped or crashed (``ended`` interrupted, terminated, crashed) are left out: the campaign
+runs them again.  Per run: how it ended and why, explored fraction at 300/600/900/1200 s, time and path to 90 %,
 collisions, reactive stops, the estimate's error and consistency.  Per set and strategy: runs, runs
 with a collision, runs at >= 90 % explored within 1200 s, completed runs, median explored fraction.
 """
@@ -30,6 +31,7 @@ SETS = ("development", "real plans", "held apart", "built-in")
 AT_S = (300.0, 600.0, 900.0, 1200.0)
 TARGET_FRACTION = 0.9
 TARGET_S = 1200.0
+UNFINISHED = ("interrupted", "terminated", "crashed")
 
 
 def building_set(world: str) -> str:
@@ -64,6 +66,8 @@ def load_runs(folder: Path) -> list[dict[str, Any]]:
             m = json.loads((run / "metrics.json").read_text())
         except (OSError, ValueError):
             continue  # not run yet, or running
+        if m.get("ended") in UNFINISHED:
+            continue  # stopped or crashed: the campaign runs it again on its next call
         world = str(params.get("world", m.get("world", run.name)))
         t, e = coverage(run)
         row: dict[str, Any] = {
