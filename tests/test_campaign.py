@@ -306,12 +306,11 @@ def test_sigint_stops_every_job_and_the_next_call_finishes(tmp_path: Path) -> No
 
 def test_sigint_stops_ray_jobs_gracefully(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="Ray is not installed (pip install 'hoverfly[ray]'): Ray campaign not tested")
-    load = os.getloadavg()[0]
-    if load > 2 * (os.cpu_count() or 1):
-        # Seen once under a load of 6-10 on 2 cores: a job ended "failed" instead of "interrupted" (not yet
-        # understood); on a machine that is not saturated the test passes.
-        pytest.skip(f"load average {load:.1f} on {os.cpu_count()} cores: Ray's stop timing is not testable here")
-    spec = _spec_file(tmp_path, _fly("0..1", duration_s=60.0))
+    # 600 s of flight (half a minute of wall time or more): still flying when the SIGINT comes 6 s after both
+    # started (a 60 s flight could end first on an idle machine).  Under load a job once ended "failed": the
+    # worker's SIGINT raised a KeyboardInterrupt inside a numba kernel (a SystemError); the worker now takes
+    # it as a stop request (hoverfly.signals), so the load no longer matters.
+    spec = _spec_file(tmp_path, _fly("0..1", duration_s=600.0))
     out = tmp_path / "out"
     p = _cli(spec, out, "--ray", "local", "--jobs", "2")
     t0 = time.monotonic()
