@@ -36,7 +36,7 @@ import numpy as np
 from hoverfly.config import preset_config
 from hoverfly.eval.estimation import interpolate_truth
 from hoverfly.eval.maps import score_grid
-from hoverfly.eval.mission import slam_metrics
+from hoverfly.eval.mission import slam_metrics, true_laser_xy
 from hoverfly.harness import run_mission
 from hoverfly.mapping.grid import OccupancyGrid
 from hoverfly.pipelines.fly import default_model, default_pattern
@@ -81,12 +81,9 @@ def run(
     traj = m.slam.best_trajectory()
     traj = np.asarray(traj)[: len(stamps)]
     # The true laser pose at each processed scan: the body pose moved by the mount offset.
-    pos = interpolate_truth(res.stamps_s, res.positions_m, stamps)
     yaw = np.interp(stamps, res.stamps_s, np.unwrap(res.rpy_rad[:, 2]))
-    off = np.asarray(cfg.sim.laser.offset_body_m, dtype=float)
-    lx = pos[:, 0] + np.cos(yaw) * off[0] - np.sin(yaw) * off[1]
-    ly = pos[:, 1] + np.sin(yaw) * off[0] + np.cos(yaw) * off[1]
-    es = np.hypot(traj[:, 0] - lx, traj[:, 1] - ly)
+    lxy = true_laser_xy(res, cfg.sim.laser.offset_body_m, stamps)
+    es = np.hypot(*(traj[:, :2] - lxy).T)
     eyaw = np.abs(wrap_angle(traj[:, 2] - yaw))
     truth = true_occupancy(world, HEIGHT_M)
     est_map = score_grid(m.map.grid, truth)

@@ -79,7 +79,7 @@ def _frontier_metrics(m: Mission) -> dict[str, Any]:
     }
 
 
-def _true_laser_xy(res: FlightResult, offset_body_m: Any, stamps: Any) -> Any:
+def true_laser_xy(res: FlightResult, offset_body_m: Any, stamps: Any) -> Any:
     """(K, 2) the true laser position at ``stamps``: the body's, moved by the mount offset."""
     pos = interpolate_truth(res.stamps_s, res.positions_m, stamps)
     yaw = np.interp(stamps, res.stamps_s, np.unwrap(res.rpy_rad[:, 2]))
@@ -107,7 +107,7 @@ def slam_metrics(m: Mission, res: FlightResult) -> dict[str, Any]:
         return out
     stamps = np.array([r[0] for r in rows])
     ok = (stamps >= res.stamps_s[0]) & (stamps <= res.stamps_s[-1])
-    true_xy = _true_laser_xy(res, m.cfg.sim.laser.offset_body_m, stamps[ok])
+    true_xy = true_laser_xy(res, m.cfg.sim.laser.offset_body_m, stamps[ok])
     for name, col in zip(names, (2, 1, 3), strict=True):
         poses = [r[col] for r, k in zip(rows, ok, strict=True) if k]
         if not poses or any(p is None for p in poses):

@@ -37,11 +37,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.mapping.posegraph import PoseGraphConfig, consistent_loops, optimize_window
+from hoverfly.mapping.posegraph import PoseGraphConfig, consistent_loops, loop_matches, optimize_window
 from hoverfly.messages import ScanReference
-from hoverfly.scan_matching.batch import Query, match_query
-from hoverfly.scan_matching.likelihood import table_from_points
-from hoverfly.transform import se2_compose, se2_relative, se2_transform_points, wrap_angle
+from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 from hoverfly.validation import check_bool, check_int, check_number
 
 FloatArray = NDArray[np.float64]
@@ -153,37 +151,13 @@ class OnlinePoseGraph:
         return self._confirm()
 
     def _search(self, j: int) -> list[tuple[int, int, FloatArray]]:
-        """Loop edges (i, j, relative pose i -> j) of node j against the nodes at least loop_gap_scans back."""
-        cfg = self.loops
-        gap = cfg.loop_gap_scans
-        q = self.scans[j].query
-        if j < gap or q.shape[0] < cfg.matcher.min_points:
-            return []
-        x = np.asarray(self.poses)
-        d = np.hypot(x[: j - gap + 1, 0] - x[j, 0], x[: j - gap + 1, 1] - x[j, 1])
-        query = Query.from_points(q, cfg.matcher)
-        used: list[int] = []
-        out: list[tuple[int, int, FloatArray]] = []
-        for i in np.argsort(d, kind="stable"):
-            if d[i] > cfg.candidate_radius_m or len(used) >= cfg.candidates_per_scan:
-                break
-            if any(abs(int(i) - u) < cfg.candidate_spacing_scans for u in used):
-                continue
-            used.append(int(i))
-            self.counters.loop_candidates += 1
-            sub = range(max(0, i - cfg.submap_half_scans), min(j - gap + 1, i + cfg.submap_half_scans + 1))
-            pts = np.concatenate([se2_transform_points(x[k], self.scans[k].points) for k in sub])
-            if pts.shape[0] < cfg.matcher.min_points:
-                continue
-            st = np.concatenate([self.scans[k].starts for k in sub])
-            r = match_query(table_from_points(pts, st, cfg.matcher, where="online graph"), query, x[j], cfg.matcher)
-            if r.ok and r.score_per_point >= cfg.min_score_per_point and r.inlier_fraction >= cfg.min_inlier_fraction:
-                self.counters.loop_matches += 1
-                z = np.asarray(se2_relative(x[i], r.pose_xyt), dtype=np.float64)
-                if self._plausible(int(i), j, z):
-                    out.append((int(i), j, z))
-                else:
-                    self.counters.loop_gated += 1
+        """Loop edges (i, j, relative pose i -> j) of node j (:func:`~hoverfly.mapping.posegraph.loop_matches`)
+        that pass the gate."""
+        tried, found = loop_matches(np.asarray(self.poses), self.scans, j, self.loops)
+        self.counters.loop_candidates += tried
+        self.counters.loop_matches += len(found)
+        out = [(i, j, z) for i, z in found if self._plausible(i, j, z)]
+        self.counters.loop_gated += len(found) - len(out)
         return out
 
     def _plausible(self, i: int, j: int, z: FloatArray) -> bool:

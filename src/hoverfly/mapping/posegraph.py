@@ -179,38 +179,48 @@ def local_edges(
     return rel, ok
 
 
+def loop_matches(
+    x: FloatArray, scans: Sequence[ScanReference], j: int, cfg: PoseGraphConfig
+) -> tuple[int, list[tuple[int, FloatArray]]]:
+    """Scan j's loop edges against the scans at least ``loop_gap_scans`` before it, around the poses ``x``
+    (N, 3): how many candidates were matched, and the (i, relative pose i -> j's match) of those kept."""
+    gap = cfg.loop_gap_scans
+    q = scans[j].query
+    if j < gap or q.shape[0] < cfg.matcher.min_points:
+        return 0, []
+    d = np.hypot(x[: j - gap + 1, 0] - x[j, 0], x[: j - gap + 1, 1] - x[j, 1])
+    query = Query.from_points(q, cfg.matcher)
+    used: list[int] = []
+    out: list[tuple[int, FloatArray]] = []
+    for i in np.argsort(d, kind="stable"):
+        if d[i] > cfg.candidate_radius_m or len(used) >= cfg.candidates_per_scan:
+            break
+        if any(abs(int(i) - u) < cfg.candidate_spacing_scans for u in used):
+            continue
+        used.append(int(i))
+        sub = range(max(0, i - cfg.submap_half_scans), min(j - gap + 1, i + cfg.submap_half_scans + 1))
+        pts = np.concatenate([se2_transform_points(x[k], scans[k].points) for k in sub])
+        if pts.shape[0] < cfg.matcher.min_points:
+            continue
+        st = np.concatenate([scans[k].starts for k in sub])
+        r = match_query(table_from_points(pts, st, cfg.matcher, where="find_loops"), query, x[j], cfg.matcher)
+        if r.ok and r.score_per_point >= cfg.min_score_per_point and r.inlier_fraction >= cfg.min_inlier_fraction:
+            out.append((int(i), np.asarray(se2_relative(x[i], r.pose_xyt), dtype=np.float64)))
+    return len(used), out
+
+
 def find_loops(
     poses_xyt: ArrayLike, scans: Sequence[ScanReference], cfg: PoseGraphConfig
 ) -> tuple[IntArray, FloatArray]:
     """Loop edges around the poses (N, 3) (step 2 of the module docstring): scan pairs (K, 2) (i, j), i < j,
-    and the relative poses (K, 3) from i to j's match."""
+    and the relative poses (K, 3) from i to j's match (:func:`loop_matches` for each scan)."""
     x = np.asarray(poses_xyt, dtype=np.float64)
-    n = x.shape[0]
-    gap = cfg.loop_gap_scans
     pairs: list[tuple[int, int]] = []
     rel: list[FloatArray] = []
-    for j in range(gap, n):
-        q = scans[j].query
-        if q.shape[0] < cfg.matcher.min_points:
-            continue
-        d = np.hypot(x[: j - gap + 1, 0] - x[j, 0], x[: j - gap + 1, 1] - x[j, 1])
-        query = Query.from_points(q, cfg.matcher)
-        used: list[int] = []
-        for i in np.argsort(d, kind="stable"):
-            if d[i] > cfg.candidate_radius_m or len(used) >= cfg.candidates_per_scan:
-                break
-            if any(abs(int(i) - u) < cfg.candidate_spacing_scans for u in used):
-                continue
-            used.append(int(i))
-            sub = range(max(0, i - cfg.submap_half_scans), min(j - gap + 1, i + cfg.submap_half_scans + 1))
-            pts = np.concatenate([se2_transform_points(x[k], scans[k].points) for k in sub])
-            if pts.shape[0] < cfg.matcher.min_points:
-                continue
-            st = np.concatenate([scans[k].starts for k in sub])
-            r = match_query(table_from_points(pts, st, cfg.matcher, where="find_loops"), query, x[j], cfg.matcher)
-            if r.ok and r.score_per_point >= cfg.min_score_per_point and r.inlier_fraction >= cfg.min_inlier_fraction:
-                pairs.append((int(i), j))
-                rel.append(np.asarray(se2_relative(x[i], r.pose_xyt)))
+    for j in range(cfg.loop_gap_scans, x.shape[0]):
+        for i, z in loop_matches(x, scans, j, cfg)[1]:
+            pairs.append((i, j))
+            rel.append(z)
     if not pairs:
         return np.zeros((0, 2), dtype=np.int64), np.zeros((0, 3))
     return np.array(pairs, dtype=np.int64), np.array(rel)
