@@ -110,7 +110,7 @@ def test_fly_writes_its_run_folder_and_repeats_from_its_own_config(tmp_path: Pat
     from test_fly import METRIC_KEYS
 
     first, _ = _rerun(tmp_path, ["fly", "--world", "room", "--seed", "3", "--duration", "2"], ["estimate.tum"])
-    for name in ("metrics.json", "estimate.tum", "truth.tum", "estimate_vs_truth.png", "config.yaml", "flight.log.gz"):
+    for name in ("metrics.json", "estimate.tum", "truth.tum", "estimate_vs_truth.png", "config.yaml", "flight.log.bz2"):
         assert (first / name).is_file() and (first / name).stat().st_size > 0, name
     m = json.loads((first / "metrics.json").read_text())
     assert all(k in m and m[k] is not None for k in METRIC_KEYS), sorted(set(METRIC_KEYS) - set(m))

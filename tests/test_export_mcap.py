@@ -66,7 +66,7 @@ def test_a_mission_exports_everything_foxglove_shows(tmp_path: Path) -> None:
     times = sorted((m[1], t) for t, v in msgs.items() for m in v)
     assert [t for t, _ in times] == sorted(t for t, _ in times)
     # The scans are the flight log's, at float32; deflected beams are NaN (no planar return).
-    flight = read_flight_log(run / "flight.log.gz")
+    flight = read_flight_log(run / "flight.log.bz2")
     scans = [m[2] for m in msgs["/scan"]]
     assert len(scans) == len(flight.scans)
     s, f = scans[5], flight.scans[5]
@@ -96,7 +96,7 @@ def test_a_mission_exports_everything_foxglove_shows(tmp_path: Path) -> None:
     assert len(msgs["/goals"]) == goals.shape[0] and len(msgs["/goals"][-1][2].points) == goals.shape[0]
     assert len(msgs["/plan"]) == len(set(np.loadtxt(run / "plans.csv", delimiter=",", skiprows=1, ndmin=2)[:, 0]))
     # Without the flight log the rest is still exported.
-    (run / "flight.log.gz").unlink()
+    (run / "flight.log.bz2").unlink()
     res = CliRunner().invoke(app, ["export", str(run), "--mcap", "--out", str(tmp_path / "nolog.mcap")])
     assert res.exit_code == 0 and "/scan" not in decode(tmp_path / "nolog.mcap")
 
@@ -116,7 +116,8 @@ def test_a_log_run_exports_its_scans_and_trajectory(tmp_path: Path) -> None:
     got = [m[2] for m in msgs["/scan"]]
     assert len(got) == 30
     for a, b in zip(got, scans, strict=True):
-        np.testing.assert_array_equal(np.array(a.ranges, dtype=np.float64), b.ranges_m)
+        # The bag's own float32 ranges go out unchanged (they are read as the decimals they print as).
+        np.testing.assert_array_equal(np.array(a.ranges, dtype=np.float32), b.ranges_m.astype(np.float32))
         assert a.angle_increment == pytest.approx(b.angle_increment_rad, rel=1e-7)
     traj = read_tum(tmp_path / "sm" / "trajectory.tum")
     path = msgs["/trajectory"][0][2]

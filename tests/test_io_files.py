@@ -69,29 +69,31 @@ def test_flight_log_cut_short_is_still_readable(tmp_path: Path) -> None:
     assert len(log.scans) == 1
 
 
-def test_gzipped_flight_log_reads_as_the_plain_one_even_cut_short(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("name", "ratio"), [("flight.log.gz", 2.0), ("flight.log.bz2", 3.0)])
+def test_compressed_flight_log_reads_as_the_plain_one_even_cut_short(tmp_path: Path, name: str, ratio: float) -> None:
     from hoverfly.io.logs import LogFormat, detect_log_format, load_scan_log
 
     rng = np.random.default_rng(3)
     scans = [_scan(0.025 * k, rng) for k in range(40)]
     logs = {}
-    for name in ("flight.log", "flight.log.gz"):
-        with FlightLogWriter(tmp_path / name, {"laser_deflected_beams": "20"}, flush_every_s=0.2) as w:
+    for n in ("flight.log", name):
+        with FlightLogWriter(tmp_path / n, {"laser_deflected_beams": "20"}, flush_every_s=0.2) as w:
             for s in scans:
                 w.scan(s, (0.0, 0.0, 0.0))
                 w.imu(ImuSample(s.stamp_s, np.array([0.0, 0.0, 9.81]), np.zeros(3)))
-        logs[name] = read_flight_log(tmp_path / name)
-        assert detect_log_format(tmp_path / name) is LogFormat.FLIGHT_LOG
-        assert len(load_scan_log(tmp_path / name).scans) == 40
-    plain, gz = logs["flight.log"], logs["flight.log.gz"]
-    # zlib level 1 (GZIP_LEVEL): about 2.2x on this short flight, 2.6x on longer ones.
-    assert (tmp_path / "flight.log.gz").stat().st_size < (tmp_path / "flight.log").stat().st_size / 2.0
-    assert len(gz.scans) == len(plain.scans) == 40 and not gz.truncated
-    for a, b in zip(plain.scans, gz.scans, strict=True):
+        logs[n] = read_flight_log(tmp_path / n)
+        assert detect_log_format(tmp_path / n) is LogFormat.FLIGHT_LOG
+        assert len(load_scan_log(tmp_path / n).scans) == 40
+    plain, packed = logs["flight.log"], logs[name]
+    # zlib level 1: about 2.2x on this short flight, 2.6x on longer ones; bz2 level 9 with a stream ended
+    # at every flush (here every 0.2 s of scans): about 3.6x here, 5.1x on a flight flushed every second.
+    assert (tmp_path / name).stat().st_size < (tmp_path / "flight.log").stat().st_size / ratio
+    assert len(packed.scans) == len(plain.scans) == 40 and not packed.truncated
+    for a, b in zip(plain.scans, packed.scans, strict=True):
         np.testing.assert_array_equal(a.ranges_m, b.ranges_m)
-    # A run killed mid-write leaves a gzip stream without its end: it reads up to the last sync point.
-    data = (tmp_path / "flight.log.gz").read_bytes()
-    cut = tmp_path / "cut.log.gz"
+    # A run killed mid-write leaves a stream without its end: it reads up to the last sync point.
+    data = (tmp_path / name).read_bytes()
+    cut = tmp_path / ("cut" + name[len("flight") :])
     cut.write_bytes(data[: len(data) * 2 // 3])
     short = read_flight_log(cut)
     assert short.truncated and 0 < len(short.scans) < 40

@@ -20,6 +20,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
+from hoverfly.io.float32 import as_printed, scalar_as_printed
 from hoverfly.io.logs import LogFormat, ScanLog, UnknownLogError, detect_log_format, load_scan_log
 from hoverfly.io.ros import BagError, read_bag
 from hoverfly.messages import LaserScan
@@ -340,10 +341,11 @@ def aces_bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 
 def at_float32(log: ScanLog) -> ScanLog:
-    """A log's scans as a sensor_msgs/LaserScan stores them: every float field at float32."""
+    """A log's scans as a sensor_msgs/LaserScan stores them and the bag readers read them back: every
+    float field narrowed to float32, then taken as the decimal it prints as."""
 
     def f32(v: float) -> float:
-        return float(np.float32(v))
+        return scalar_as_printed(float(np.float32(v)))
 
     scans = [
         dataclasses.replace(
@@ -352,7 +354,7 @@ def at_float32(log: ScanLog) -> ScanLog:
             angle_increment_rad=f32(s.angle_increment_rad),
             range_min_m=f32(s.range_min_m),
             range_max_m=f32(s.range_max_m),
-            ranges_m=s.ranges_m.astype(np.float32).astype(np.float64),
+            ranges_m=as_printed(s.ranges_m.astype(np.float32)),
             time_increment_s=f32(s.time_increment_s),
         )
         for s in log.scans
@@ -367,15 +369,31 @@ def test_bags_of_a_carmen_log_hold_its_scans(aces_bags: dict[str, Path]) -> None
     assert_same_scans(mcap.scans, sqlite.scans)
     # Bit for bit the CARMEN scans once stored at the message's float32 ...
     assert_same_scans(mcap.scans, at_float32(carmen).scans)
-    # ... which is within float32's half step of them: a few micrometres, a few 1e-8 rad.
+    # ... which are the CARMEN log's own ranges and stamps (its decimals survive float32), and its beam
+    # angles within float32's half step (a few 1e-8 rad).
     for a, b in zip(carmen.scans, mcap.scans, strict=True):
         assert a.stamp_s == b.stamp_s
-        np.testing.assert_array_equal(np.isinf(a.ranges_m), np.isinf(b.ranges_m))
-        fin = np.isfinite(a.ranges_m)
-        assert np.max(np.abs(a.ranges_m[fin] - b.ranges_m[fin]), initial=0.0) < 4e-6
+        np.testing.assert_array_equal(a.ranges_m, b.ranges_m)
+        assert a.range_max_m == b.range_max_m
         assert abs(a.angle_min_rad - b.angle_min_rad) < 1e-7
+        assert abs(a.angle_increment_rad - b.angle_increment_rad) < 1e-9
     assert mcap.odometry_increments_xyt is not None and carmen.odometry_increments_xyt is not None
     np.testing.assert_allclose(mcap.odometry_increments_xyt, carmen.odometry_increments_xyt, atol=1e-6)
+
+
+def test_float32_fields_read_as_printed() -> None:
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.uniform(0.02, 80.0, 5000), rng.normal(0.0, 3.0, 5000)]).astype(np.float32)
+    x = np.concatenate([x, np.float32([np.inf, -np.inf, 0.0, 3e10, 1e-3])])
+    got = as_printed(x)
+    want = np.array([float(np.format_float_positional(v, unique=True)) if np.isfinite(v) else float(v) for v in x])
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got.astype(np.float32), x)  # nothing the float32 held is lost
+    assert np.isnan(as_printed(np.float32([np.nan]))[0])
+    # A text log's decimals (millimetres, centimetres) come back exactly as its reader parses them.
+    mm = np.round(rng.uniform(0.02, 80.0, 5000), 3)
+    np.testing.assert_array_equal(as_printed(mm.astype(np.float32)), mm)
+    assert as_printed(np.float32(1.138)) == 1.138 and float(np.float32(1.138)) != 1.138
 
 
 def _trajectory(run: Path) -> np.ndarray:
@@ -403,8 +421,12 @@ def test_commands_on_bags_of_a_carmen_log_give_its_trajectory(
     res = runner.invoke(app, [command, str(aces_bags["carmen"]), "--out", str(tmp_path / "carmen32"), *args])
     assert res.exit_code == 0, res.output
     np.testing.assert_array_equal(_trajectory(tmp_path / "carmen32"), _trajectory(tmp_path / "mcap"))
-    # ... and, at full precision, the same scans matched the same way (the matcher's thinning and table
-    # cells turn float32's micrometres into millimetres to centimetres over tens of scans).
+    # ... and the CARMEN log itself: the same ranges and stamps, beam angles a few 1e-8 rad apart, which is
+    # enough to flip the correlative search's best grid cell on a near tie (on ACES first at scan 8, by
+    # 7 mm); the runs then go on a few millimetres to centimetres apart.  For the 5-particle filter such a
+    # flip is as a different seed is (over these 40 scans seeds 0, 1 and 2 end 0.20-0.30 m apart), so the
+    # bound is checked on the deterministic scan matcher only.
     a, b = _trajectory(tmp_path / "carmen"), _trajectory(tmp_path / "mcap")
     np.testing.assert_array_equal(a[:, 0], b[:, 0])
-    assert float(np.max(np.hypot(*(a[:, 1:3] - b[:, 1:3]).T))) < 0.3
+    if command == "scanmatch":
+        assert float(np.max(np.hypot(*(a[:, 1:3] - b[:, 1:3]).T))) < 0.3

@@ -43,7 +43,7 @@ def test_exploring_room_writes_a_complete_run_folder(tmp_path: Path) -> None:
     out.mkdir()
     m = run_explore(world, out, FLIGHT, seed=2, duration_s=20.0, quiet=True)
     assert m["ended"] in ENDINGS and m["collisions"] == 0
-    for name in ("metrics.json", "config.yaml", "flight.log.gz", "estimate.tum", "truth.tum", "map.pgm", "map.yaml"):
+    for name in ("metrics.json", "config.yaml", "flight.log.bz2", "estimate.tum", "truth.tum", "map.pgm", "map.yaml"):
         assert (out / name).is_file(), name
     assert (out / "exploration.png").stat().st_size > 10_000
     written = json.loads((out / "metrics.json").read_text())

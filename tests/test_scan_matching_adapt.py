@@ -47,7 +47,7 @@ def test_a_sparse_log_gets_the_wide_matcher_and_the_choice_repeats(tmp_path: Pat
 
 def test_a_dense_flight_log_keeps_the_configured_window(tmp_path: Path) -> None:
     run_scripted_flight(builtin_world("room"), tmp_path, HoverflyConfig(), quiet=True, duration_s=3.0)
-    profile = profile_scans(load_scan_log(tmp_path / "flight.log.gz").scans)
+    profile = profile_scans(load_scan_log(tmp_path / "flight.log.bz2").scans)
     assert profile.matched_pairs >= 10 and profile.step_p95_m < 0.05
     m, o, why = adapt_odometry(MatchConfig(), OdometryConfig(), profile)
     assert m == MatchConfig() and o == OdometryConfig() and why.startswith("kept the configured window")

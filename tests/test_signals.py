@@ -89,7 +89,7 @@ def test_sigterm_during_a_mission_stops_the_slam_worker_and_keeps_the_map(tmp_pa
     assert p.wait(timeout=60) == 143
     m = json.loads((out / "metrics.json").read_text())
     assert m["ended"] == "terminated" and m["duration_s"] < 120
-    for name in ("config.yaml", "map.pgm", "map.yaml", "estimate.tum", "truth.tum", "flight.log.gz"):
+    for name in ("config.yaml", "map.pgm", "map.yaml", "estimate.tum", "truth.tum", "flight.log.bz2"):
         assert (out / name).exists(), name
     assert _group_gone(p.pid), "a child of the mission (the SLAM worker) outlived it"
 

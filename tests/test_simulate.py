@@ -105,7 +105,7 @@ def test_cli_simulate_writes_a_run_folder(tmp_path: Path) -> None:
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["simulate", "--world", "room", "--duration", "4", "--seed", "1", "--out", str(out)])
     assert r.exit_code == 0, r.output
-    for f in ("metrics.json", "config.yaml", "flight.log.gz", "truth.tum", "flight_top.png", "flight_states.png"):
+    for f in ("metrics.json", "config.yaml", "flight.log.bz2", "truth.tum", "flight_top.png", "flight_states.png"):
         assert (out / f).is_file(), f
     m = json.loads((out / "metrics.json").read_text())
     assert m["ended"] == "complete" and m["collisions"] == 0

@@ -72,7 +72,7 @@ LogArg = Annotated[
     ),
 ]
 NoLogOpt = Annotated[
-    bool, typer.Option("--no-flight-log", help="Do not write the flight log (flight.log.gz, every sensor stream).")
+    bool, typer.Option("--no-flight-log", help="Do not write the flight log (flight.log.bz2, every sensor stream).")
 ]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Run folder (default runs/<command>-<time>).")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed: same seed, same run (default 0).")]

@@ -63,7 +63,7 @@ class RunConfig:
     supported format); ``adapt`` lets ``scanmatch`` fit its search to the log (the choice is then
     written into the other sections and ``adapt`` turned off, so the written config repeats the run);
     ``scan_topic``, ``imu_topic``, ``odom_topic`` a ROS bag's topics (None: the bag's only topic of the
-    type); ``write_log`` writes the flight log (``flight.log.gz``) of a simulated run; ``start_scan`` the first
+    type); ``write_log`` writes the flight log (``flight.log.bz2``) of a simulated run; ``start_scan`` the first
     scan of the log that ``replay`` processes (``max_scans`` counts from it); ``continue_from`` a run folder (or
     state file) whose saved SLAM state ``replay`` continues; ``localize_on`` one that ``replay`` localizes on
     without mapping, from ``start_in_map`` "x,y,yaw_deg" (m, m, degrees, the saved map's frame; None: its first

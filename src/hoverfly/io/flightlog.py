@@ -19,9 +19,10 @@ Line types (all SI units, body frame x forward, y left, z up)::
 
 The writer flushes at least once per simulated second, so a killed run leaves a log
 that reads up to its last complete line; the reader drops an unterminated last line.
-A path ending in ``.gz`` is written gzip-compressed (the run folders' ``flight.log.gz``; each flush
-is a zlib sync point, so a killed run's file still decompresses up to it); the reader and every
-command that takes a log detect gzip by content.
+A path ending in ``.bz2`` is written bzip2-compressed (the run folders' ``flight.log.bz2``; each flush
+ends a bz2 stream, so a killed run's file still decompresses up to it), one ending in ``.gz``
+gzip-compressed (each flush a zlib sync point); the reader and every command that takes a log detect
+the compression by content.
 """
 
 from __future__ import annotations
@@ -35,16 +36,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hoverfly.io.carmen import CarmenFormatError, format_robotlaser1, parse_robotlaser1
-from hoverfly.io.text import GzipTextWriter, read_text_tolerant
+from hoverfly.io.text import CompressedTextWriter, read_text_tolerant
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, MocapSample
 
 FloatArray = NDArray[np.float64]
 FLIGHT_LOG_MAGIC = "# hoverfly flight log"
 FORMAT_LINE = FLIGHT_LOG_MAGIC + " v1"
 HOSTNAME = "hoverfly-sim"
-FLIGHT_LOG_NAME = "flight.log.gz"
-# zlib level of flight.log.gz: 1 gives 2.6x on a flight's text in a seventh of level 6's time (6: 3.3x, 9: 3.4x;
-# 20 s of hallways; docs/formats.md).  The flight and the test suite write many logs, so speed wins.
+FLIGHT_LOG_NAME = "flight.log.bz2"
+# Older run folders hold flight.log.gz (gzip) or flight.log (plain); every reader takes all three.
+FLIGHT_LOG_NAMES = (FLIGHT_LOG_NAME, "flight.log.gz", "flight.log")
+# bz2 level 9 (900 kB blocks) gives 5.1x on a flight's text with a stream ended every simulated second
+# (5.5x as one stream), against zlib level 1's 2.6x and level 6's 3.3x (20 s of hallways; docs/formats.md).
+# It costs about 2 % of a core, in the writer's thread.
+BZ2_LEVEL = 9
+# zlib level of a flight log written to a ``.gz`` path.
 GZIP_LEVEL = 1
 
 
@@ -60,12 +66,14 @@ class FlightLogWriter:
         path: str | Path,
         params: dict[str, str] | None = None,
         flush_every_s: float = 1.0,
-        compresslevel: int = GZIP_LEVEL,
+        compresslevel: int | None = None,
     ) -> None:
         self.path = Path(path)
-        self._f: IO[str] | GzipTextWriter
-        if self.path.name.endswith(".gz"):
-            self._f = GzipTextWriter(self.path, compresslevel)
+        self._f: IO[str] | CompressedTextWriter
+        if self.path.name.endswith(".bz2"):
+            self._f = CompressedTextWriter(self.path, compresslevel or BZ2_LEVEL, kind="bz2")
+        elif self.path.name.endswith(".gz"):
+            self._f = CompressedTextWriter(self.path, compresslevel or GZIP_LEVEL, kind="gzip")
         else:
             self._f = open(self.path, "w", buffering=1 << 16)
         self._f.write(FORMAT_LINE + "\n")
@@ -170,7 +178,7 @@ class FlightLog:
 
 
 def read_flight_log(path: str | Path) -> FlightLog:
-    """Read a flight log written by :class:`FlightLogWriter` (plain or gzipped)."""
+    """Read a flight log written by :class:`FlightLogWriter` (plain, bz2 or gzip)."""
     p = Path(path)
     if not p.exists():
         raise FlightLogError(f"{p}: no such flight log")

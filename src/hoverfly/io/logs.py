@@ -8,9 +8,9 @@ format                 how it is recognised
 ROS 2 bag              a directory with ``metadata.yaml``; an MCAP file (magic ``\\x89MCAP0\\r\\n``);
                        an SQLite file (``SQLite format 3``): the ``.db3`` of a bag
 ROS 1 bag              first line ``#ROSBAG V2.0``
-hoverfly flight log    first line ``# hoverfly flight log`` (plain or gzipped)
+hoverfly flight log    first line ``# hoverfly flight log`` (plain, gzip or bz2)
 GMapping ``.gfs`` log  GMapping's records (LASER_READING, ODO_UPDATE, SM_UPDATE, FRAME, RESAMPLE) and no
-                       CARMEN laser line in the first 64 KB (plain or gzipped)
+                       CARMEN laser line in the first 64 KB (plain, gzip or bz2)
 CARMEN log             a CARMEN message type (FLASER, ROBOTLASER1, ODOM, PARAM, ...) or a comment
 =====================  ===========================================================================
 

@@ -14,7 +14,8 @@ Conversions (REP 103 frames, SI units):
 
 * LaserScan -> :class:`hoverfly.messages.LaserScan`: ``stamp_s`` is the header stamp (time of the
   first beam); a range that is NaN, infinite, <= 0 or outside [range_min, range_max] becomes +inf
-  (REP 117); intensities are dropped.
+  (REP 117); intensities are dropped.  Its float32 fields are read as the decimals they print as
+  (:mod:`hoverfly.io.float32`), so a bag made from a text log reads exactly as the log does.
 * Imu -> :class:`hoverfly.messages.ImuSample` (header stamp, linear acceleration, angular velocity;
   orientation and covariances dropped).
 * Odometry -> planar poses (x, y, yaw) of ``child_frame_id`` in ``header.frame_id`` at the header stamps.
@@ -41,6 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from hoverfly.io.float32 import as_printed, scalar_as_printed
 from hoverfly.messages import ImuSample, LaserScan
 from hoverfly.transform import se2_compose
 
@@ -167,19 +169,19 @@ def _yaw(q: Any) -> float:
 
 def laserscan_from_msg(msg: Any, stamp_s: float) -> LaserScan:
     """A deserialized sensor_msgs/LaserScan (either ROS version) as a hoverfly LaserScan (see the module doc)."""
-    r = np.asarray(msg.ranges, dtype=np.float64)
-    lo, hi = float(msg.range_min), float(msg.range_max)
+    r = as_printed(np.asarray(msg.ranges, dtype=np.float32))
+    lo, hi = scalar_as_printed(msg.range_min), scalar_as_printed(msg.range_max)
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(r) | (r <= 0.0) | (r < lo) | (r > hi)
     return LaserScan(
         stamp_s=stamp_s,
-        angle_min_rad=float(msg.angle_min),
-        angle_increment_rad=float(msg.angle_increment),
+        angle_min_rad=scalar_as_printed(msg.angle_min),
+        angle_increment_rad=scalar_as_printed(msg.angle_increment),
         range_min_m=lo,
         range_max_m=hi,
         ranges_m=np.where(bad, np.inf, r),
         deflected_mask=np.zeros(r.shape[0], dtype=bool),
-        time_increment_s=float(msg.time_increment),
+        time_increment_s=scalar_as_printed(msg.time_increment),
     )
 
 

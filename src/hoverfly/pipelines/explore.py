@@ -2,7 +2,7 @@
 
 Every level flies (:mod:`hoverfly.runtime.mission`): the simulator, the real-time loop on
 onboard sensors, SLAM with late corrections, the planner and the explorer.  The run folder:
-``config.yaml``, ``flight.log.gz`` (read by ``hoverfly replay``; ``--no-flight-log`` skips it), ``estimate.tum`` and
+``config.yaml``, ``flight.log.bz2`` (read by ``hoverfly replay``; ``--no-flight-log`` skips it), ``estimate.tum`` and
 ``truth.tum``, ``map.pgm`` + ``map.yaml`` (map_server) and ``map.png``, ``exploration.png``
 (the paper's Figure 7: map, estimated path in red, goals in blue), ``plans.csv``, ``goals.csv``,
 ``failsafe_events.csv`` (runtime/mission.py's failsafes), ``metrics.json``.  A crash

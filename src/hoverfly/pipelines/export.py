@@ -2,7 +2,7 @@
 
 What each run folder gives (whatever it has of these):
 
-* flights (``simulate``, ``fly``, ``explore``, ``demo``): the scans of ``flight.log.gz`` (or ``flight.log``),
+* flights (``simulate``, ``fly``, ``explore``, ``demo``): scans of ``flight.log.bz2`` (or an older .gz or plain log),
   ``estimate.tum`` as the vehicle's pose (``map`` -> ``base_link``; the truth's when there is no estimate),
   ``truth.tum`` as the reference, the laser's mounting from ``config.yaml`` (``sim.laser.offset_body_m``),
   ``map.yaml`` (the final map and its frontier cells), ``plans.csv`` and ``goals.csv``;
@@ -40,7 +40,7 @@ def _csv(path: Path, columns: int) -> np.ndarray:
 def export_mcap(run: str | Path, out: str | Path | None = None) -> tuple[Path, dict[str, int]]:
     """Write run folder ``run`` as an MCAP file (default ``RUN/run.mcap``); returns its path and the message
     count per topic.  Raises FileNotFoundError / ValueError in one line for a folder that is no run."""
-    from hoverfly.io.flightlog import read_flight_log
+    from hoverfly.io.flightlog import FLIGHT_LOG_NAMES, read_flight_log
     from hoverfly.io.mapfiles import read_map_server
 
     d = Path(run)
@@ -53,7 +53,7 @@ def export_mcap(run: str | Path, out: str | Path | None = None) -> tuple[Path, d
     command = str(r.get("command", ""))
     rec = RunRecording()
     if command in FLIGHTS:
-        log_path = next((p for p in (d / "flight.log.gz", d / "flight.log") if p.is_file()), None)
+        log_path = next((d / n for n in FLIGHT_LOG_NAMES if (d / n).is_file()), None)
         if log_path is not None:
             rec.scans = read_flight_log(log_path).scans
         est, truth = _tum(d / "estimate.tum"), _tum(d / "truth.tum")

@@ -7,7 +7,7 @@ fault kind in ``room`` (a route out and back) and in ``hallways`` (an exploratio
 
 * ``config.yaml``: the configuration every run starts from (written first);
 * ``<world>-<mission>-<fault>/``: each run's own folder (config.yaml with its fault, metrics.json,
-  flight.log.gz, estimate.tum, truth.tum, failsafe_events.csv, the map);
+  flight.log.bz2, estimate.tum, truth.tum, failsafe_events.csv, the map);
 * ``faults.csv`` and ``faults.md``: one row per run: fault, world, mission, what the vehicle did
   (its failsafe events), how it ended, collisions, the estimate's error (mean and max, m), whether
   its folder is intact (:func:`check_run_folder`), wall time;

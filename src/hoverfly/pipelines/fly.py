@@ -2,7 +2,7 @@
 
 The simulator flies the vehicle; the onboard stack (runtime/onboard.py) sees only the
 sensors.  The run folder holds the estimated and true trajectories (TUM), a figure in
-the style of the paper's Figure 5, the flight log (flight.log.gz) and metrics.json.
+the style of the paper's Figure 5, the flight log (flight.log.bz2) and metrics.json.
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ def run_fly(
 ) -> dict[str, Any]:
     """Fly waypoints on onboard sensors; write the run folder and return its metrics.
 
-    The folder: ``config.yaml`` (the configuration flown, written first), ``flight.log.gz`` (unless
+    The folder: ``config.yaml`` (the configuration flown, written first), ``flight.log.bz2`` (unless
     ``run.write_log`` is False: writing every scan
     as text costs ~10% of the run's wall time, which ``realtime_factor`` includes),
     ``estimate.tum`` and ``truth.tum`` (:func:`write_estimate_and_truth`), ``estimate_vs_truth.png`` (paper Figure 5),

@@ -79,7 +79,7 @@ def run_scripted_flight(
     **run: Any,
 ) -> dict[str, Any]:
     """Fly ``run.waypoints`` (or a default route that fits the world) or the command script
-    ``run.commands_csv`` at ``run.height_m`` (1 m) and ``run.speed_mps`` (0.6 m/s); write flight.log.gz
+    ``run.commands_csv`` at ``run.height_m`` (1 m) and ``run.speed_mps`` (0.6 m/s); write flight.log.bz2
     (unless ``run.write_log`` is False), truth.tum, figures, config.yaml and metrics.json into ``out``."""
     cfg = with_run(cfg, command="simulate", **run)
     r = cfg.run
