@@ -27,7 +27,8 @@ def test_a_sparse_log_gets_the_wide_matcher_and_the_choice_repeats(tmp_path: Pat
     profile = profile_scans(load_scan_log(log).scans)
     assert profile.matched_pairs >= 10 and profile.step_median_m == pytest.approx(0.6, abs=0.05)
     m, o, why = adapt_odometry(MatchConfig(), OdometryConfig(), profile)
-    assert m.window_xy_m == 1.6 and o.keyframe_policy == "previous" and "exceeds the configured window" in why
+    assert m.window_xy_m == 1.6 and o.keyframe_policy == "local_map" and o.retry_last_motion
+    assert "exceeds the configured window" in why
     out = tmp_path / "run"
     r = CliRunner().invoke(app, ["scanmatch", str(log), "--out", str(out)])
     assert r.exit_code == 0, r.output

@@ -191,7 +191,7 @@ def test_config_is_validated_and_round_trips() -> None:
     assert cfg.onboard.match == wide_window_config() and cfg.onboard.odometry == wide_window_odometry()
     back = from_dict(HoverflyConfig, to_dict(cfg))
     assert back == cfg and back.onboard.match.window_theta_rad == pytest.approx(math.radians(80.0))
-    assert back.onboard.odometry.keyframe_policy == "previous"
+    assert back.onboard.odometry.keyframe_policy == "local_map" and back.onboard.odometry.keyframes_kept == 3
 
 
 def test_laser_odometry_tracks_a_simulated_flight(tmp_path: Path) -> None:
@@ -245,3 +245,30 @@ def test_odometry_holds_the_prediction_when_a_match_fails() -> None:
     assert m.n_keyframes == 1
     again = m.process(level_scan(elsewhere, np.array([s[0] + 0.05, s[1], 0.0])), prediction_delta_xyt=np.zeros(3))
     assert again.ok and abs(again.delta_xyt[0] - 0.05) < 0.01
+
+
+def test_a_step_past_the_window_is_found_around_the_last_motion() -> None:
+    # A room 6 m x 4 m with pillars, flown at 0.3 m a scan, then a 0.65 m step: past the no-motion window
+    # (+-0.3 m, retried at +-0.45 m), within it around the last step.
+    pillars = tuple(
+        Prism.box(x, y, x + 0.3, y + 0.3, 0.0, 3.0) for x, y in ((1.0, 1.4), (2.7, -1.7), (3.4, 1.4), (-0.9, -1.7))
+    )
+    walls = (
+        Prism.box(-2.0, 2.0, 4.2, 2.2, 0.0, 3.0),
+        Prism.box(-2.0, -2.2, 4.2, -2.0, 0.0, 3.0),
+        Prism.box(-2.2, -2.2, -2.0, 2.2, 0.0, 3.0),
+        Prism.box(4.0, -2.2, 4.2, 2.2, 0.0, 3.0),
+    )
+    world = World("pillars", walls + pillars, floor_z_m=0.0, ceiling_z_m=3.0)
+    laser = Laser(LaserConfig(), RaycastIndex.build(world), np.random.default_rng(4))
+    xs = (0.0, 0.3, 0.6, 1.25)
+    odo = OdometryConfig(keyframe_policy="previous", prediction="zero", retry_window_scale=1.5)
+    # Right matches here score 0.75 or more per point; at the window's edge, 0.3 m short, about 0.5.
+    strict = dataclasses.replace(CFG, min_score_per_point=0.65)
+    for retry, want in ((False, False), (True, True)):
+        m = ScanMatcher(strict, dataclasses.replace(odo, retry_last_motion=retry))
+        ests = [m.process(level_scan(laser, np.array([x, 0.0, 0.0]))) for x in xs]
+        assert all(e.ok for e in ests[:3])
+        assert ests[3].ok is want, (retry, ests[3].failure_text)
+        if want:
+            assert abs(ests[3].pose_xyt[0] - 1.25) < 0.02 and abs(ests[3].pose_xyt[1]) < 0.02

@@ -11,7 +11,9 @@ onboard:
     cov_effective_points: 20.0
     max_std_xy_m: 0.3
   odometry:
-    keyframe_policy: previous               # each scan against the one before, centred on no motion
+    keyframe_policy: local_map              # each scan against the last three matched ones (0.25 m / 10 deg apart),
+    keyframes_kept: 3                       # centred on no motion
     prediction: zero
     reset_after_failures: 1                 # a failed scan restarts the chain at once
     retry_window_scale: 1.5                 # a low-score match is retried in a 1.5x window
+    retry_last_motion: true                 # and a failed one around the last matched motion

@@ -122,8 +122,9 @@ class OdometryConfig:
     the last; "previous" matches against the previous scan.  Without a prediction the search
     centre is the last motion repeated (``prediction`` "constant_velocity") or no motion
     ("zero").  After a low-score failure the match is retried once with the window scaled by
-    ``retry_window_scale`` (1 disables).  With ``deskew`` the motion during each sweep is
-    removed from the points before matching.  After ``reset_after_failures`` failures in a
+    ``retry_window_scale`` (1 disables); with ``retry_last_motion`` a match that still fails, with no
+    prediction given, is tried once more around the last matched motion repeated.  With ``deskew`` the
+    motion during each sweep is removed from the points before matching.  After ``reset_after_failures`` failures in a
     row the local map restarts from the current scan at the predicted pose.
 
     ``keyframe_min_inlier_fraction`` > 0 also takes a new keyframe when fewer than that
@@ -140,6 +141,7 @@ class OdometryConfig:
     prediction: Prediction = "constant_velocity"
     deskew: bool = True
     retry_window_scale: float = 1.0
+    retry_last_motion: bool = False
     reset_after_failures: int = 3
     keyframe_min_inlier_fraction: float = 0.0
     keyframe_inlier_range_m: float = math.inf
@@ -153,6 +155,7 @@ class OdometryConfig:
         check_choice(n, "prediction", self.prediction, typing.get_args(Prediction))
         check_bool(n, "deskew", self.deskew)
         check_number(n, "retry_window_scale", self.retry_window_scale, 1.0, 20.0)
+        check_bool(n, "retry_last_motion", self.retry_last_motion)
         check_int(n, "reset_after_failures", self.reset_after_failures, 1, 1000000)
         check_number(n, "keyframe_min_inlier_fraction", self.keyframe_min_inlier_fraction, 0.0, 1.0)
         if not (isinstance(self.keyframe_inlier_range_m, (int, float)) and self.keyframe_inlier_range_m > 0.0):

@@ -319,16 +319,22 @@ def wide_window_config(base: MatchConfig | None = None) -> MatchConfig:
 
 
 def wide_window_odometry(base: OdometryConfig | None = None) -> OdometryConfig:
-    """The odometry of the :func:`wide_window_config` preset: each scan matched against the previous one, the
-    search centred on no motion."""
+    """The odometry of the :func:`wide_window_config` preset: each scan matched against the last three
+    matched scans, the search centred on no motion, and a failed match tried again around the last matched
+    motion."""
     # A failed scan restarts the chain at once (reset_after_failures 1): the next scan is matched against it,
-    # not against the scan before the gap, which the vehicle has left further behind still.
+    # not against the scans before the gap, which the vehicle has left further behind still.  Three scans
+    # rather than one: at a metre a scan, the one before often sees too little of what this one sees (on
+    # Örebro the right match scores under 0.3 per point against it).  The second centre takes the steps
+    # longer than the window (up to 3.3 m on Örebro) that a vehicle makes at its speed along a corridor.
     return dataclasses.replace(
         base or OdometryConfig(),
-        keyframe_policy="previous",
+        keyframe_policy="local_map",
+        keyframes_kept=3,
         prediction="zero",
         reset_after_failures=1,
         retry_window_scale=1.5,
+        retry_last_motion=True,
     )
 
 
@@ -372,6 +378,7 @@ class ScanMatcher:
         self._table: LikelihoodTable | None = None
         self._pose = np.zeros(3)
         self._last_delta = np.zeros(3)
+        self._last_ok_delta = np.zeros(3)
         self._started = False
         self._fails = 0
         self._last_stamp_s = math.nan
@@ -486,10 +493,18 @@ class ScanMatcher:
             res = match_table(self._table, pts, predicted, cfg, inlier_range_m=near)
             if res.failure is MatchFailure.LOW_SCORE and od.retry_window_scale > 1.0:
                 res = match_table(self._table, pts, predicted, cfg, od.retry_window_scale, near)
+            if not res.ok and od.retry_last_motion and given is None and np.any(self._last_ok_delta):
+                # A second centre: the last matched motion repeated (a vehicle keeps its speed along a
+                # corridor, so a step longer than the window around no motion lies near this one).
+                again = se2_compose(self._pose, self._last_ok_delta)
+                res2 = match_table(self._table, pts, again, cfg, od.retry_window_scale, near)
+                if res2.ok:
+                    res = res2
         previous = self._pose
         if res.ok:
             pose = res.pose_xyt.copy()
             self._fails = 0
+            self._last_ok_delta = se2_relative(self._pose, pose)
         else:
             pose = predicted
             self._fails += 1
