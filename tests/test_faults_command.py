@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import bz2
 import csv
-import gzip
 import json
 from pathlib import Path
 
@@ -62,8 +62,8 @@ def test_a_broken_run_folder_is_reported(suite: tuple[Path, int, str], tmp_path:
     shutil.copytree(suite[0] / "room-route-laser_dropout_long", run)
     assert check_run_folder(run) == ""
     log = run / FLIGHT_LOG_NAME
-    data = gzip.decompress(log.read_bytes())
-    log.write_bytes(gzip.compress(data)[:-200])  # cut short, as a killed writer leaves it
+    data = bz2.decompress(log.read_bytes())
+    log.write_bytes(bz2.compress(data)[:-200])  # cut short, as a killed writer leaves it
     assert "truncated" in check_run_folder(run) or FLIGHT_LOG_NAME in check_run_folder(run)
     metrics = json.loads((run / "metrics.json").read_text())
     del metrics["ended"]
