@@ -65,8 +65,7 @@ def run(
 ) -> dict[str, float]:
     world = builtin_world(world_name)
     cfg = preset_config(preset)
-    if not corrections:
-        cfg = dataclasses.replace(cfg, slam=dataclasses.replace(cfg.slam, apply_corrections=False))
+    cfg = dataclasses.replace(cfg, slam=dataclasses.replace(cfg.slam, apply_corrections=corrections))
     wp, start = route(world_name, laps)
     t0 = time.perf_counter()
     m, res = run_mission(world, cfg, default_model(), start, seed, 400.0 * laps, route_xyz=wp)

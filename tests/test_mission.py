@@ -171,7 +171,7 @@ def test_a_graph_correction_that_would_make_the_estimate_worse_is_refused_and_a_
     one 0.2 m off, within the bound, is applied and moves the estimate."""
     world = builtin_world("room")
     sx, sy, _, syaw = world.start_xyz_yaw  # type: ignore[misc]
-    cfg = dataclasses.replace(FLIGHT, slam=dataclasses.replace(FLIGHT.slam, run_in="inline"))
+    cfg = dataclasses.replace(FLIGHT, slam=dataclasses.replace(FLIGHT.slam, run_in="inline", apply_corrections=True))
     m, _ = run_mission(world, cfg, default_model(), (sx, sy, 1.0, syaw), 0, 6.0, np.array([[sx + 1.0, sy]]))
     stamp = m.t_s - 0.5
     ekf = m.stack.estimator.laser_pose_at(stamp)

@@ -84,8 +84,12 @@ class SlamConfig:
     :meth:`hoverfly.runtime.mission.Mission._apply_graph`: it matters, it is no larger than the odometry
     can have drifted -- ``refuse_margin_m`` + ``refuse_drift_per_m`` x the travel since the last correction,
     and the same for the heading, else refused as a wrong loop)
-    or from the best particle (``particle``, the rule below); ``apply_corrections: false`` runs SLAM and
-    applies none (to measure what they do).
+    or from the best particle (``particle``, the rule below).  ``apply_corrections`` is off by default: SLAM
+    runs, its error is measured, and no correction reaches the EKF.  Measured, the graph's corrections made
+    the estimate worse in exploration (``hallways``, the ideal simulator, 10 flights: 10.6 cm mean position
+    error with them, where the onboard laser odometry alone was 3.5 cm off; the realistic simulator: no
+    better on the mean, worse on the maximum) and better only on a long route where the odometry drifts
+    (docs/results.md, "SLAM in flight").
 
     ``localization`` is used by ``replay --localize-on`` only (localization on a saved map,
     :mod:`hoverfly.mapping.localization`).
@@ -120,7 +124,7 @@ class SlamConfig:
     apply_sigmas: float = 3.0
     apply_persistence: int = 5
     apply_consistency_m: float = 0.05
-    apply_corrections: bool = True
+    apply_corrections: bool = False
     correct_heading: bool = True
     correction_source: str = "graph"
     refuse_margin_m: float = 0.3
