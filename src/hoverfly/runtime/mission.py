@@ -69,6 +69,7 @@ from hoverfly.planning.costmap import Costmap, as_view, build_costmap
 from hoverfly.planning.dp import Plan, nearest_reachable, try_plan
 from hoverfly.planning.exploration import ExplorationDecision, Explorer
 from hoverfly.planning.reactive import ReactiveConfig, backoff_step, check_motion, check_scan
+from hoverfly.runtime.columns import ScanRows
 from hoverfly.runtime.onboard import OnboardStack
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.runtime.slam import SlamFaults, SlamModule, SlamResult, SlamWorker, SlamWorkerError, make_slam
@@ -233,7 +234,7 @@ class MapBuilder:
         self.rebuilds = 0
         self.version = 0
 
-    def update(self, scans: list[tuple[LaserScan, float, float]], poses_xyt: FloatArray) -> None:
+    def update(self, scans: ScanRows, poses_xyt: FloatArray) -> None:
         """Bring the grid up to date with ``scans[:len(poses)]`` at ``poses_xyt`` (K, 3)."""
         k_old = len(self._poses)
         k = poses_xyt.shape[0]

@@ -33,6 +33,7 @@ from hoverfly.estimation.ekf import Ekf, EkfConfig
 from hoverfly.estimation.height import HeightConfig, height_from_scan
 from hoverfly.estimation.history import CorrectionResult, Estimator, HistoryConfig
 from hoverfly.messages import AttitudeSample, Command, ImuSample, LaserScan, ScanMatchEstimate, StateEstimate
+from hoverfly.runtime.columns import Column
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.scan_matching.config import MatchConfig, OdometryConfig
 from hoverfly.scan_matching.matcher import ScanMatcher
@@ -167,15 +168,16 @@ class AttitudeSmoother:
 @dataclass
 class EstimateLog:
     """Estimates as the controller used them, one row per control tick; ``roll_rad`` and ``pitch_rad`` the
-    onboard attitude (:class:`AttitudeSmoother`) at the tick, which the EKF does not estimate."""
+    onboard attitude (:class:`AttitudeSmoother`) at the tick, which the EKF does not estimate.  Each field is
+    a :class:`~hoverfly.runtime.columns.Column` (it reads like a list; full chunks go to disk)."""
 
-    t_s: list[float] = field(default_factory=list)
-    position_m: list[FloatArray] = field(default_factory=list)
-    velocity_mps: list[FloatArray] = field(default_factory=list)
-    yaw_rad: list[float] = field(default_factory=list)
-    cov_posvel: list[FloatArray] = field(default_factory=list)
-    roll_rad: list[float] = field(default_factory=list)
-    pitch_rad: list[float] = field(default_factory=list)
+    t_s: Column = field(default_factory=Column)
+    position_m: Column = field(default_factory=lambda: Column((3,)))
+    velocity_mps: Column = field(default_factory=lambda: Column((3,)))
+    yaw_rad: Column = field(default_factory=Column)
+    cov_posvel: Column = field(default_factory=lambda: Column((6, 6)))
+    roll_rad: Column = field(default_factory=Column)
+    pitch_rad: Column = field(default_factory=Column)
 
     # (x, y, z, vx, vy, vz) of the estimate's (x, y, z, yaw, vx, vy, vz, yaw_rate) covariance.
     _ROWS = np.array([0, 1, 2, 4, 5, 6])[:, None]
@@ -194,13 +196,14 @@ class EstimateLog:
 @dataclass
 class ScanLog:
     """What the scan matcher reported, one row per scan: stamp (s), pose (3,) odometry frame,
-    covariance (3, 3), ok, and whether it had taken a keyframe since the previous scan."""
+    covariance (3, 3), ok, and whether it had taken a keyframe since the previous scan (columns, as in
+    :class:`EstimateLog`)."""
 
-    t_s: list[float] = field(default_factory=list)
-    pose_xyt: list[FloatArray] = field(default_factory=list)
-    covariance: list[FloatArray] = field(default_factory=list)
-    ok: list[bool] = field(default_factory=list)
-    new_keyframe: list[bool] = field(default_factory=list)
+    t_s: Column = field(default_factory=Column)
+    pose_xyt: Column = field(default_factory=lambda: Column((3,)))
+    covariance: Column = field(default_factory=lambda: Column((3, 3)))
+    ok: Column = field(default_factory=lambda: Column((), np.bool_))
+    new_keyframe: Column = field(default_factory=lambda: Column((), np.bool_))
 
 
 @dataclass(frozen=True)

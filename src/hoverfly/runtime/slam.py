@@ -58,6 +58,7 @@ from hoverfly.mapping.online_graph import GraphCorrection, OnlineGraphConfig, On
 from hoverfly.mapping.posegraph import PoseGraphConfig
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.messages import LaserScan
+from hoverfly.runtime.columns import ScanStore
 from hoverfly.runtime.scheduler import DelayedQueue, LatencyConfig
 from hoverfly.sim.config import FaultKind, FaultSpec
 from hoverfly.transform import se2_relative, wrap_angle
@@ -301,7 +302,7 @@ class _SlamResults:
         self.cfg = cfg
         self.faults = faults or SlamFaults()
         self._queue: DelayedQueue[SlamResult] = DelayedQueue(cfg.latency)
-        self.scans: list[tuple[LaserScan, float, float]] = []  # processed scans with their roll, pitch
+        self.scans = ScanStore()  # processed scans with their roll, pitch (on disk past its last chunk)
         self.compute_s: list[float] = []
         self.wait_s = 0.0  # wall time the flight loop spent waiting for SLAM (never, inline)
         # Scans offered during a stall, with the stall's end: offered for real when it is over.

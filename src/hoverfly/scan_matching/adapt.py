@@ -103,7 +103,7 @@ def adapt_odometry(
     wide = wide_window_config(match_cfg)
     why = (
         f"the wide matcher (±{wide.window_xy_m:.1f} m, ±{math.degrees(wide.window_theta_rad):.0f} deg, "
-        f"each scan against the one before): twice the 95th-percentile motion ({need_xy:.2f} m, "
+        f"each scan against the last three): twice the 95th-percentile motion ({need_xy:.2f} m, "
         f"{math.degrees(need_theta):.0f} deg) exceeds the configured window ({window})"
     )
     return wide, wide_window_odometry(odometry), why

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from hoverfly.io.flightlog import FlightLogWriter
 from hoverfly.messages import AttitudeSample, CollisionEvent, Command, ImuSample, LaserScan
+from hoverfly.runtime.columns import Column
 from hoverfly.sim.autopilot import CommandScript, WaypointAutopilot
 from hoverfly.sim.config import SimConfig
 from hoverfly.sim.faults import FaultSchedule, attitude_faults, imu_faults, scan_faults, vehicle_faults
@@ -191,10 +192,8 @@ def simulate_flight(
     }
     log = FlightLogWriter(log_path, params) if log_path is not None else None
 
-    ts: list[float] = []
-    ps: list[FloatArray] = []
-    vs: list[FloatArray] = []
-    rs: list[FloatArray] = []
+    # The truth at the motion-capture rate, as columns that spill to disk (hoverfly.runtime.columns).
+    ts, ps, vs, rs = Column(), Column((3,)), Column((3,)), Column((3,))
     res = FlightResult(world.name, seed, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)))
     if people is not None:
         res.people_paths_xy_m = [p.copy() for p in people.paths_xy_m]

@@ -1,0 +1,200 @@
+"""Per-tick logs of a flight kept as columns of numbers that spill to disk, so memory stays bounded.
+
+A flight keeps, for its metrics and its run folder, a row for every control tick (the estimate and its
+covariance), every motion-capture sample (the truth) and every scan (the matcher's report).  As Python lists
+of small numpy arrays these cost 100-400 bytes a row and grew a process by about 0.6 GB an hour of flight
+(docs/results.md, "Soak").  A :class:`Column` holds its rows in fixed-size numpy chunks instead; every full
+chunk is written to a temporary file and memory-mapped back, so the pages it occupies are the page cache's
+to drop, not the process's.  The flight's own memory then stays what the last chunk of each column takes.
+
+A column reads like the list it replaces: ``append``, ``len``, ``col[i]`` (a float for a scalar column, a
+fresh array of the row's shape otherwise), iteration, and ``np.array(col)`` (all rows, shape
+``(n, *shape)``).  Values are stored as they are given, in float64 (or the column's dtype): nothing is
+rounded.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import weakref
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import DTypeLike, NDArray
+
+from hoverfly.messages import LaserScan
+
+CHUNK_ROWS = 8192
+"""Rows a chunk holds before it is spilled (8192 rows of a 6 x 6 covariance: 2.4 MB)."""
+
+
+class _SpillDir:
+    """One temporary folder per process for every column's spilled chunks, removed at exit."""
+
+    path: Path | None = None
+    _finalizer: Any = None
+
+    @classmethod
+    def get(cls) -> Path:
+        if cls.path is None or not cls.path.is_dir():
+            cls.path = Path(tempfile.mkdtemp(prefix="hoverfly-columns-"))
+            cls._finalizer = weakref.finalize(cls, shutil.rmtree, str(cls.path), True)
+        return cls.path
+
+
+class Column:
+    """Rows of ``shape`` (``()`` for one number a row) appended one at a time; see the module doc.
+
+    ``spill`` False keeps every chunk in memory (a short flight, or a test of the column itself).
+    """
+
+    def __init__(
+        self,
+        shape: tuple[int, ...] = (),
+        dtype: DTypeLike = np.float64,
+        spill: bool = True,
+        chunk_rows: int = CHUNK_ROWS,
+    ) -> None:
+        if chunk_rows < 1:
+            raise ValueError(f"Column: chunk_rows must be >= 1, got {chunk_rows}")
+        self.shape = tuple(int(s) for s in shape)
+        self.dtype = np.dtype(dtype)
+        self._chunk_rows = int(chunk_rows)
+        self._spill = spill
+        self._full: list[NDArray[Any]] = []  # spilled (memory-mapped) or kept chunks, each chunk_rows long
+        self._files: list[Path] = []
+        self._cur = np.empty((self._chunk_rows, *self.shape), dtype=self.dtype)
+        self._n_cur = 0
+        weakref.finalize(self, _unlink, self._files)
+
+    def append(self, value: Any) -> None:
+        self._cur[self._n_cur] = value
+        self._n_cur += 1
+        if self._n_cur == self._chunk_rows:
+            self._retire()
+
+    def _retire(self) -> None:
+        chunk = self._cur
+        if self._spill:
+            f = _SpillDir.get() / f"c{id(self):x}-{len(self._full)}.npy"
+            np.save(f, chunk)
+            self._files.append(f)
+            chunk = np.load(f, mmap_mode="r")
+        self._full.append(chunk)
+        self._cur = np.empty((self._chunk_rows, *self.shape), dtype=self.dtype)
+        self._n_cur = 0
+
+    def __len__(self) -> int:
+        return len(self._full) * self._chunk_rows + self._n_cur
+
+    def _row(self, i: int) -> NDArray[Any]:
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"Column index {i} out of range for {n} rows")
+        k, j = divmod(i, self._chunk_rows)
+        return self._full[k][j] if k < len(self._full) else self._cur[j]
+
+    def __getitem__(self, i: int) -> Any:
+        row = self._row(int(i))
+        if self.shape == ():
+            return row.item()
+        return np.array(row)
+
+    def __iter__(self) -> Iterator[Any]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
+
+    def __array__(self, dtype: DTypeLike | None = None, copy: bool | None = None) -> NDArray[Any]:
+        parts = [*self._full, self._cur[: self._n_cur]]
+        out = np.concatenate(parts, axis=0) if len(parts) > 1 else np.array(parts[0])
+        return out if dtype is None else out.astype(dtype, copy=False)
+
+    def __repr__(self) -> str:
+        return f"Column(shape={self.shape}, rows={len(self)}, spilled={len(self._files)})"
+
+
+def _unlink(files: list[Path]) -> None:
+    for f in files:
+        f.unlink(missing_ok=True)
+
+
+class ScanRows(Protocol):
+    """What reads ``(scan, roll_rad, pitch_rad)`` rows by index: a :class:`ScanStore` or a list."""
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, i: int, /) -> tuple[LaserScan, float, float]: ...
+
+
+class ScanStore:
+    """``(scan, roll_rad, pitch_rad)`` rows, as SLAM keeps every processed scan for its map, with the ranges
+    and deflected-beam masks in spilling :class:`Column` s; ``store[i]`` gives back an equal LaserScan.
+
+    Scans whose beam count differs from the first's are kept in memory as they are (a flight has one laser).
+    """
+
+    _META = 8  # stamp, angle_min, angle_increment, range_min, range_max, time_increment, roll, pitch
+
+    def __init__(self, spill: bool = True, chunk_rows: int = 1024) -> None:
+        self._spill = spill
+        self._chunk_rows = chunk_rows
+        self._meta = Column((self._META,), spill=spill, chunk_rows=chunk_rows)
+        self._ranges: Column | None = None
+        self._mask: Column | None = None
+        self._odd: dict[int, tuple[LaserScan, float, float]] = {}
+
+    def append(self, item: tuple[LaserScan, float, float]) -> None:
+        scan, roll, pitch = item
+        n = scan.n_beams
+        if self._ranges is None:
+            self._ranges = Column((n,), spill=self._spill, chunk_rows=self._chunk_rows)
+            self._mask = Column((n,), np.bool_, spill=self._spill, chunk_rows=self._chunk_rows)
+        assert self._mask is not None
+        if n != self._ranges.shape[0]:
+            self._odd[len(self._meta)] = item
+            self._ranges.append(np.inf)
+            self._mask.append(False)
+        else:
+            self._ranges.append(scan.ranges_m)
+            self._mask.append(scan.deflected_mask)
+        self._meta.append(
+            (
+                scan.stamp_s,
+                scan.angle_min_rad,
+                scan.angle_increment_rad,
+                scan.range_min_m,
+                scan.range_max_m,
+                scan.time_increment_s,
+                roll,
+                pitch,
+            )
+        )
+
+    def __len__(self) -> int:
+        return len(self._meta)
+
+    def __getitem__(self, i: int) -> tuple[LaserScan, float, float]:
+        i = int(i)
+        if i < 0:
+            i += len(self)
+        if i in self._odd:
+            return self._odd[i]
+        assert self._ranges is not None and self._mask is not None
+        t, a0, da, lo, hi, dt, roll, pitch = self._meta[i].tolist()
+        scan = LaserScan(t, a0, da, lo, hi, self._ranges[i], self._mask[i], dt)
+        return scan, roll, pitch
+
+    def __iter__(self) -> Iterator[tuple[LaserScan, float, float]]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __bool__(self) -> bool:
+        return len(self) > 0
