@@ -20,7 +20,7 @@ import pytest
 from typer.testing import CliRunner
 
 from hoverfly.cli import app
-from hoverfly.io.float32 import as_printed, scalar_as_printed
+from hoverfly.io.float32 import as_printed
 from hoverfly.io.logs import LogFormat, ScanLog, UnknownLogError, detect_log_format, load_scan_log
 from hoverfly.io.ros import BagError, read_bag
 from hoverfly.messages import LaserScan
@@ -345,7 +345,7 @@ def at_float32(log: ScanLog) -> ScanLog:
     float field narrowed to float32, then taken as the decimal it prints as."""
 
     def f32(v: float) -> float:
-        return scalar_as_printed(float(np.float32(v)))
+        return float(as_printed(np.float32(v)))
 
     scans = [
         dataclasses.replace(

@@ -24,6 +24,7 @@ from hoverfly.messages import LaserScan
 from hoverfly.pipelines.replay import run_replay
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 from hoverfly.validation import ConfigError
+from test_rbpf import _ray_ranges
 
 N_BEAMS = 180
 
@@ -46,16 +47,7 @@ def _other_world() -> np.ndarray:
 
 
 def _ranges(pose: np.ndarray, segs: np.ndarray, rng: np.random.Generator | None = None) -> np.ndarray:
-    a = pose[2] + np.linspace(-math.pi / 2, math.pi / 2, N_BEAMS)
-    d = np.column_stack([np.cos(a), np.sin(a)])
-    p, e = segs[:, 0:2], segs[:, 2:4] - segs[:, 0:2]
-    den = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
-    w = p[None] - pose[None, None, :2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
-        u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
-    t = np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
-    r = t.min(axis=1)
+    r = _ray_ranges(pose, segs, pose[2] + np.linspace(-math.pi / 2, math.pi / 2, N_BEAMS))
     if rng is not None:
         r = r + rng.normal(0.0, 0.01, r.shape)
     return np.minimum(r, 81.91)

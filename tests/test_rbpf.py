@@ -37,9 +37,9 @@ def _segments() -> np.ndarray:
     return np.array(segs, dtype=float)
 
 
-def _scan(pose: np.ndarray, segs: np.ndarray, stamp: float, n: int = 360) -> LaserScan:
-    a = pose[2] + np.linspace(-math.pi, math.pi, n, endpoint=False)
-    d = np.column_stack([np.cos(a), np.sin(a)])
+def _ray_ranges(pose: np.ndarray, segs: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """Range from ``pose`` (x, y, theta) along each world-frame angle to the nearest of the segments (S, 4)."""
+    d = np.column_stack([np.cos(angles_rad), np.sin(angles_rad)])
     p = segs[:, 0:2]
     e = segs[:, 2:4] - p
     o = pose[:2]
@@ -50,7 +50,11 @@ def _scan(pose: np.ndarray, segs: np.ndarray, stamp: float, n: int = 360) -> Las
         t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
         u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
     t = np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
-    r = t.min(axis=1)
+    return t.min(axis=1)
+
+
+def _scan(pose: np.ndarray, segs: np.ndarray, stamp: float, n: int = 360) -> LaserScan:
+    r = _ray_ranges(pose, segs, pose[2] + np.linspace(-math.pi, math.pi, n, endpoint=False))
     return LaserScan(stamp, -math.pi, 2 * math.pi / n, 0.0, 20.0, r, np.zeros(n, dtype=bool))
 
 

@@ -18,6 +18,7 @@ from hoverfly.io.carmen_log import read_carmen_log
 from hoverfly.mapping.rbpf import Rbpf, RbpfConfig
 from hoverfly.pipelines.replay import odometry_increments, run_replay
 from hoverfly.transform import se2_compose, se2_relative
+from test_rbpf import _ray_ranges
 
 
 def _segments() -> np.ndarray:
@@ -29,16 +30,7 @@ def _segments() -> np.ndarray:
 
 
 def _ranges(pose: np.ndarray, segs: np.ndarray, n: int = 180) -> np.ndarray:
-    a = pose[2] + np.linspace(-math.pi / 2, math.pi / 2, n)
-    d = np.column_stack([np.cos(a), np.sin(a)])
-    p, e = segs[:, 0:2], segs[:, 2:4] - segs[:, 0:2]
-    den = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]
-    w = p[None] - pose[None, None, :2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (w[..., 0] * e[None, :, 1] - w[..., 1] * e[None, :, 0]) / den
-        u = (w[..., 0] * d[:, None, 1] - w[..., 1] * d[:, None, 0]) / den
-    t = np.where((np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1), t, np.inf)
-    return np.minimum(t.min(axis=1), 81.91)
+    return np.minimum(_ray_ranges(pose, segs, pose[2] + np.linspace(-math.pi / 2, math.pi / 2, n)), 81.91)
 
 
 def _poses(n: int = 14) -> np.ndarray:

@@ -71,9 +71,11 @@ class FlightLogWriter:
         self.path = Path(path)
         self._f: IO[str] | CompressedTextWriter
         if self.path.name.endswith(".bz2"):
-            self._f = CompressedTextWriter(self.path, compresslevel or BZ2_LEVEL, kind="bz2")
+            level = BZ2_LEVEL if compresslevel is None else compresslevel
+            self._f = CompressedTextWriter(self.path, level, kind="bz2")
         elif self.path.name.endswith(".gz"):
-            self._f = CompressedTextWriter(self.path, compresslevel or GZIP_LEVEL, kind="gzip")
+            level = GZIP_LEVEL if compresslevel is None else compresslevel
+            self._f = CompressedTextWriter(self.path, level, kind="gzip")
         else:
             self._f = open(self.path, "w", buffering=1 << 16)
         self._f.write(FORMAT_LINE + "\n")

@@ -44,8 +44,3 @@ def as_printed(values: ArrayLike) -> FloatArray:
         keep = ~ok
         where, v, w32, exp = where[keep], v[keep], w32[keep], exp[keep]
     return out.reshape(shape)
-
-
-def scalar_as_printed(value: float) -> float:
-    """:func:`as_printed` of one value."""
-    return float(as_printed(np.array([value]))[0])

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.io.float32 import as_printed, scalar_as_printed
+from hoverfly.io.float32 import as_printed
 from hoverfly.messages import ImuSample, LaserScan
 from hoverfly.transform import se2_compose
 
@@ -170,18 +170,19 @@ def _yaw(q: Any) -> float:
 def laserscan_from_msg(msg: Any, stamp_s: float) -> LaserScan:
     """A deserialized sensor_msgs/LaserScan (either ROS version) as a hoverfly LaserScan (see the module doc)."""
     r = as_printed(np.asarray(msg.ranges, dtype=np.float32))
-    lo, hi = scalar_as_printed(msg.range_min), scalar_as_printed(msg.range_max)
+    fields = (msg.angle_min, msg.angle_increment, msg.time_increment, msg.range_min, msg.range_max)
+    angle_min, angle_increment, time_increment, lo, hi = as_printed(np.array(fields, dtype=np.float32)).tolist()
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(r) | (r <= 0.0) | (r < lo) | (r > hi)
     return LaserScan(
         stamp_s=stamp_s,
-        angle_min_rad=scalar_as_printed(msg.angle_min),
-        angle_increment_rad=scalar_as_printed(msg.angle_increment),
+        angle_min_rad=angle_min,
+        angle_increment_rad=angle_increment,
         range_min_m=lo,
         range_max_m=hi,
         ranges_m=np.where(bad, np.inf, r),
         deflected_mask=np.zeros(r.shape[0], dtype=bool),
-        time_increment_s=scalar_as_printed(msg.time_increment),
+        time_increment_s=time_increment,
     )
 
 

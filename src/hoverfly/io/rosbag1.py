@@ -58,7 +58,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from hoverfly.io.float32 import as_printed, scalar_as_printed
+from hoverfly.io.float32 import as_printed
 from hoverfly.messages import ImuSample, LaserScan
 
 FloatArray = NDArray[np.float64]
@@ -418,9 +418,10 @@ def parse_laserscan(data: bytes, where: str = "message") -> LaserScan:
     c.f32_array("intensities")
     c.done()
     r = as_printed(r)
-    angle_min, angle_increment, time_increment, range_min, range_max = (
-        scalar_as_printed(v) for v in (angle_min, angle_increment, time_increment, range_min, range_max)
-    )
+    fields = (angle_min, angle_increment, time_increment, range_min, range_max)
+    angle_min, angle_increment, time_increment, range_min, range_max = as_printed(
+        np.array(fields, dtype=np.float32)
+    ).tolist()
     with np.errstate(invalid="ignore"):
         bad = ~np.isfinite(r) | (r <= 0.0) | (r < range_min) | (r > range_max)
     return LaserScan(

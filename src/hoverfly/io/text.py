@@ -26,10 +26,6 @@ def compression_of(path: str | Path) -> str | None:
     return None
 
 
-def is_gzip(path: str | Path) -> bool:
-    return compression_of(path) == "gzip"
-
-
 def _open_binary(p: Path) -> BinaryIO:
     kind = compression_of(p)
     if kind == "gzip":

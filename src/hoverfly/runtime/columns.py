@@ -109,9 +109,6 @@ class Column:
         for i in range(len(self)):
             yield self[i]
 
-    def __bool__(self) -> bool:
-        return len(self) > 0
-
     def __array__(self, dtype: DTypeLike | None = None, copy: bool | None = None) -> NDArray[Any]:
         parts = [*self._full, self._cur[: self._n_cur]]
         out = np.concatenate(parts, axis=0) if len(parts) > 1 else np.array(parts[0])
@@ -195,6 +192,3 @@ class ScanStore:
     def __iter__(self) -> Iterator[tuple[LaserScan, float, float]]:
         for i in range(len(self)):
             yield self[i]
-
-    def __bool__(self) -> bool:
-        return len(self) > 0

@@ -504,11 +504,12 @@ class ScanMatcher:
         if res.ok:
             pose = res.pose_xyt.copy()
             self._fails = 0
-            self._last_ok_delta = se2_relative(self._pose, pose)
         else:
             pose = predicted
             self._fails += 1
         delta = se2_relative(previous, pose)
+        if res.ok:
+            self._last_ok_delta = delta
         self._pose = pose
         self._last_delta = delta
         self._last_stamp_s = scan.stamp_s
