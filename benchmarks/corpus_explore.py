@@ -7,6 +7,11 @@ The runs are a campaign (``benchmarks/campaigns/corpus.yaml``, any strategy or s
 
   hoverfly campaign benchmarks/campaigns/corpus.yaml --out runs/corpus --jobs 2
   .venv/bin/python benchmarks/corpus_explore.py runs/corpus            # tables (markdown) + corpus_coverage.png
+  .venv/bin/python benchmarks/corpus_explore.py runs/corpus runs/corpus_nearest   # both strategies, paired
+
+With several folders (say the paper's strategy and nearest-frontier, ``corpus_nearest.yaml``), the runs of all
+are pooled and the summary is written to the first; ``--paired`` keeps only the (building, seed) pairs that
+every strategy finished, so a campaign stopped early still compares like with like.
 
 Runs that were stopped or crashed (``ended`` interrupted, terminated, crashed) are left out: the campaign
 runs them again.  Per run: how it ended and why, explored fraction at 300/600/900/1200 s, time and path to 90 %,
@@ -178,18 +183,29 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folder", type=Path, help="the campaign folder (hoverfly campaign ... --out FOLDER)")
+    ap.add_argument("folders", type=Path, nargs="+", help="campaign folders (hoverfly campaign ... --out FOLDER)")
     ap.add_argument("--runs", action="store_true", help="also print one row per run")
+    ap.add_argument("--paired", action="store_true", help="only the (building, seed) runs every strategy finished")
     a = ap.parse_args()
-    rows = load_runs(a.folder)
+    rows = [r for folder in a.folders for r in load_runs(folder)]
     if not rows:
-        print(f"{a.folder}: no finished run (no */job.json with a metrics.json)", file=sys.stderr)
+        names = ", ".join(str(f) for f in a.folders)
+        print(f"{names}: no finished run (no */job.json with a metrics.json)", file=sys.stderr)
         return 2
+    if a.paired:
+        strategies = {r["strategy"] for r in rows}
+        done: dict[tuple[str, int], set[str]] = {}
+        for r in rows:
+            done.setdefault((r["building"], r["seed"]), set()).add(r["strategy"])
+        rows = [r for r in rows if done[(r["building"], r["seed"])] == strategies]
+        if not rows:
+            print("--paired: no (building, seed) was finished by every strategy", file=sys.stderr)
+            return 2
     text = sets_table(rows)
     if a.runs:
         text = runs_table(rows) + "\n\n" + text
     print(text)
-    out = a.folder / "summary"
+    out = a.folders[0] / "summary"
     out.mkdir(exist_ok=True)
     (out / "corpus.md").write_text(runs_table(rows) + "\n\n" + sets_table(rows) + "\n")
     plot(rows, out / "corpus_coverage.png")
