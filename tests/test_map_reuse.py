@@ -24,7 +24,7 @@ from hoverfly.messages import LaserScan
 from hoverfly.pipelines.replay import run_replay
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 from hoverfly.validation import ConfigError
-from test_rbpf import _ray_ranges
+from test_rbpf import _ray_ranges, _swept_scans
 
 N_BEAMS = 180
 
@@ -137,6 +137,42 @@ def test_a_saved_state_reloads_to_the_same_map(tmp_path: Path) -> None:
         assert a.stamp_s == b.stamp_s and np.array_equal(a.ranges_m, b.ranges_m)
     h = read_header(tmp_path / "again.npz")
     assert h["version"] == 1 and h["resolution_m"] == 0.05 and h["origin_xy_m"] == list(state.grid.origin_xy_m)
+
+
+def test_a_saved_state_keeps_the_twists_its_keyframes_were_deskewed_with(tmp_path: Path) -> None:
+    """Scans swept while the sensor moved are de-skewed when processed; the saved state keeps each keyframe's
+    twist, so a filter started from it holds the same points as the one that saved it (a state written before
+    de-skewing, without them, reads as not de-skewed)."""
+    scans, truth = _swept_scans(0.05, 8)
+    f = Rbpf(RbpfConfig(particles=1, linear_update_m=0.0, angular_update_rad=0.0, threads=1), truth[0])
+    prev = truth[0]
+    for sc, pose in zip(scans, truth, strict=True):
+        f.process(sc, se2_relative(prev, pose), np.diag([0.02**2, 0.02**2, 0.01**2]))
+        prev = pose
+    tw = f.keyframe_twists()
+    assert tw.shape == (8, 3) and np.all(tw[0] == 0.0) and np.all(np.abs(tw[2:, 0]) > 0.1)
+    kf, rp = f.keyframes()
+    _, poses = f.best_trajectory()
+    base = dict(
+        grid=OccupancyGrid(GridConfig()),
+        node_poses_xyt=np.asarray(poses),
+        node_stamps_s=np.array([s.stamp_s for s in kf]),
+        node_scan_index=np.arange(8, dtype=np.int64),
+        keyframes=kf,
+        keyframe_roll_pitch_rad=rp,
+        edge_pairs=np.zeros((0, 2), dtype=np.int64),
+        edge_relative_xyt=np.zeros((0, 3)),
+        edge_std_xyt=np.zeros((0, 3)),
+        edge_loop=np.zeros(0, dtype=bool),
+    )
+    write_slam_state(tmp_path / "s.npz", SlamState(**base, keyframe_twist_xyt_per_s=tw))  # type: ignore[arg-type]
+    back = read_slam_state(tmp_path / "s.npz")
+    assert back.keyframe_twist_xyt_per_s is not None and np.array_equal(back.keyframe_twist_xyt_per_s, tw)
+    g = Rbpf(f.cfg, truth[0])
+    g.start_from(back.keyframes, back.node_poses_xyt, back.keyframe_roll_pitch_rad, back.keyframe_twist_xyt_per_s)
+    assert all(np.array_equal(a.points, b.points) for a, b in zip(g._scans, f._scans, strict=True))
+    write_slam_state(tmp_path / "old.npz", SlamState(**base))  # type: ignore[arg-type]
+    assert read_slam_state(tmp_path / "old.npz").keyframe_twist_xyt_per_s is None
 
 
 def test_bad_states_give_one_line_errors(tmp_path: Path) -> None:

@@ -204,6 +204,82 @@ def test_skips_scans_until_it_has_moved_enough() -> None:
     assert np.all(np.abs(f.particle_poses()[:, 0] - 0.45) < 0.1)
 
 
+def _swept_scans(sweep_s: float, k: int, n: int = 360) -> tuple[list[LaserScan], np.ndarray]:
+    """``k`` scans of a sensor that sweeps without a pause (a scan every ``sweep_s``, its beams cast one after
+    another, each from where the sensor is then), starting from rest: its speed rises to 1 m/s over 0.4 s and
+    it turns at 1.5 sin(pi t / 0.6) rad/s; and the sensor's pose at each scan's first beam."""
+    segs = _segments()
+    h = 1e-4
+    ts = np.arange(0.0, k * sweep_s + h, h)
+    v = np.minimum(1.0, ts / 0.4)
+    w = 1.5 * np.sin(math.pi * ts / 0.6)
+    th = 0.3 + np.concatenate([[0.0], np.cumsum(w[:-1] * h)])
+    xy = np.array([-3.0, -3.5]) + np.concatenate(
+        [[[0.0, 0.0]], np.cumsum((v * [np.cos(th), np.sin(th)]).T[:-1] * h, axis=0)]
+    )
+
+    def pose_at(t: float) -> np.ndarray:
+        m = min(round(t / h), ts.size - 1)
+        return np.array([xy[m, 0], xy[m, 1], th[m]])
+
+    dt = sweep_s / n
+    a = -math.pi + 2 * math.pi / n * np.arange(n)
+    scans, poses = [], []
+    for j in range(k):
+        t0 = j * sweep_s
+        r = np.array(
+            [_ray_ranges(pose_at(t0 + i * dt), segs, pose_at(t0 + i * dt)[2] + a[i : i + 1])[0] for i in range(n)]
+        )
+        scans.append(LaserScan(t0, -math.pi, 2 * math.pi / n, 0.0, 20.0, r, np.zeros(n, dtype=bool), dt))
+        poses.append(pose_at(t0))
+    return scans, np.array(poses)
+
+
+def test_a_swept_scan_is_deskewed_with_the_motion_between_scans() -> None:
+    """Beams measured one after another while the sensor moves (up to 1 m/s and 1.5 rad/s over a 50 ms sweep: 5 cm
+    and 4 deg from the first beam to the last) are moved back into the first beam's frame with the motion
+    from the previous scan over their stamps, so the scans are matched where they were taken; without it
+    the filter drifts by the skew's change from scan to scan."""
+    scans, truth = _swept_scans(0.05, 24)
+    errors = {}
+    for deskew in (True, False):
+        cfg = RbpfConfig(
+            particles=1, linear_update_m=0.0, angular_update_rad=0.0, deskew=deskew, proposal_sample_scale=0.0
+        )
+        f = Rbpf(cfg, truth[0])
+        prev = truth[0]
+        for sc, pose in zip(scans, truth, strict=True):
+            f.process(sc, se2_relative(prev, pose), np.diag([0.02**2, 0.02**2, 0.01**2]))
+            prev = pose
+        _, est = f.best_trajectory()
+        e = np.asarray(est) - truth
+        errors[deskew] = (float(np.hypot(e[:, 0], e[:, 1]).max()), float(np.abs(wrap_angle(e[:, 2])).max()))
+    # The twist from the previous step lags a turn rate that changes: 7 mm and 0.5 deg at most, against 36 mm
+    # and 2.6 deg without de-skewing.
+    assert errors[True][0] < 0.012 and errors[True][1] < math.radians(1.0), errors
+    assert errors[False][0] > 3 * errors[True][0] and errors[False][1] > 3 * errors[True][1], errors
+
+
+def test_the_proposal_sample_scale_is_the_spread_of_the_particles_around_the_proposal() -> None:
+    """The particles are drawn from the proposal's Gaussian with its standard deviation times
+    ``proposal_sample_scale``: 0 puts every particle at the proposal's mean, so identical particles stay
+    identical; the default spreads them."""
+    segs = _segments()
+    truth = _loop_poses()[:6]
+    spread = {}
+    for scale in (0.0, 1.0):
+        f = Rbpf(
+            RbpfConfig(particles=5, linear_update_m=0.0, angular_update_rad=0.0, proposal_sample_scale=scale), truth[0]
+        )
+        prev = truth[0]
+        for i, pose in enumerate(truth):
+            f.process(_scan(pose, segs, float(i)), se2_relative(prev, pose), np.diag([0.03**2, 0.03**2, 0.01**2]))
+            prev = pose
+        p = f.particle_poses()
+        spread[scale] = float(np.ptp(p[:, 0]) + np.ptp(p[:, 1]))
+    assert spread[0.0] == 0.0 and spread[1.0] > 1e-3, spread
+
+
 def _laser_only_loop(local_map_old_scans: bool = False) -> tuple[Rbpf, np.ndarray, np.ndarray]:
     """The filter, its best trajectory and the truth after the synthetic loop without odometry."""
     segs = _segments()

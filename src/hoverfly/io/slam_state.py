@@ -60,6 +60,8 @@ _ARRAYS = (
     "scan_time_increment_s",
     "scan_roll_pitch_rad",
 )
+# Arrays a state of an earlier hoverfly may lack: the keyframes' de-skewing twists (absent: not de-skewed).
+_OPTIONAL = ("scan_twist_xyt_per_s",)
 
 
 class SlamStateError(ValueError):
@@ -127,6 +129,8 @@ def write_slam_state(path: str | Path, state: SlamState, extra: dict[str, Any] |
         "scan_time_increment_s": np.array([s.time_increment_s for s in scans], dtype=np.float64),
         "scan_roll_pitch_rad": np.asarray(state.keyframe_roll_pitch_rad, dtype=np.float64).reshape(-1, 2),
     }
+    if state.keyframe_twist_xyt_per_s is not None:
+        arrays["scan_twist_xyt_per_s"] = np.asarray(state.keyframe_twist_xyt_per_s, dtype=np.float64).reshape(-1, 3)
     p = Path(path)
     with atomic_path(p) as tmp, open(tmp, "wb") as f:
         np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
@@ -183,6 +187,7 @@ def read_slam_state(path: str | Path) -> SlamState:
             edge_loop=data["edge_loop"],
             source_log=str(header.get("source_log", "")),
             mode=str(header.get("mode", "")),
+            keyframe_twist_xyt_per_s=data.get("scan_twist_xyt_per_s"),
         )
     except (KeyError, TypeError, ValueError, IndexError) as e:
         raise SlamStateError(f"{f}: a damaged SLAM state ({' '.join(str(e).split())})") from None
@@ -212,7 +217,7 @@ def _read(f: Path, header_only: bool = False) -> tuple[dict[str, Any], dict[str,
             missing = [k for k in _ARRAYS if k not in z.files]
             if missing:
                 raise SlamStateError(f"{f}: a damaged SLAM state (missing {', '.join(missing)})")
-            return header, {k: z[k] for k in _ARRAYS}
+            return header, {k: z[k] for k in (*_ARRAYS, *_OPTIONAL) if k in z.files}
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
         if isinstance(e, SlamStateError):
             raise

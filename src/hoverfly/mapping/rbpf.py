@@ -142,6 +142,8 @@ class RbpfConfig:
     loop_motion_penalty: bool = True
     local_map_old_scans: bool = False
     accept_degenerate_matches: bool = True
+    deskew: bool = True
+    proposal_sample_scale: float = 1.0
     motion_prior: bool = True
     lo_alt_score_ratio: float = 1.15
     far_range_m: float = 30.0
@@ -213,6 +215,7 @@ class RbpfConfig:
             raise ConfigError(f"RbpfConfig.ref_recent_scans = {self.ref_recent_scans}: must be >= 1")
         _positive("ref_radius_m", self.ref_radius_m, 0.0, 1000.0)
         _positive("lo_alt_score_ratio", self.lo_alt_score_ratio, 0.0, 100.0)
+        _positive("proposal_sample_scale", self.proposal_sample_scale, 0.0, 10.0, closed=True)
         _positive("motion_prior_std_xy_m", self.motion_prior_std_xy_m, 0.0, 100.0)
         _positive("motion_prior_std_theta_rad", self.motion_prior_std_theta_rad, 0.0, 2 * math.pi)
         _positive("ref_point_spacing_m", self.ref_point_spacing_m, 0.0, 1.0, closed=True)
@@ -358,6 +361,7 @@ class _ScanData:
     scan: LaserScan
     roll_rad: float = 0.0
     pitch_rad: float = 0.0
+    twist_xyt_per_s: FloatArray | None = None  # the motion it was de-skewed with (None: not)
 
 
 def _is_pd(cov: FloatArray) -> bool:
@@ -410,6 +414,7 @@ class Rbpf:
         self._lo_table: LikelihoodTable | Future[LikelihoodTable] | None = None
         self._motions: list[FloatArray] = []  # the last laser-odometry motions: the constant-velocity prior
         self._motion_ok = True
+        self._last_stamp_s = math.nan  # the stamp of the last scan given to process: the twist for de-skewing
         self.counters = RbpfCounters()
         # Per particle, its last ref_recent_scans scans' reference points in the world (M_j, 2), oldest first.
         self._recent_world: list[list[FloatArray]] = [[] for _ in range(n)]
@@ -501,6 +506,12 @@ class Rbpf:
         rp = np.array([(s.roll_rad, s.pitch_rad) for s in self._scans], dtype=np.float64).reshape(-1, 2)
         return tuple(s.scan for s in self._scans), rp
 
+    def keyframe_twists(self) -> FloatArray:
+        """The twist (K, 3) (vx m/s, vy m/s, omega rad/s, sensor frame) each processed scan was de-skewed with,
+        zeros for one that was not (``deskew``, a scan without beam times, the first)."""
+        z = np.zeros(3)
+        return np.array([z if s.twist_xyt_per_s is None else s.twist_xyt_per_s for s in self._scans]).reshape(-1, 3)
+
     def particle_poses(self) -> FloatArray:
         """Poses (N, 3) of every particle at the last processed scan."""
         if self._k == 0:
@@ -538,13 +549,18 @@ class Rbpf:
         return grid
 
     def start_from(
-        self, scans: Sequence[LaserScan], poses_xyt: ArrayLike, roll_pitch_rad: ArrayLike | None = None
+        self,
+        scans: Sequence[LaserScan],
+        poses_xyt: ArrayLike,
+        roll_pitch_rad: ArrayLike | None = None,
+        twists_xyt_per_s: ArrayLike | None = None,
     ) -> None:
         """Start from a saved map instead of an empty one: every particle's trajectory begins with ``scans`` (K)
         placed at ``poses_xyt`` (K, 3) (e.g. a saved pose graph's nodes, :mod:`hoverfly.mapping.state`),
-        levelled by ``roll_pitch_rad`` (K, 2).  The next scan given to :meth:`process` continues from the last
-        of them: its laser odometry matches it against that scan, its particles against their recent and old
-        scans as usual, so the map grows from the saved one.  Only before the first :meth:`process`."""
+        levelled by ``roll_pitch_rad`` (K, 2) and de-skewed by ``twists_xyt_per_s`` (K, 3) (zeros: not).  The
+        next scan given to :meth:`process` continues from the last of them: its laser odometry matches it
+        against that scan, its particles against their recent and old scans as usual, so the map grows from the
+        saved one.  Only before the first :meth:`process`."""
         if self._k or self.counters.scans_seen:
             raise ValueError("Rbpf.start_from: the filter has already processed scans")
         poses = np.asarray(poses_xyt, dtype=np.float64)
@@ -554,7 +570,13 @@ class Rbpf:
         rp = np.zeros((k, 2)) if roll_pitch_rad is None else np.asarray(roll_pitch_rad, dtype=np.float64)
         if rp.shape != (k, 2) or not np.all(np.isfinite(rp)):
             raise ValueError(f"Rbpf.start_from: roll_pitch_rad must be finite ({k}, 2), got {rp.shape}")
-        self._scans = [self._scan_data(sc, float(r), float(p)) for sc, (r, p) in zip(scans, rp, strict=True)]
+        tw = np.zeros((k, 3)) if twists_xyt_per_s is None else np.asarray(twists_xyt_per_s, dtype=np.float64)
+        if tw.shape != (k, 3) or not np.all(np.isfinite(tw)):
+            raise ValueError(f"Rbpf.start_from: twists_xyt_per_s must be finite ({k}, 3), got {tw.shape}")
+        self._scans = [
+            self._scan_data(sc, float(r), float(p), t if np.any(t != 0.0) else None)
+            for sc, (r, p), t in zip(scans, rp, tw, strict=True)
+        ]
         while self._cap < k:
             self._cap *= 2
         self._poses = np.zeros((self.cfg.particles, self._cap, 3))
@@ -581,13 +603,15 @@ class Rbpf:
         p[:, : self._k] = self._poses[:, : self._k]
         self._poses = p
 
-    def _scan_data(self, scan: LaserScan, roll_rad: float = 0.0, pitch_rad: float = 0.0) -> _ScanData:
+    def _scan_data(
+        self, scan: LaserScan, roll_rad: float = 0.0, pitch_rad: float = 0.0, twist_xyt_per_s: FloatArray | None = None
+    ) -> _ScanData:
         pc = self.cfg.proposal
         range_m = pc.range_max_m
         margin = self.cfg.query_range_margin_m
 
         def points(r: float) -> FloatArray:
-            return scan_points(scan, r, roll_rad=roll_rad, pitch_rad=pitch_rad)
+            return scan_points(scan, r, roll_rad=roll_rad, pitch_rad=pitch_rad, twist_xyt_per_s=twist_xyt_per_s)
 
         query = thin_points(points(min(range_m, scan.range_max_m) - margin), pc.point_min_spacing_m)
         if query.shape[0] < self.cfg.far_below_points and self.cfg.far_range_m > range_m:
@@ -609,7 +633,7 @@ class Rbpf:
             new_starts = starts[idx].copy()
             pts = pts[idx]
             starts = new_starts
-        return _ScanData(scan.stamp_s, pts, starts, query, scan, roll_rad, pitch_rad)
+        return _ScanData(scan.stamp_s, pts, starts, query, scan, roll_rad, pitch_rad, twist_xyt_per_s)
 
     def _motion_cov_from_odometry(self, d: FloatArray) -> FloatArray:
         c = self.cfg
@@ -742,6 +766,11 @@ class Rbpf:
         else:
             d, cov, ok = self._laser_motion(scan)
             self._motion_ok = self._motion_ok and ok
+        # The sweep's motion: this scan's step from the previous one over their stamps (a scan whose beams are
+        # time_increment_s apart is de-skewed with it when processed; a log without beam times is not).
+        dt = scan.stamp_s - self._last_stamp_s
+        twist = d / dt if self.cfg.deskew and scan.time_increment_s > 0.0 and 0.0 < dt < 1.0 else None
+        self._last_stamp_s = scan.stamp_s
         # Accumulate the motion (and, to first order, its covariance) since the last processed scan.
         prev = self._pending
         rc = _rot_cov(cov, float(prev[2]))
@@ -754,7 +783,7 @@ class Rbpf:
                 and abs(float(wrap_angle(moved[2]))) < self.cfg.angular_update_rad
             ):
                 return False
-        sd = self._scan_data(scan, roll_rad, pitch_rad)
+        sd = self._scan_data(scan, roll_rad, pitch_rad, twist)
         self._grow()
         if self._k == 0:
             self._poses[:, 0] = self._p0
@@ -1028,7 +1057,7 @@ class Rbpf:
                 chol = np.linalg.cholesky(cov_prop)
             except np.linalg.LinAlgError:
                 chol = np.diag(np.sqrt(np.maximum(np.diag(cov_prop), 0.0)))
-            x = mean + chol @ self._rng.standard_normal(3)
+            x = mean + c.proposal_sample_scale * (chol @ self._rng.standard_normal(3))
             x[2] = float(wrap_angle(x[2]))
             new_poses[i] = x
         return _Proposal(new_poses, dlogw, accepted, tuple(failures))

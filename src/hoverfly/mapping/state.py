@@ -11,7 +11,8 @@ for ``replay``).  Every pose is the laser's, (x m, y m, theta rad) in that frame
   a loop edge, False for a chain edge between consecutive nodes.
 * ``keyframes``: the scans at the nodes (K), as read from the log (sensor frame), with the sensor's roll and
   pitch (K, 2) rad used to level them: what the particle filter's map of a particle is made of, so that
-  mapping can continue (:meth:`hoverfly.mapping.rbpf.Rbpf.start_from`).
+  mapping can continue (:meth:`hoverfly.mapping.rbpf.Rbpf.start_from`); ``keyframe_twist_xyt_per_s`` (K, 3)
+  the sensor's twist each was de-skewed with (zeros: not; None in a state saved before de-skewing).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ class SlamState:
     edge_loop: BoolArray
     source_log: str = ""
     mode: str = ""
+    keyframe_twist_xyt_per_s: FloatArray | None = None
 
     def __post_init__(self) -> None:
         k = int(np.asarray(self.node_poses_xyt).shape[0]) if np.ndim(self.node_poses_xyt) == 2 else -1
@@ -64,6 +66,9 @@ class SlamState:
                 raise ValueError(
                     f"SlamState.{name}: expected shape {shape} (K >= 1 nodes, E edges), got {np.shape(value)}"
                 )
+        tw = self.keyframe_twist_xyt_per_s
+        if tw is not None and np.shape(tw) != (k, 3):
+            raise ValueError(f"SlamState.keyframe_twist_xyt_per_s: expected shape ({k}, 3), got {np.shape(tw)}")
         if len(self.keyframes) != k:
             raise ValueError(f"SlamState.keyframes: {len(self.keyframes)} scans for {k} nodes")
         if not np.all(np.isfinite(self.node_poses_xyt)):

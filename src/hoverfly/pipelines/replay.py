@@ -180,7 +180,9 @@ def run_replay(
     k0 = 0
     if prior is not None:
         # Continue the saved map: every particle starts with the saved nodes and their scans.
-        f.start_from(prior.keyframes, prior.node_poses_xyt, prior.keyframe_roll_pitch_rad)
+        f.start_from(
+            prior.keyframes, prior.node_poses_xyt, prior.keyframe_roll_pitch_rad, prior.keyframe_twist_xyt_per_s
+        )
         k0 = prior.n_nodes
         grid_cfg = prior.grid.cfg
         metrics.update({"continued_from": str(r.continue_from), "continued_nodes": k0})
@@ -423,6 +425,7 @@ def slam_state_of(
         node_scan_index=np.asarray(scan_index, dtype=np.int64).copy(),
         keyframes=scans[:k],
         keyframe_roll_pitch_rad=rp[:k],
+        keyframe_twist_xyt_per_s=f.keyframe_twists()[:k],
         edge_pairs=np.vstack([steps, loops]).astype(np.int64),
         edge_relative_xyt=np.vstack([chain, loop_rel]),
         edge_std_xyt=np.vstack([chain_sd, loop_sd]),

@@ -40,6 +40,7 @@ slam:
     loop_gap_scans: 50
     query_range_margin_m: 2.0
     threads: 1                              # the worker has one core, the flight loop the other
+    proposal_sample_scale: 0.25             # the proposal's std is 3.6x the matches' error in flight (docs/slam.md)
     proposal:
       range_max_m: 12.0
   grid:
