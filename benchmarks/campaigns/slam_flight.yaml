@@ -1,10 +1,11 @@
 # SLAM in flight (issue 19) with the truer simulator (issue 20): hallways explored on seeds 1-5 with the
-# realistic preset, the pose graph's corrections applied and not (slam.apply_corrections), 600 s.
+# realistic preset, the pose graph's corrections applied, the best particle's applied, and none
+# (slam.apply_corrections, slam.correction_source), 600 s.
 # SLAM's own error, the estimate's with and without the corrections, the corrections applied and
 # refused; and the realistic model's collisions and coverage (issue 20's hallways seeds 1-5).
 #   hoverfly campaign benchmarks/campaigns/slam_flight.yaml --out runs/slam_flight --jobs 2
 name: slam_flight
-description: hallways exploration, realistic simulator, SLAM corrections on and off, seeds 1-5, 600 s
+description: hallways exploration, realistic simulator, SLAM corrections from the graph, from the particle, and none, seeds 1-5, 600 s
 pipeline: explore
 preset: realistic
 set:
@@ -14,6 +15,7 @@ axes:
   worlds: [hallways]
   settings:
     corrections: {slam.apply_corrections: true}
+    particle-corrections: {slam.apply_corrections: true, slam.correction_source: particle}
     no-corrections: {slam.apply_corrections: false}
   seeds: 1..5
 metrics:
@@ -21,6 +23,8 @@ metrics:
   - pos_error_max_m
   - slam_pos_error_mean_m
   - slam_pos_error_final_m
+  - slam_particle_pos_error_mean_m
+  - slam_particle_pos_error_final_m
   - odometry_pos_error_mean_m
   - odometry_pos_error_final_m
   - slam_corrections_applied
