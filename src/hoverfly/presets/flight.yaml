@@ -43,6 +43,13 @@ slam:
     proposal_sample_scale: 0.25             # the proposal's std is 3.6x the matches' error in flight (docs/slam.md)
     proposal:
       range_max_m: 12.0
+  pose_graph:
+    min_score_per_point: 0.7                # the in-flight loop matches that slid (> 5 cm) scored 0.53-0.70 (docs/slam.md)
+  online_graph:                             # the chain as the odometry's measured step error (5.6-8.2 mm rms a 0.4 m step)
+    step_std_xy_m: 0.003
+    step_std_per_m: 0.01
+    step_std_theta_rad: 0.0008726646259971648   # 0.05 deg
+    step_std_per_rad: 0.01
   grid:
     l_occ: 1.0                              # one pass marks a cell free, one return occupied
     l_free: -1.2
