@@ -11,13 +11,13 @@ preset: realistic
 set:
   duration_s: 600
   write_log: false
-axes:
+axes:  # seeds before settings: a campaign stopped early has each seed's settings side by side
   worlds: [hallways]
+  seeds: 1..5
   settings:
     corrections: {slam.apply_corrections: true}
-    particle-corrections: {slam.apply_corrections: true, slam.correction_source: particle}
     no-corrections: {slam.apply_corrections: false}
-  seeds: 1..5
+    particle-corrections: {slam.apply_corrections: true, slam.correction_source: particle}
 metrics:
   - pos_error_mean_m
   - pos_error_max_m
