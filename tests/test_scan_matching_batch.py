@@ -122,6 +122,7 @@ def test_match_query_is_match_table_bit_for_bit() -> None:
         (truth + np.array([0.05, -0.04, 0.02]), dataclasses.replace(pc, window_xy_m=0.12, window_theta_rad=0.06)),
         (truth + np.array([-0.3, 0.2, -0.1]), dataclasses.replace(pc, window_xy_m=1.0, window_theta_rad=0.17)),
         (np.array([3.0, 3.0, 2.0]), pc),
+        (truth, dataclasses.replace(pc, window_xy_m=0.03, window_theta_rad=0.03, cov_max_extent_m=0.6)),
     ]
     for (center, cfg), near in itertools.product(cases, (math.inf, 3.0)):
         a = match_query(table, query, center, cfg, inlier_range_m=near)

@@ -97,6 +97,52 @@ def test_a_corridor_gives_a_covariance_elongated_along_it() -> None:
     assert not r.ok and r.failure is MatchFailure.DEGENERATE and r.failure_text.startswith("degenerate covariance: xy")
 
 
+def test_a_narrow_window_does_not_cap_the_covariance_along_a_corridor() -> None:
+    # Flight searches +-5 cm around the filter's prediction.  Capped at that window, a corridor match
+    # claimed about 2 cm along it, however flat the likelihood, and so confirmed whatever the prediction
+    # was (lab-903: the estimate slid 2.4 m along a corridor).  With cov_max_extent_m the support grows on.
+    laser = Laser(LaserConfig(), RaycastIndex.build(corridor()), np.random.default_rng(4))
+    a, b = level_scan(laser, np.zeros(3)), level_scan(laser, np.array([0.02, 0.01, 0.005]))
+    narrow = dataclasses.replace(CFG, range_max_m=10.0, window_xy_m=0.05, window_theta_rad=math.radians(2.0))
+    capped = match(scan_points(a, 10.0), scan_points(b, 10.0), np.zeros(3), narrow)
+    grown = match(
+        scan_points(a, 10.0), scan_points(b, 10.0), np.zeros(3), dataclasses.replace(narrow, cov_max_extent_m=1.0)
+    )
+    assert math.sqrt(capped.covariance[0, 0]) < 0.05
+    assert math.sqrt(grown.covariance[0, 0]) > 0.15  # 0.21 m here: it cannot tell x
+    assert math.sqrt(grown.covariance[1, 1]) < 0.01 and math.sqrt(grown.covariance[2, 2]) < math.radians(0.3)
+    np.testing.assert_array_equal(grown.pose_xyt, capped.pose_xyt)  # the pose is the search's either way
+    # Within a room the likelihood decays inside the window: the extent changes nothing.
+    room = Laser(LaserConfig(), RaycastIndex.build(builtin_world("room")), np.random.default_rng(5))
+    ra, rb = level_scan(room, np.array([3.0, 2.5, 0.4])), level_scan(room, np.array([3.02, 2.49, 0.405]))
+    c0 = match(scan_points(ra), scan_points(rb), np.zeros(3), narrow)
+    c1 = match(scan_points(ra), scan_points(rb), np.zeros(3), dataclasses.replace(narrow, cov_max_extent_m=1.0))
+    np.testing.assert_array_equal(c0.covariance, c1.covariance)
+
+
+def test_a_match_the_map_no_longer_pins_down_takes_a_keyframe() -> None:
+    # In flight the keyframes faced west down a corridor whose east end lay in the laser's blind sector;
+    # facing east, the vehicle saw that end, which no keyframe had, 12 m off: beyond the inlier rule's
+    # range, so the rule kept the keyframes while they left the scan free along the corridor.  Here: a
+    # corridor with nothing to fix x within the 10 m range, the inlier rule counting the nearest 8 m.
+    laser = Laser(LaserConfig(range_max_m=10.0), RaycastIndex.build(corridor()), np.random.default_rng(6))
+    narrow = dataclasses.replace(
+        CFG, range_max_m=10.0, window_xy_m=0.05, window_theta_rad=math.radians(2.0), cov_max_extent_m=1.0,
+        max_std_xy_m=1.0,
+    )  # fmt: skip
+    step = np.array([0.03, 0.0, 0.0])
+    placed = np.array([0.031, 0.001, 0.0])
+    for limit, want in ((math.inf, 1), (0.05, 2)):
+        odo = OdometryConfig(keyframe_min_inlier_fraction=0.8, keyframe_inlier_range_m=8.0, keyframe_max_std_xy_m=limit)
+        m = ScanMatcher(narrow, odo)
+        assert m.process(level_scan(laser, np.zeros(3))).ok
+        est = m.process(level_scan(laser, step), prediction_delta_xyt=step, keyframe_pose=lambda p, c: placed)
+        assert est.ok and math.sqrt(est.covariance[0, 0]) > 0.1 and math.sqrt(est.covariance[1, 1]) < 0.01
+        assert m.n_keyframes == want, limit
+    # The new keyframe goes where keyframe_pose (in flight: the filter's prediction fused with the match) says.
+    np.testing.assert_array_equal(m.pose_xyt, placed)
+
+
 def test_covariance_moments_of_a_gaussian_and_the_grid_floor() -> None:
     t = np.linspace(-0.02, 0.02, 9)
     x = np.linspace(-0.04, 0.04, 9)

@@ -7,6 +7,8 @@ onboard:
     window_theta_rad: 0.03490658503988659   # 2 deg
     cov_half_steps: 3
     cov_effective_points: 1000.0            # the EKF models the correlated odometry error itself
+    cov_max_extent_m: 1.0                   # past the window: along a corridor the window must not cap it (issue 23)
+    max_std_xy_m: 1.0                       # and such a match still gives y and yaw
     thinning_smoothing_points: 2            # plain thinning of noisy points biases the yaw
     refine_iterations: 5
   odometry:
@@ -15,6 +17,7 @@ onboard:
     retry_window_scale: 6.0
     keyframe_min_inlier_fraction: 0.8
     keyframe_inlier_range_m: 10.0
+    keyframe_max_std_xy_m: 0.05             # a map that no longer pins the scan down: take the scan (issue 23)
   ekf:
     initial_position_std_m: 0.0001          # the start pose defines the world frame of the flight
     initial_yaw_std_rad: 2.0e-05

@@ -1339,12 +1339,13 @@ def match_core(
     cov_k: int,
     beta_nats: float,
     edge_fraction: float,
+    ext_xy: int,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, int, int, int, int, int, int]:
     """The steps of :func:`hoverfly.scan_matching.matcher.match_table` for a multi-resolution table and
     thinned points q (N, 2), with the same kernels in the same order (so the same numbers bit for bit): the
     branch-and-bound search around (cx, cy, ct) in a window of +-hxy, +-ht steps, the continuous
     refinement and the covariance of :func:`hoverfly.scan_matching.covariance.estimate_covariance`
-    (``fit_peak`` False).
+    (``fit_peak`` False, its support reaching ``ext_xy`` steps in x and y where that is past the window).
 
     Returns (status, grid pose (3,), refined pose (3,), covariance (3, 3), score units, inliers, inliers
     near, points near, candidates of the covariance, nodes + leaves of the search).  Status 1: done; 2: the
@@ -1402,7 +1403,8 @@ def match_core(
     # axes whose likelihood has not decayed at the grid's edge.
     k = cov_k
     t0 = pyr[lv_off[0] : lv_off[0] + lv_h[0] * lv_w[0]].reshape((lv_h[0], lv_w[0]))
-    caps = (max(1, math.ceil(ht / k)), max(1, math.ceil(hxy / k)), max(1, math.ceil(hxy / k)))
+    reach = max(hxy, ext_xy)
+    caps = (max(1, math.ceil(ht / k)), max(1, math.ceil(reach / k)), max(1, math.ceil(reach / k)))
     st0 = 1
     st1 = 1
     st2 = 1

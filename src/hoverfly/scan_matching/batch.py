@@ -90,7 +90,7 @@ def match_query(
         table.n_coarse_levels, ix.segments, ix.packed, ix.offsets, ix.ids, ix.origin_xy_m[0], ix.origin_xy_m[1],
         ix.bucket_m, ix.shape[0], ix.shape[1], table.saturation_m, thinned, cx, cy, ct, hxy, ht, cfg.step_xy_m,
         cfg.step_theta_rad, min_units, cfg.refine_iterations, float(inlier_range_m), cfg.min_points,
-        cfg.cov_half_steps, beta_nats, 0.02,
+        cfg.cov_half_steps, beta_nats, 0.02, cfg.cov_extent_steps_xy,
     )  # fmt: skip
     if status == 0:
         return match_table(table, query.points, center_xyt, cfg, inlier_range_m=inlier_range_m)

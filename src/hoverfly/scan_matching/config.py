@@ -46,6 +46,9 @@ class MatchConfig:
     exp(n_eff / n * (L - L_best)), L the log-likelihood in nats, n_eff =
     min(n, ``cov_effective_points``): the scan's points are not independent, so it counts
     as at most that many independent measurements.  Plus a floor of step^2 / 12 per axis.
+    The support grows to the search window's edge, or in x and y to ``cov_max_extent_m`` from the
+    best where that is further (0: the window): a narrow window around a prediction would otherwise
+    cap the covariance along a corridor at the window's width, however flat the likelihood is there.
 
     Failure: fewer than ``min_points`` query points, a best score per point (fraction of
     the on-contour score, in [0, 1]) under ``min_score_per_point``, or a covariance whose
@@ -68,12 +71,18 @@ class MatchConfig:
     multires_levels: int = 6
     cov_half_steps: int = 4
     cov_effective_points: float = 50.0
+    cov_max_extent_m: float = 0.0
     min_points: int = 30
     min_score_per_point: float = 0.3
     max_std_xy_m: float = 0.1
     max_std_theta_rad: float = math.radians(3.0)
     thinning_smoothing_points: int = 0
     refine_iterations: int = 10
+
+    @property
+    def cov_extent_steps_xy(self) -> int:
+        """``cov_max_extent_m`` in whole steps of ``step_xy_m``."""
+        return math.floor(self.cov_max_extent_m / self.step_xy_m + 1e-9)
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -105,6 +114,9 @@ class MatchConfig:
         check_int(n, "multires_levels", self.multires_levels, 1, 12)
         check_int(n, "cov_half_steps", self.cov_half_steps, 1, 50)
         check_number(n, "cov_effective_points", self.cov_effective_points, 1.0)
+        check_number(n, "cov_max_extent_m", self.cov_max_extent_m, 0.0, 20.0)
+        if self.cov_max_extent_m / self.step_xy_m > 4000:
+            raise ConfigError(f"{n}.cov_max_extent_m = {self.cov_max_extent_m}: at most 4000 steps of step_xy_m")
         check_int(n, "min_points", self.min_points, 1, 100000)
         check_number(n, "min_score_per_point", self.min_score_per_point, 0.0, 1.0)
         check_number(n, "max_std_xy_m", self.max_std_xy_m, 0.0, lo_open=True)
@@ -131,7 +143,10 @@ class OdometryConfig:
     fraction of a matched scan's points lie near the map (the scan sees what the map does
     not), so a keyframe is kept as long as it still explains the scans.  The fraction counts
     only the points closer than ``keyframe_inlier_range_m`` to the sensor (default: all):
-    far beams are too sparse for a keyframe's contours there to be whole.
+    far beams are too sparse for a keyframe's contours there to be whole.  A match whose largest xy
+    standard deviation exceeds ``keyframe_max_std_xy_m`` also takes one (default: never): the map no
+    longer pins the scan down along some direction (a corridor whose end the keyframes, taken facing
+    the other way, never saw), while the scan itself may see what would.
     """
 
     keyframe_policy: KeyframePolicy = "local_map"
@@ -145,6 +160,7 @@ class OdometryConfig:
     reset_after_failures: int = 3
     keyframe_min_inlier_fraction: float = 0.0
     keyframe_inlier_range_m: float = math.inf
+    keyframe_max_std_xy_m: float = math.inf
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -160,3 +176,5 @@ class OdometryConfig:
         check_number(n, "keyframe_min_inlier_fraction", self.keyframe_min_inlier_fraction, 0.0, 1.0)
         if not (isinstance(self.keyframe_inlier_range_m, (int, float)) and self.keyframe_inlier_range_m > 0.0):
             raise ConfigError(f"{n}.keyframe_inlier_range_m = {self.keyframe_inlier_range_m!r}: must be > 0 (inf: all)")
+        if not (isinstance(self.keyframe_max_std_xy_m, (int, float)) and self.keyframe_max_std_xy_m > 0.0):
+            raise ConfigError(f"{n}.keyframe_max_std_xy_m = {self.keyframe_max_std_xy_m!r}: must be > 0 (inf: never)")

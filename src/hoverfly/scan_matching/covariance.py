@@ -8,9 +8,11 @@ n_eff / n): the n points of a scan are not independent (they share range biases,
 mirror and 3D effects, sweep skew), so the scan counts as at most n_eff independent
 measurements.  Where the weight has not decayed at the grid's edge along an axis (more
 than ``edge_fraction`` of the mass on the two outer slabs), that axis's stride doubles
-and the grid is scored again, up to a stride that reaches the search window's edge.  In
-a featureless corridor this widens the support along the corridor to the whole window,
-so the covariance is elongated along it rather than falsely confident.
+and the grid is scored again, up to a stride that reaches the search window's edge, or in x
+and y ``extent_steps_xy`` steps from the best where that is further.  In a featureless
+corridor this widens the support along the corridor to the whole window (or that extent),
+so the covariance is elongated along it rather than falsely confident: a narrow window
+around a prediction must not cap it, or the match confirms whatever the prediction was.
 
 The weighted mean and covariance of the offsets (in m and rad) follow; a floor of
 (stride step)^2 / 12 per axis (the variance of a uniform error over one grid cell)
@@ -123,24 +125,29 @@ def estimate_covariance(
     effective_points: float = 50.0,
     edge_fraction: float = 0.02,
     fit_peak: bool = True,
+    extent_steps_xy: int = 0,
 ) -> CovarianceEstimate:
     """Mean, covariance and sub-grid peak of the match around ``best`` (see the module docstring).
 
-    With ``fit_peak`` False the sub-grid peak fit is skipped and ``refined_xyt`` is the grid pose."""
+    With ``fit_peak`` False the sub-grid peak fit is skipped and ``refined_xyt`` is the grid pose;
+    ``extent_steps_xy`` (steps of the window's xy step) lets the support grow in x and y past the window."""
     if not isinstance(half_steps, int) or half_steps < 1:
         raise ValueError(f"estimate_covariance: half_steps = {half_steps!r}: must be an integer >= 1")
     if not effective_points >= 1.0:
         raise ValueError(f"estimate_covariance: effective_points = {effective_points}: must be >= 1")
     if not 0.0 < edge_fraction < 1.0:
         raise ValueError(f"estimate_covariance: edge_fraction = {edge_fraction}: must be in (0, 1)")
+    if isinstance(extent_steps_xy, bool) or not isinstance(extent_steps_xy, int) or extent_steps_xy < 0:
+        raise ValueError(f"estimate_covariance: extent_steps_xy = {extent_steps_xy!r}: must be an integer >= 0")
     k = half_steps
     beta = min(1.0, effective_points / max(best.n_points, 1))
     nats = table.nats_per_unit
     b_t, b_x, b_y = best.offset_steps
+    reach_xy = max(window.half_steps_xy, extent_steps_xy)
     caps = (
         max(1, math.ceil(window.half_steps_theta / k)),
-        max(1, math.ceil(window.half_steps_xy / k)),
-        max(1, math.ceil(window.half_steps_xy / k)),
+        max(1, math.ceil(reach_xy / k)),
+        max(1, math.ceil(reach_xy / k)),
     )
     strides = [1, 1, 1]
     steps = (window.step_theta_rad, window.step_xy_m, window.step_xy_m)

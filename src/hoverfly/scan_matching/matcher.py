@@ -127,11 +127,14 @@ def likelihood_covariance(
     half_steps: int,
     effective_points: float,
     edge_fraction: float = 0.02,
+    extent_steps_xy: int = 0,
 ) -> tuple[FloatArray, int]:
     """The covariance (3, 3) of :func:`estimate_covariance` (the same grid, growth and floor, bit for bit)
     and the candidates it scored, without the sub-grid peak fit, which is not needed when the continuous
     refinement gives the pose."""
-    est = estimate_covariance(table, points, window, best, half_steps, effective_points, edge_fraction, fit_peak=False)
+    est = estimate_covariance(
+        table, points, window, best, half_steps, effective_points, edge_fraction, False, extent_steps_xy
+    )
     return est.covariance, est.n_candidates
 
 
@@ -170,6 +173,12 @@ def _center(center_xyt: ArrayLike) -> FloatArray:
     if c.shape != (3,) or not np.all(np.isfinite(c)):
         raise ValueError(f"match: center_xyt must be 3 finite numbers (x m, y m, theta rad), got {center_xyt!r}")
     return c
+
+
+def max_std_xy(cov: FloatArray) -> float:
+    """The largest standard deviation (m) of a covariance's (3, 3) xy block: its major axis."""
+    a, b, e = float(cov[0, 0]), float(cov[0, 1]), float(cov[1, 1])
+    return math.sqrt(max(0.5 * (a + e) + math.hypot(0.5 * (a - e), b), 0.0))
 
 
 def covariance_failure(cov: FloatArray, cfg: MatchConfig) -> tuple[MatchFailure, str]:
@@ -247,9 +256,19 @@ def match_table(
         and n_inliers >= cfg.min_points
     ):
         pose = fine
-        cov, n_cov = likelihood_covariance(table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points)
+        cov, n_cov = likelihood_covariance(
+            table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points, 0.02, cfg.cov_extent_steps_xy
+        )
     else:
-        est = estimate_covariance(table, q, window, best, cfg.cov_half_steps, cfg.cov_effective_points)
+        est = estimate_covariance(
+            table,
+            q,
+            window,
+            best,
+            cfg.cov_half_steps,
+            cfg.cov_effective_points,
+            extent_steps_xy=cfg.cov_extent_steps_xy,
+        )
         pose, cov, n_cov = est.refined_xyt, est.covariance, est.n_candidates
     per_point = best.score / (QMAX * n)
     evaluated = best.coarse_nodes + best.leaves + n_cov
@@ -521,6 +540,7 @@ class ScanMatcher:
                 or math.hypot(moved[0], moved[1]) > od.keyframe_distance_m
                 or abs(float(wrap_angle(moved[2]))) > od.keyframe_angle_rad
                 or res.inlier_fraction < od.keyframe_min_inlier_fraction
+                or (od.keyframe_max_std_xy_m < math.inf and max_std_xy(res.covariance) > od.keyframe_max_std_xy_m)
             ):
                 if twist is not None and given is None:
                     # The reference outlives this scan: de-skew it with the velocity including this match.

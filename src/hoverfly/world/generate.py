@@ -38,7 +38,9 @@ seed always gives the same building.
 
 Corpus.  :data:`CORPUS` lists the development buildings (kinds x seeds 1-6) and
 :data:`HELD_APART` a fixed set (kinds x seeds 901-903) that no choice of parameters or
-mechanism may look at; they are flown only to report, in their own column.
+mechanism may look at; they are flown only to report, in their own column.  A held-apart
+building that a diagnosis looked at moves to :data:`CORPUS` and a fresh seed takes its place:
+lab-903, where the corridor estimate loss of issue 23 was traced (2026-12-20), by lab-904.
 """
 
 from __future__ import annotations
@@ -61,8 +63,13 @@ KINDS: dict[str, str] = {
     "atrium": "open hall with a round end and diagonal corners, columns, kiosks, planters, a band of side rooms",
     "corridor": "long spine with branches ending in round or diagonal dead ends, rooms between them",
 }
-CORPUS: tuple[tuple[str, int], ...] = tuple((k, s) for k in KINDS for s in range(1, 7))
-HELD_APART: tuple[tuple[str, int], ...] = tuple((k, s) for k in KINDS for s in (901, 902, 903))
+# Held-apart buildings a diagnosis has since looked at (module docstring), and the seeds that replace them.
+SEEN: tuple[tuple[str, int], ...] = (("lab", 903),)
+REPLACEMENTS: tuple[tuple[str, int], ...] = (("lab", 904),)
+CORPUS: tuple[tuple[str, int], ...] = tuple((k, s) for k in KINDS for s in range(1, 7)) + SEEN
+HELD_APART: tuple[tuple[str, int], ...] = (
+    tuple((k, s) for k in KINDS for s in (901, 902, 903) if (k, s) not in SEEN) + REPLACEMENTS
+)
 
 START_HEIGHT_M = 1.0
 OUTER_WALL_M = 0.25
