@@ -7,8 +7,8 @@ import gc
 import numpy as np
 import pytest
 
-from hoverfly.messages import LaserScan
-from hoverfly.runtime.columns import Column, ScanStore, _SpillDir
+from hoverfly.messages import LaserScan, ScanReference
+from hoverfly.runtime.columns import Column, RaggedColumn, ReferenceStore, ScanStore, _SpillDir
 
 
 @pytest.mark.parametrize("spill", [True, False])
@@ -71,3 +71,43 @@ def test_a_scan_store_gives_back_equal_scans() -> None:
         np.testing.assert_array_equal(a.ranges_m, b.ranges_m)
         np.testing.assert_array_equal(a.deflected_mask, b.deflected_mask)
     assert store[-1][0].stamp_s == given[-1][0].stamp_s
+
+
+@pytest.mark.parametrize("spill", [True, False])
+def test_ragged_rows_come_back_exactly_across_chunks(spill: bool) -> None:
+    rng = np.random.default_rng(3)
+    rows = [rng.normal(size=(int(n), 2)) for n in rng.integers(0, 12, size=40)]  # some empty, some past a chunk
+    col = RaggedColumn((2,), spill=spill, chunk_rows=7)
+    for r in rows:
+        col.append(r)
+    assert len(col) == 40
+    for i in (0, 1, 17, 39, -1):
+        np.testing.assert_array_equal(col[i], rows[i])
+        assert col[i].shape == rows[i].shape
+    assert [r.shape[0] for r in col] == [r.shape[0] for r in rows]
+    assert col.nbytes == sum(r.nbytes for r in rows) + 40 * 8
+    with pytest.raises(IndexError, match="out of range"):
+        col[40]
+    # extend and rows on a plain column agree with appends
+    flat = Column((2,), spill=spill, chunk_rows=7)
+    flat.extend(np.concatenate(rows))
+    np.testing.assert_array_equal(flat.rows(5, 30), np.concatenate(rows)[5:30])
+    with pytest.raises(IndexError, match="out of range"):
+        flat.rows(3, len(flat) + 1)
+
+
+def test_a_reference_store_gives_back_equal_references() -> None:
+    rng = np.random.default_rng(4)
+    refs = [
+        ScanReference(rng.normal(size=(n, 2)), rng.random(n) < 0.2, rng.normal(size=(n // 2, 2)))
+        for n in (5, 0, 300, 41)
+    ]
+    store = ReferenceStore()
+    for r in refs:
+        store.append(r)
+    assert len(store) == 4 and len(store[1:3]) == 2
+    for a, b in zip(store, refs, strict=True):
+        np.testing.assert_array_equal(a.points, b.points)
+        np.testing.assert_array_equal(a.starts, b.starts)
+        assert a.starts.dtype == np.bool_
+        np.testing.assert_array_equal(a.query, b.query)

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from hoverfly.mapping.posegraph import PoseGraphConfig, consistent_loops, loop_matches, optimize_window
 from hoverfly.messages import ScanReference
+from hoverfly.runtime.columns import ReferenceStore
 from hoverfly.transform import se2_compose, se2_relative, wrap_angle
 from hoverfly.validation import check_bool, check_int, check_number
 
@@ -110,7 +111,7 @@ class OnlinePoseGraph:
         self.loops = loops
         self._p0 = np.asarray(initial_laser_pose_xyt, dtype=np.float64).copy()
         self.poses: list[FloatArray] = []  # current estimate of each node, world frame
-        self.scans: list[ScanReference] = []
+        self.scans = ReferenceStore()  # spilling columns: bounded memory on a long flight
         self.chain: list[FloatArray] = []  # odometry step i -> i + 1 (i's frame)
         self.chain_std: list[FloatArray] = []
         self.pairs: list[tuple[int, int]] = []  # confirmed loop edges (i, j)

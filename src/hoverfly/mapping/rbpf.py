@@ -22,7 +22,8 @@ import dataclasses
 import math
 import os
 import threading
-from collections.abc import Callable, Hashable, Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Hashable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -32,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan, MatchFailure, ScanReference
+from hoverfly.runtime.columns import Column, ReferenceStore, ScanStore
 from hoverfly.scan_matching.batch import Query, cropped_table, match_query
 from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import LikelihoodTable, chain_starts, table_from_points
@@ -364,6 +366,61 @@ class _ScanData:
     twist_xyt_per_s: FloatArray | None = None  # the motion it was de-skewed with (None: not)
 
 
+class _ScanList:
+    """The processed scans, as :class:`_ScanData` by index, their arrays in spilling columns
+    (:mod:`hoverfly.runtime.columns`): on a long flight the filter's memory holds the columns' last chunks and
+    the ``cache`` most recently read scans, not every scan (about 26 kB each as arrays).  Values come back
+    exactly as stored."""
+
+    def __init__(self, cache: int = 256) -> None:
+        self._refs = ReferenceStore()
+        self._scans = ScanStore()
+        self._twists = Column((4,))  # (given, vx, vy, omega)
+        self._cache: OrderedDict[int, _ScanData] = OrderedDict()
+        self._cache_n = cache
+
+    def append(self, sd: _ScanData) -> None:
+        self._refs.append(ScanReference(sd.points, sd.starts, sd.query))
+        self._scans.append((sd.scan, sd.roll_rad, sd.pitch_rad))
+        t = sd.twist_xyt_per_s
+        self._twists.append((0.0, 0.0, 0.0, 0.0) if t is None else (1.0, float(t[0]), float(t[1]), float(t[2])))
+        self._remember(len(self) - 1, sd)
+
+    def _remember(self, i: int, sd: _ScanData) -> None:
+        self._cache[i] = sd
+        self._cache.move_to_end(i)
+        while len(self._cache) > self._cache_n:
+            self._cache.popitem(last=False)
+
+    def __len__(self) -> int:
+        return len(self._scans)
+
+    def __getitem__(self, i: int) -> _ScanData:
+        n = len(self)
+        i = int(i)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"scan {i} out of range for {n} processed scans")
+        sd = self._cache.get(i)
+        if sd is None:
+            ref = self._refs[i]
+            scan, roll, pitch = self._scans[i]
+            g, vx, vy, w = self._twists[i].tolist()
+            twist = np.array([vx, vy, w]) if g else None
+            sd = _ScanData(scan.stamp_s, ref.points, ref.starts, ref.query, scan, roll, pitch, twist)
+        self._remember(i, sd)
+        return sd
+
+    def __iter__(self) -> Iterator[_ScanData]:
+        for i in range(len(self)):
+            yield self[i]
+
+    @property
+    def nbytes(self) -> int:
+        return self._refs.nbytes + self._scans.nbytes
+
+
 def _is_pd(cov: FloatArray) -> bool:
     """Whether ``cov`` (3, 3) is finite, symmetric and positive definite."""
     if cov.shape != (3, 3) or not np.all(np.isfinite(cov)) or not np.allclose(cov, cov.T, rtol=1e-5, atol=1e-9):
@@ -408,7 +465,7 @@ class Rbpf:
         self._k = 0  # processed scans
         self._logw = np.zeros(n)
         self._acc = np.zeros(n)  # accumulated log weight, kept through resampling: picks the best particle
-        self._scans: list[_ScanData] = []
+        self._scans = _ScanList()
         self._pending = np.zeros(3)  # motion since the last processed scan, its frame
         self._pending_cov = np.zeros((3, 3))
         self._lo_table: LikelihoodTable | Future[LikelihoodTable] | None = None
@@ -521,9 +578,7 @@ class Rbpf:
     def memory_bytes(self) -> int:
         """Bytes held by the trajectories, the stored scans and the particles' recent scans placed in the
         world (the filter's state; arrays shared by copies of a particle counted once)."""
-        b = int(self._poses.nbytes)
-        for s in self._scans:
-            b += s.points.nbytes + s.starts.nbytes + s.query.nbytes + s.scan.ranges_m.nbytes
+        b = int(self._poses.nbytes) + self._scans.nbytes
         placed = {id(w): w.nbytes for ring in self._recent_world for w in ring}
         return b + sum(placed.values())
 
@@ -573,10 +628,9 @@ class Rbpf:
         tw = np.zeros((k, 3)) if twists_xyt_per_s is None else np.asarray(twists_xyt_per_s, dtype=np.float64)
         if tw.shape != (k, 3) or not np.all(np.isfinite(tw)):
             raise ValueError(f"Rbpf.start_from: twists_xyt_per_s must be finite ({k}, 3), got {tw.shape}")
-        self._scans = [
-            self._scan_data(sc, float(r), float(p), t if np.any(t != 0.0) else None)
-            for sc, (r, p), t in zip(scans, rp, tw, strict=True)
-        ]
+        self._scans = _ScanList()
+        for sc, (r, p), t in zip(scans, rp, tw, strict=True):
+            self._scans.append(self._scan_data(sc, float(r), float(p), t if np.any(t != 0.0) else None))
         while self._cap < k:
             self._cap *= 2
         self._poses = np.zeros((self.cfg.particles, self._cap, 3))

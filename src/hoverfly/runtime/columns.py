@@ -18,14 +18,14 @@ from __future__ import annotations
 import shutil
 import tempfile
 import weakref
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, overload
 
 import numpy as np
 from numpy.typing import DTypeLike, NDArray
 
-from hoverfly.messages import LaserScan
+from hoverfly.messages import LaserScan, ScanReference
 
 CHUNK_ROWS = 8192
 """Rows a chunk holds before it is spilled (8192 rows of a 6 x 6 covariance: 2.4 MB)."""
@@ -76,6 +76,41 @@ class Column:
         if self._n_cur == self._chunk_rows:
             self._retire()
 
+    def extend(self, rows: Any) -> None:
+        """Append the rows of an array (K, *shape) in order (as K appends would)."""
+        a = np.asarray(rows, dtype=self.dtype).reshape(-1, *self.shape)
+        i = 0
+        while i < a.shape[0]:
+            k = min(self._chunk_rows - self._n_cur, a.shape[0] - i)
+            self._cur[self._n_cur : self._n_cur + k] = a[i : i + k]
+            self._n_cur += k
+            i += k
+            if self._n_cur == self._chunk_rows:
+                self._retire()
+
+    def rows(self, start: int, stop: int) -> NDArray[Any]:
+        """A fresh array of rows ``start`` to ``stop`` (exclusive), shape (stop - start, *shape)."""
+        n = len(self)
+        if not 0 <= start <= stop <= n:
+            raise IndexError(f"Column rows {start}:{stop} out of range for {n} rows")
+        c = self._chunk_rows
+        parts = []
+        i = start
+        while i < stop:
+            k, j = divmod(i, c)
+            m = min(c - j, stop - i)
+            chunk = self._full[k] if k < len(self._full) else self._cur
+            parts.append(chunk[j : j + m])
+            i += m
+        if not parts:
+            return np.empty((0, *self.shape), dtype=self.dtype)
+        return np.array(parts[0]) if len(parts) == 1 else np.concatenate(parts, axis=0)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the rows held (in memory or spilled)."""
+        return len(self) * self.dtype.itemsize * int(np.prod(self.shape, dtype=np.int64))
+
     def _retire(self) -> None:
         chunk = self._cur
         if self._spill:
@@ -116,6 +151,82 @@ class Column:
 
     def __repr__(self) -> str:
         return f"Column(shape={self.shape}, rows={len(self)}, spilled={len(self._files)})"
+
+
+class RaggedColumn:
+    """Rows of varying length, each an array (n_i, *shape), kept as one spilling :class:`Column` of their
+    elements and one of their ends: ``append``, ``len``, ``col[i]`` (a fresh array), iteration."""
+
+    def __init__(
+        self, shape: tuple[int, ...] = (), dtype: DTypeLike = np.float64, spill: bool = True, chunk_rows: int = 65536
+    ) -> None:
+        self.shape = tuple(int(s) for s in shape)
+        self.dtype = np.dtype(dtype)
+        self._data = Column(self.shape, self.dtype, spill=spill, chunk_rows=chunk_rows)
+        self._ends = Column((), np.int64, spill=spill, chunk_rows=CHUNK_ROWS)
+
+    def append(self, value: Any) -> None:
+        self._data.extend(value)
+        self._ends.append(len(self._data))
+
+    def __len__(self) -> int:
+        return len(self._ends)
+
+    def __getitem__(self, i: int) -> NDArray[Any]:
+        n = len(self)
+        i = int(i)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"RaggedColumn index {i} out of range for {n} rows")
+        start = int(self._ends[i - 1]) if i else 0
+        return self._data.rows(start, int(self._ends[i]))
+
+    def __iter__(self) -> Iterator[NDArray[Any]]:
+        for i in range(len(self)):
+            yield self[i]
+
+    @property
+    def nbytes(self) -> int:
+        return self._data.nbytes + self._ends.nbytes
+
+
+class ReferenceStore(Sequence[ScanReference]):
+    """:class:`~hoverfly.messages.ScanReference` rows (reference points, chain starts, query points) in spilling
+    ragged columns, as SLAM keeps one for every processed scan: ``store[i]`` gives back an equal reference
+    (a slice, a list of them)."""
+
+    def __init__(self, spill: bool = True) -> None:
+        self._points = RaggedColumn((2,), spill=spill)
+        self._starts = RaggedColumn((), np.bool_, spill=spill)
+        self._query = RaggedColumn((2,), spill=spill)
+
+    def append(self, ref: ScanReference) -> None:
+        self._points.append(ref.points)
+        self._starts.append(ref.starts)
+        self._query.append(ref.query)
+
+    def __len__(self) -> int:
+        return len(self._points)
+
+    @overload
+    def __getitem__(self, i: int) -> ScanReference: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[ScanReference]: ...
+
+    def __getitem__(self, i: int | slice) -> ScanReference | list[ScanReference]:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        return ScanReference(self._points[i], self._starts[i], self._query[i])
+
+    def __iter__(self) -> Iterator[ScanReference]:
+        for i in range(len(self)):
+            yield self[i]
+
+    @property
+    def nbytes(self) -> int:
+        return self._points.nbytes + self._starts.nbytes + self._query.nbytes
 
 
 def _unlink(files: list[Path]) -> None:
@@ -192,3 +303,8 @@ class ScanStore:
     def __iter__(self) -> Iterator[tuple[LaserScan, float, float]]:
         for i in range(len(self)):
             yield self[i]
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the ranges held (in memory or spilled)."""
+        return 0 if self._ranges is None else self._ranges.nbytes
