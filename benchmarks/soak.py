@@ -81,12 +81,15 @@ def laps(duration_s: float, speed_mps: float) -> np.ndarray:
 
 
 class MemorySampler:
-    """RSS (MB) of this process and of its children (the SLAM worker) every ``every_s`` simulated seconds."""
+    """RSS (MB) of this process and of its children (the SLAM worker) every ``every_s`` simulated seconds, and
+    of each its anonymous part (RSS less the file-backed pages: the spilled columns' memory-mapped chunks
+    that a process reads count in its RSS while they are resident, but they are the page cache's to drop)."""
 
     def __init__(self, every_s: float) -> None:
         self.every_s = every_s
         self.proc = psutil.Process()
-        self.rows: list[tuple[float, float, float, float]] = []  # t_s, wall_s, rss_main_mb, rss_children_mb
+        # t_s, wall_s, rss_main_mb, rss_children_mb, anon_main_mb, anon_children_mb
+        self.rows: list[tuple[float, float, float, float, float, float]] = []
         self._next = 0.0
         self._wall0 = time.perf_counter()
 
@@ -96,15 +99,22 @@ class MemorySampler:
             self.take(t)
 
     def take(self, t: float) -> None:
-        main = self.proc.memory_info().rss / 2**20
-        kids = 0.0
+        mi = self.proc.memory_info()
+        main, main_anon = mi.rss / 2**20, (mi.rss - mi.shared) / 2**20
+        kids = kids_anon = 0.0
         for c in self.proc.children(recursive=True):
             try:
-                kids += c.memory_info().rss / 2**20
+                ci = c.memory_info()
             except psutil.Error:
-                pass
-        self.rows.append((t, time.perf_counter() - self._wall0, main, kids))
-        print(f"  t {t:7.0f} s  wall {self.rows[-1][1]:7.0f} s  rss {main:7.1f} MB  worker {kids:6.1f} MB", flush=True)
+                continue
+            kids += ci.rss / 2**20
+            kids_anon += (ci.rss - ci.shared) / 2**20
+        self.rows.append((t, time.perf_counter() - self._wall0, main, kids, main_anon, kids_anon))
+        print(
+            f"  t {t:7.0f} s  wall {self.rows[-1][1]:7.0f} s  rss {main:7.1f} MB (anonymous {main_anon:6.1f})  "
+            f"worker {kids:6.1f} MB (anonymous {kids_anon:6.1f})",
+            flush=True,
+        )
 
 
 def growth_mb_per_h(t_s: np.ndarray, mb: np.ndarray) -> float:
@@ -141,13 +151,14 @@ def main() -> int:
     sampler.take(m.t_s)
     rows = np.array(sampler.rows)
     with (a.out / "soak.csv").open("w") as f:
-        f.write("t_s,wall_s,rss_main_mb,rss_worker_mb\n")
-        for t, w, r1, r2 in rows:
-            f.write(f"{t:.1f},{w:.1f},{r1:.2f},{r2:.2f}\n")
+        f.write("t_s,wall_s,rss_main_mb,rss_worker_mb,anon_main_mb,anon_worker_mb\n")
+        for t, w, r1, r2, a1, a2 in rows:
+            f.write(f"{t:.1f},{w:.1f},{r1:.2f},{r2:.2f},{a1:.2f},{a2:.2f}\n")
     est = np.array(m.stack.log.position_m).reshape(-1, 3)
     t_est = np.array(m.stack.log.t_s)
     err = np.linalg.norm(est[:, :2] - interpolate_truth(res.stamps_s, res.positions_m, t_est)[:, :2], axis=1)
     kinds = [k for _, k, _ in m.events]
+    alive = rows[:, 3] > 0.0
     summary = {
         "simulated_s": m.t_s,
         "wall_s": wall,
@@ -165,7 +176,10 @@ def main() -> int:
         "rss_end_mb": float(rows[-1, 2]),
         "rss_peak_mb": float(rows[:, 2].max()),
         "rss_growth_second_half_mb_per_h": growth_mb_per_h(rows[:, 0], rows[:, 2]),
+        "anon_growth_second_half_mb_per_h": growth_mb_per_h(rows[:, 0], rows[:, 4]),
         "worker_rss_peak_mb": float(rows[:, 3].max()),
+        # The worker lives until its crash: its growth over the second half of its life.
+        "worker_anon_growth_mb_per_h": growth_mb_per_h(rows[alive, 0], rows[alive, 5]),
     }
     print("\n| quantity | value |\n|---|---|")
     for k, v in summary.items():
@@ -178,6 +192,8 @@ def main() -> int:
     fig, ax = plt.subplots(figsize=(7, 3.5))
     ax.plot(rows[:, 0] / 60.0, rows[:, 2], label="flight process")
     ax.plot(rows[:, 0] / 60.0, rows[:, 3], label="SLAM worker")
+    ax.plot(rows[:, 0] / 60.0, rows[:, 4], "--", color="C0", label="flight process, anonymous")
+    ax.plot(rows[:, 0] / 60.0, rows[:, 5], "--", color="C1", label="SLAM worker, anonymous")
     ax.set_xlabel("simulated time (min)")
     ax.set_ylabel("RSS (MB)")
     ax.set_title(f"soak, hallways: {m.t_s / 60:.0f} min simulated in {wall / 60:.0f} min, {len(faults)} faults")

@@ -599,6 +599,27 @@ def test_a_filter_that_gates_every_pose_comes_back_to_the_matcher(recover_after:
         EkfConfig(gate_recover_after=-1)
 
 
+def test_a_gated_run_widens_the_filter_not_the_matches_with_gate_recover_state() -> None:
+    # The same sure matcher, 0.3 m from where the filter is sure it is: "state" recovery widens the vehicle's
+    # states and takes the tenth pose at its own noise, so the filter is at the matcher at once and every
+    # pose after it passes the gate as it is; the odometry frame (the anchor) is left where it was.
+    cfg = EkfConfig(
+        laser_offset_body_m=(0.0, 0.0, 0.0), initial_position_std_m=0.001, gate_recover_after=10, gate_recover="state"
+    )
+    ekf = Ekf(cfg, ImuConfig(), np.zeros(3), 0.0, 0.0)
+    ekf.set_odom_anchor([0.0, 0.0, 0.0])
+    anchor_before = ekf.odom_anchor_xyt
+    accepted = [ekf.update_pose((0.0, np.array([0.3, 0.0, 0.0]), 1e-6 * np.eye(3))) for _ in range(15)]
+    assert not any(accepted[:9]) and all(accepted[9:])
+    assert ekf.counters.poses_recovered == 1  # one recovery; the five after it passed as they were
+    assert abs(float(ekf.x[0]) - 0.3) < 0.002
+    assert anchor_before is not None and np.allclose(ekf.odom_anchor_xyt, anchor_before, atol=1e-6)
+    np.testing.assert_allclose(ekf.P, ekf.P.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(ekf.P) > -1e-12)
+    with pytest.raises(ConfigError, match="gate_recover = 'both'"):
+        EkfConfig(gate_recover="both")
+
+
 def test_apply_takes_only_input_records_and_counts_each_kind() -> None:
     ekf = Ekf(EkfConfig(laser_offset_body_m=(0.0, 0.0, 0.0)), ImuConfig(), np.zeros(3), 0.0, 0.0)
     with pytest.raises(ValueError, match=r"Ekf.apply: expected an ImuInput, .* got ImuSample"):

@@ -66,6 +66,8 @@ I_BGZ = 10
 I_ANCHOR = slice(11, 14)
 I_ODOM_BIAS = slice(14, 17)
 I_ATT_BIAS = slice(17, 19)
+# The vehicle's own states (not the odometry frame's, nor the attitude bias): what a gated run's recovery widens.
+_KINEMATIC = np.r_[0:11]
 _POSE_IDX = np.array([0, 1, I_YAW])
 _EST_SEL = np.array([0, 1, 2, I_YAW, 3, 4, 5])
 _EST_ROWS, _EST_COLS = _EST_SEL[:, None], _EST_SEL[None, :]
@@ -99,7 +101,13 @@ class EkfConfig:
     ``gate_recover_after`` scan-matcher poses in a row were rejected (0: never), the next one is
     taken with its noise inflated just enough to pass the gate, and so is every one after it until
     one passes as it is: a filter that claimed too much walks back to the matcher instead of
-    dead-reckoning on the IMU for good.
+    dead-reckoning on the IMU for good.  With ``gate_recover`` "state" the filter's own uncertainty is
+    inflated instead: the vehicle's position, velocity, yaw and IMU biases (not the odometry frame's
+    states), by the smallest power-of-4 factor from the gate's ratio on with which the match passes with
+    its own noise.  Gated run after run means the filter is wrong, not the matches (an accelerometer bias
+    jump: the matches stayed within 2 cm while the measurement-inflating recovery let the estimate go
+    4 m off in 17 s; docs/failsafes.md); and inflated noise moves the filter only a little each time,
+    spread over every state the match correlates with, the odometry frame's included.
 
     The scan-matcher odometry's drift (module docstring): ``odom_keyframe_std_m`` /
     ``_rad`` per new keyframe (anchor random walk), ``odom_bias_std_m`` / ``_rad`` the
@@ -144,6 +152,7 @@ class EkfConfig:
     odom_bias_match_excess: float = 0.0
     odom_bias_match_min_ratio: float = 5.0
     gate_recover_after: int = 10
+    gate_recover: str = "measurement"
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -180,6 +189,8 @@ class EkfConfig:
             raise ConfigError(f"{n}.gate_recover_after = {self.gate_recover_after!r}: must be an integer >= 0")
         if self.gate_recover_after < 0:
             raise ConfigError(f"{n}.gate_recover_after = {self.gate_recover_after}: must be an integer >= 0")
+        if self.gate_recover not in ("measurement", "state"):
+            raise ConfigError(f"{n}.gate_recover = {self.gate_recover!r}: must be 'measurement' or 'state'")
         _check_number(n, "odom_keyframe_std_m", self.odom_keyframe_std_m, 0.0, 10.0)
         _check_number(n, "odom_keyframe_std_rad", self.odom_keyframe_std_rad, 0.0, 1.0)
         _check_number(n, "odom_bias_std_m", self.odom_bias_std_m, 0.0, 10.0)
@@ -978,6 +989,11 @@ class Ekf:
         ok, d2 = self._fuse(y, H, R, self._gate3)
         n = self.cfg.gate_recover_after
         recovered = False
+        if not ok and n and self._gated_run + 1 >= n and math.isfinite(d2) and self.cfg.gate_recover == "state":
+            # n gated in a row: the filter, not every match, is wrong; widen what it claims about the vehicle.
+            recovered = self._recover_state(y, H, R, d2)
+            self._gated_run = 0 if recovered else self._gated_run + 1
+            return Outcome(recovered, d2)
         if not ok and n and self._gated_run + 1 >= n and math.isfinite(d2):
             # n gated in a row: the filter, not every match, is likely wrong; step toward the matcher.
             scale = 1.05 * d2 / self._gate3
@@ -990,6 +1006,24 @@ class Ekf:
                 scale *= 4.0
         self._gated_run = self._gated_run + 1 if (recovered or not ok) else 0
         return Outcome(ok, d2)
+
+    def _recover_state(self, y: FloatArray, H: FloatArray, R: FloatArray, d2: float) -> bool:
+        """``gate_recover`` "state": scale the vehicle states' rows and columns of P (position, velocity,
+        yaw, accelerometer and gyro biases) by sqrt(s), s from 1.05 d2 / gate up by 4x (8 tries), until the
+        match passes its gate with its own noise ``R``; True when it did (and was fused)."""
+        P0 = self._P.copy()
+        scale = max(1.05 * d2 / self._gate3, 1.0)
+        for _ in range(8):
+            d = np.ones(N_STATE)
+            d[_KINEMATIC] = math.sqrt(scale)
+            self._P[:] = P0 * np.outer(d, d)
+            ok, _ = self._fuse(y, H, R, self._gate3)
+            if ok:
+                self._counters.poses_recovered += 1
+                return True
+            scale *= 4.0
+        self._P[:] = P0
+        return False
 
     def _update_height(self, m: HeightInput) -> Outcome:
         x = self._x
