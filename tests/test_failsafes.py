@@ -145,3 +145,25 @@ def test_a_floor_contact_is_a_touchdown_only_while_landing(landing: bool) -> Non
 def test_bad_failsafe_settings_are_refused_with_the_field(field: str, value: Any, match: str) -> None:
     with pytest.raises(ConfigError, match=f"MissionConfig.{match}"):
         MissionConfig(**{field: value})
+
+
+@pytest.mark.parametrize("recover", ["measurement", "state"])
+def test_an_accelerometer_bias_jump_is_flown_through_with_state_recovery(recover: str) -> None:
+    # 0.2, -0.1 m/s^2 from 2 s on: the matches stay right, and only the EKF's gated-run recovery decides whether
+    # the estimate follows them (docs/failsafes.md, "Faults the estimator now rides through").
+    cfg = config(
+        {"kind": "imu_bias_jump", "start_s": 2.0, "duration_s": float("inf"), "accel_bias_mps2": [0.2, -0.1, 0.0]}
+    )
+    cfg = dataclasses.replace(
+        cfg, onboard=dataclasses.replace(cfg.onboard, ekf=dataclasses.replace(cfg.onboard.ekf, gate_recover=recover))
+    )
+    m, res = fly(cfg)
+    est = np.array(m.stack.log.position_m).reshape(-1, 3)
+    t = np.array(m.stack.log.t_s)
+    truth = np.column_stack([np.interp(t, res.stamps_s, res.positions_m[:, i]) for i in range(2)])
+    err = float(np.hypot(*(est[:, :2] - truth).T).max())
+    if recover == "state":
+        assert res.collision is None and m.ended == "complete", m.reason
+        assert err < 0.1, err
+    else:
+        assert err > 0.3, err  # the old recovery let the estimate go (1.2 m mean in the fault suite's route)

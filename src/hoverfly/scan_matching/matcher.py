@@ -191,7 +191,7 @@ def covariance_failure(cov: FloatArray, cfg: MatchConfig) -> tuple[MatchFailure,
     # Sylvester's criterion: a symmetric matrix is positive definite iff its leading minors are positive.
     if not (symmetric and a > 0.0 and a * e - b * b > 0.0 and float(np.linalg.det(cov)) > 0.0):
         return MatchFailure.DEGENERATE, "not finite or not positive definite"
-    std_xy = math.sqrt(0.5 * (a + e) + math.hypot(0.5 * (a - e), b))
+    std_xy = max_std_xy(cov)
     if std_xy > cfg.max_std_xy_m:
         return MatchFailure.DEGENERATE, f"xy std {std_xy:.3f} m > max_std_xy_m {cfg.max_std_xy_m}"
     std_t = math.sqrt(float(cov[2, 2]))
