@@ -98,7 +98,7 @@ def test_shipped_specs_load_and_name_generated_buildings() -> None:
     corpus = load_spec(specs[[p.stem for p in specs].index("corpus")])
     worlds = next(a for a in corpus.axes if a.name == "worlds")
     labels = [v.label for v in worlds.values]
-    assert len(labels) == 42 and "office-1" in labels and "corridor-903" in labels and "intel" in labels
+    assert len(labels) == 43 and "office-1" in labels and "corridor-903" in labels and "intel" in labels
     assert next(v for v in worlds.values if v.label == "lab-2").overrides == {"run.world": "lab-2"}
 
 

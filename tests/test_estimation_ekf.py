@@ -637,6 +637,30 @@ def test_apply_takes_only_input_records_and_counts_each_kind() -> None:
     assert ekf.counters.imu_samples == 1 and ekf.get_state().counters == ekf.counters
 
 
+def test_the_excess_terms_see_the_match_capped_at_match_excess_cap_m() -> None:
+    """A match free along a corridor (0.4 m std) moved the keyframe's frame by as much (lab-901: 1.1 m of error
+    in 10 s); with match_excess_cap_m the excess is that of a 3 cm match, the most a window-capped one had."""
+    base = dataclasses.replace(
+        DRIFT, odom_keyframe_std_m=0.0, odom_keyframe_std_rad=0.0, odom_bias_std_m=0.0, odom_bias_std_rad=0.0
+    )
+    ia = list(range(I_ANCHOR.start, I_ANCHOR.stop))
+    free_x = np.diag([0.4**2, 0.001**2, 1e-6])
+    steps = []
+    for cap in (math.inf, 0.03):
+        cfg = dataclasses.replace(
+            base, odom_keyframe_match_excess=1.0, pose_covariance_scale=1.0, match_excess_cap_m=cap
+        )
+        ekf = Ekf(cfg, ImuConfig(), np.array([3.0, 1.0, 1.0]), 0.0, 0.0)
+        ekf.set_odom_anchor(np.zeros(3))
+        before = ekf.P[np.ix_(ia, ia)].copy()
+        ekf._keyframe_added(np.array([3.0, 1.0, 0.0]), free_x)
+        steps.append(float((ekf.P[np.ix_(ia, ia)] - before)[0, 0]))
+    assert steps[0] == pytest.approx(0.4**2 - 0.001**2, rel=1e-6)
+    assert steps[1] == pytest.approx(0.03**2 - 0.001**2, rel=1e-6)
+    with pytest.raises(ConfigError, match="match_excess_cap_m"):
+        EkfConfig(match_excess_cap_m=0.0)
+
+
 def test_a_keyframe_placed_along_a_corridor_moves_the_frame_along_it() -> None:
     """odom_keyframe_match_excess: the match's covariance beyond its best direction joins the keyframe's step
     (issue 23: along a corridor the match hardly constrains the along-corridor position)."""

@@ -65,7 +65,7 @@ def test_doors_are_narrow_and_shapes_are_varied() -> None:
 
 
 def test_corpus_and_held_apart_sets_are_fixed_and_disjoint() -> None:
-    assert len(CORPUS) == 25 and len(HELD_APART) == 12
+    assert len(CORPUS) == 26 and len(HELD_APART) == 12
     assert not set(CORPUS) & set(HELD_APART)
 
 

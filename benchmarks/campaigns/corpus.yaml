@@ -1,13 +1,13 @@
-# Exploration over the building corpus (issue 23): the 25 development buildings (generated, kinds x
-# seeds 1-6 and lab-903: where the mechanisms were chosen), the five floor plans of real logs
+# Exploration over the building corpus (issue 23): the 26 development buildings (generated, kinds x
+# seeds 1-6, lab-901 and lab-903: where the mechanisms were chosen), the five floor plans of real logs
 # (benchmarks/plans/real, made by benchmarks/real_floorplans.py) and the 12 held-apart buildings (kinds x
-# seeds 901-903 but lab-903, which a diagnosis looked at, and lab-904 in its place: never used for a
-# choice), 2 seeds each, 20 minutes of flight at most, the paper's strategy.
+# seeds 901-903 but lab-901 and lab-903, which diagnoses looked at, and lab-904 and lab-905 in their
+# place: never used for a choice), 2 seeds each, 20 minutes of flight at most, the paper's strategy.
 #   hoverfly campaign benchmarks/campaigns/corpus.yaml --out runs/corpus --jobs 2
 #   .venv/bin/python benchmarks/corpus_explore.py runs/corpus       # the tables, held-apart apart
 # About 1 min 20 s of one core a flight (6-8x real time): about 2 h of CPU in all.
 name: corpus
-description: paper's exploration strategy over 42 buildings (25 development, 5 real plans, 12 held apart), seeds 1-2, 1200 s
+description: paper's exploration strategy over 43 buildings (26 development, 5 real plans, 12 held apart), seeds 1-2, 1200 s
 pipeline: explore
 set:
   duration_s: 1200
@@ -20,7 +20,7 @@ axes:
      office-902, ../plans/real/freiburg-101.yaml, atrium-3, corridor-3, lab-902, office-4,
      lab-4, atrium-902, atrium-4, corridor-4, corridor-902, office-5,
      lab-5, office-903, atrium-5, corridor-5, lab-903, office-6,
-     lab-6, atrium-903, atrium-6, corridor-6, corridor-903, lab-904]
+     lab-6, atrium-903, atrium-6, corridor-6, corridor-903, lab-904, lab-905]
   seeds: 1..2
 metrics:
   - explored_fraction

@@ -3,7 +3,7 @@
 #   hoverfly campaign benchmarks/campaigns/corpus_nearest.yaml --out runs/corpus_nearest --jobs 2
 #   .venv/bin/python benchmarks/corpus_explore.py runs/corpus runs/corpus_nearest --paired
 name: corpus_nearest
-description: nearest-frontier exploration (Yamauchi 1997) over 42 buildings (25 development, 5 real plans, 12 held apart), seeds 1-2, 1200 s
+description: nearest-frontier exploration (Yamauchi 1997) over 43 buildings (26 development, 5 real plans, 12 held apart), seeds 1-2, 1200 s
 pipeline: explore
 set:
   duration_s: 1200
@@ -16,7 +16,7 @@ axes:
      office-902, ../plans/real/freiburg-101.yaml, atrium-3, corridor-3, lab-902, office-4,
      lab-4, atrium-902, atrium-4, corridor-4, corridor-902, office-5,
      lab-5, office-903, atrium-5, corridor-5, lab-903, office-6,
-     lab-6, atrium-903, atrium-6, corridor-6, corridor-903, lab-904]
+     lab-6, atrium-903, atrium-6, corridor-6, corridor-903, lab-904, lab-905]
   strategies: [nearest]
   seeds: 1..2
 metrics:

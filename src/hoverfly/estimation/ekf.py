@@ -108,6 +108,10 @@ class EkfConfig:
     jump: the matches stayed within 2 cm while the measurement-inflating recovery let the estimate go
     4 m off in 17 s; docs/failsafes.md); and inflated noise moves the filter only a little each time,
     spread over every state the match correlates with, the odometry frame's included.
+    ``match_excess_cap_m`` caps the match's standard deviation that the two excess terms see (before
+    ``pose_covariance_scale``): they were calibrated when the search window capped every match's covariance
+    at about 3 cm, and a match free along a corridor (0.2-0.6 m) would otherwise let the odometry frame
+    random-walk by a metre over the keyframes such matches take (issue 23).
 
     The scan-matcher odometry's drift (module docstring): ``odom_keyframe_std_m`` /
     ``_rad`` per new keyframe (anchor random walk), ``odom_bias_std_m`` / ``_rad`` the
@@ -153,6 +157,7 @@ class EkfConfig:
     odom_bias_match_min_ratio: float = 5.0
     gate_recover_after: int = 10
     gate_recover: str = "measurement"
+    match_excess_cap_m: float = math.inf
 
     def __post_init__(self) -> None:
         n = type(self).__name__
@@ -189,6 +194,8 @@ class EkfConfig:
             raise ConfigError(f"{n}.gate_recover_after = {self.gate_recover_after!r}: must be an integer >= 0")
         if self.gate_recover_after < 0:
             raise ConfigError(f"{n}.gate_recover_after = {self.gate_recover_after}: must be an integer >= 0")
+        if not (isinstance(self.match_excess_cap_m, (int, float)) and self.match_excess_cap_m > 0.0):
+            raise ConfigError(f"{n}.match_excess_cap_m = {self.match_excess_cap_m!r}: must be > 0 (inf: no cap)")
         if self.gate_recover not in ("measurement", "state"):
             raise ConfigError(f"{n}.gate_recover = {self.gate_recover!r}: must be 'measurement' or 'state'")
         _check_number(n, "odom_keyframe_std_m", self.odom_keyframe_std_m, 0.0, 10.0)
@@ -914,6 +921,10 @@ class Ekf:
         eigenvalue (the part of Rxy - ratio lambda_min I that is positive), in the world frame."""
         Rxy = 0.5 * (R[:2, :2] + R[:2, :2].T)
         w, v = np.linalg.eigh(Rxy)
+        cap = self.cfg.match_excess_cap_m
+        if math.isfinite(cap):
+            # The drift model was calibrated on matches whose covariance the search window capped (issue 23).
+            w = np.minimum(w, self.cfg.pose_covariance_scale * cap * cap)
         excess = (v * np.maximum(w - ratio * float(w[0]), 0.0)) @ v.T
         a = float(self._x[I_ANCHOR][2])
         c, s = math.cos(a), math.sin(a)

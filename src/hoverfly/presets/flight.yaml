@@ -31,6 +31,7 @@ onboard:
     pose_covariance_scale: 0.2
     odom_keyframe_match_excess: 1.0         # a keyframe placed along a corridor drifts along it (issue 23)
     odom_bias_match_excess: 25.0            # and so does the odometry matched along one (issue 23)
+    match_excess_cap_m: 0.03                # as calibrated, when the window capped the matches at about 3 cm
     gate_recover: state                     # a gated run widens the filter, not the matches (issue 20)
 slam:
   rbpf:

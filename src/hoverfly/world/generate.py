@@ -40,7 +40,8 @@ Corpus.  :data:`CORPUS` lists the development buildings (kinds x seeds 1-6) and
 :data:`HELD_APART` a fixed set (kinds x seeds 901-903) that no choice of parameters or
 mechanism may look at; they are flown only to report, in their own column.  A held-apart
 building that a diagnosis looked at moves to :data:`CORPUS` and a fresh seed takes its place:
-lab-903, where the corridor estimate loss of issue 23 was traced (2026-12-20), by lab-904.
+lab-903, where the corridor estimate loss of issue 23 was traced (2026-12-20), by lab-904; lab-901,
+where that mend's metre-long slip of the odometry frame was traced (the same day), by lab-905.
 """
 
 from __future__ import annotations
@@ -64,8 +65,8 @@ KINDS: dict[str, str] = {
     "corridor": "long spine with branches ending in round or diagonal dead ends, rooms between them",
 }
 # Held-apart buildings a diagnosis has since looked at (module docstring), and the seeds that replace them.
-SEEN: tuple[tuple[str, int], ...] = (("lab", 903),)
-REPLACEMENTS: tuple[tuple[str, int], ...] = (("lab", 904),)
+SEEN: tuple[tuple[str, int], ...] = (("lab", 903), ("lab", 901))
+REPLACEMENTS: tuple[tuple[str, int], ...] = (("lab", 904), ("lab", 905))
 CORPUS: tuple[tuple[str, int], ...] = tuple((k, s) for k in KINDS for s in range(1, 7)) + SEEN
 HELD_APART: tuple[tuple[str, int], ...] = (
     tuple((k, s) for k in KINDS for s in (901, 902, 903) if (k, s) not in SEEN) + REPLACEMENTS
