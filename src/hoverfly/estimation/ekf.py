@@ -999,41 +999,38 @@ class Ekf:
         y[2] = wrap_angle(float(y[2]))
         ok, d2 = self._fuse(y, H, R, self._gate3)
         n = self.cfg.gate_recover_after
+        state = self.cfg.gate_recover == "state"
         recovered = False
-        if not ok and n and self._gated_run + 1 >= n and math.isfinite(d2) and self.cfg.gate_recover == "state":
-            # n gated in a row: the filter, not every match, is wrong; widen what it claims about the vehicle.
-            recovered = self._recover_state(y, H, R, d2)
-            self._gated_run = 0 if recovered else self._gated_run + 1
-            return Outcome(recovered, d2)
         if not ok and n and self._gated_run + 1 >= n and math.isfinite(d2):
-            # n gated in a row: the filter, not every match, is likely wrong; step toward the matcher.
-            scale = 1.05 * d2 / self._gate3
-            for _ in range(8):
-                ok, _ = self._fuse(y, H, R * scale, self._gate3)
-                if ok:
-                    self._counters.poses_recovered += 1
-                    recovered = True
-                    break
-                scale *= 4.0
-        self._gated_run = self._gated_run + 1 if (recovered or not ok) else 0
+            # n gated in a row: the filter, not every match, is likely wrong (EkfConfig.gate_recover).
+            recovered = ok = self._recover(y, H, R, d2, state)
+        if recovered and state:
+            self._gated_run = 0  # the filter was widened: the poses after it pass as they are
+        else:
+            self._gated_run = self._gated_run + 1 if (recovered or not ok) else 0
         return Outcome(ok, d2)
 
-    def _recover_state(self, y: FloatArray, H: FloatArray, R: FloatArray, d2: float) -> bool:
-        """``gate_recover`` "state": scale the vehicle states' rows and columns of P (position, velocity,
-        yaw, accelerometer and gyro biases) by sqrt(s), s from 1.05 d2 / gate up by 4x (8 tries), until the
-        match passes its gate with its own noise ``R``; True when it did (and was fused)."""
-        P0 = self._P.copy()
-        scale = max(1.05 * d2 / self._gate3, 1.0)
+    def _recover(self, y: FloatArray, H: FloatArray, R: FloatArray, d2: float, state: bool) -> bool:
+        """Fuse a gated pose after a run of them: with ``state`` (``gate_recover`` "state") the vehicle states'
+        rows and columns of P (position, velocity, yaw, accelerometer and gyro biases) scaled by sqrt(s), the
+        pose at its own noise ``R``; else the pose's noise scaled by s.  s from 1.05 d2 / gate up by 4x
+        (8 tries), until the pose passes its gate; True when it did (and was fused), P as it was otherwise."""
+        P0 = self._P.copy() if state else None
+        scale = 1.05 * d2 / self._gate3
+        if state:
+            scale = max(scale, 1.0)
+        d = np.ones(N_STATE)
         for _ in range(8):
-            d = np.ones(N_STATE)
-            d[_KINEMATIC] = math.sqrt(scale)
-            self._P[:] = P0 * np.outer(d, d)
-            ok, _ = self._fuse(y, H, R, self._gate3)
+            if P0 is not None:
+                d[_KINEMATIC] = math.sqrt(scale)
+                self._P[:] = P0 * np.outer(d, d)
+            ok, _ = self._fuse(y, H, R if state else R * scale, self._gate3)
             if ok:
                 self._counters.poses_recovered += 1
                 return True
             scale *= 4.0
-        self._P[:] = P0
+        if P0 is not None:
+            self._P[:] = P0
         return False
 
     def _update_height(self, m: HeightInput) -> Outcome:

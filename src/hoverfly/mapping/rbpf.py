@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from hoverfly.mapping.grid import GridConfig, OccupancyGrid
 from hoverfly.messages import LaserScan, MatchFailure, ScanReference
-from hoverfly.runtime.columns import Column, ReferenceStore, ScanStore
+from hoverfly.runtime.columns import Column, ReferenceStore, ScanStore, checked_index
 from hoverfly.scan_matching.batch import Query, cropped_table, match_query
 from hoverfly.scan_matching.config import MatchConfig
 from hoverfly.scan_matching.likelihood import LikelihoodTable, chain_starts, table_from_points
@@ -396,12 +396,7 @@ class _ScanList:
         return len(self._scans)
 
     def __getitem__(self, i: int) -> _ScanData:
-        n = len(self)
-        i = int(i)
-        if i < 0:
-            i += n
-        if not 0 <= i < n:
-            raise IndexError(f"scan {i} out of range for {n} processed scans")
+        i = checked_index(i, len(self), "processed scan")
         sd = self._cache.get(i)
         if sd is None:
             ref = self._refs[i]

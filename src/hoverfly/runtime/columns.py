@@ -31,6 +31,16 @@ CHUNK_ROWS = 8192
 """Rows a chunk holds before it is spilled (8192 rows of a 6 x 6 covariance: 2.4 MB)."""
 
 
+def checked_index(i: int, n: int, what: str) -> int:
+    """Index ``i`` (negative: from the end) into ``n`` rows as 0..n-1, or IndexError naming ``what``."""
+    i = int(i)
+    if i < 0:
+        i += n
+    if not 0 <= i < n:
+        raise IndexError(f"{what} index {i} out of range for {n} rows")
+    return i
+
+
 class _SpillDir:
     """One temporary folder per process for every column's spilled chunks, removed at exit."""
 
@@ -126,12 +136,7 @@ class Column:
         return len(self._full) * self._chunk_rows + self._n_cur
 
     def _row(self, i: int) -> NDArray[Any]:
-        n = len(self)
-        if i < 0:
-            i += n
-        if not 0 <= i < n:
-            raise IndexError(f"Column index {i} out of range for {n} rows")
-        k, j = divmod(i, self._chunk_rows)
+        k, j = divmod(checked_index(i, len(self), "Column"), self._chunk_rows)
         return self._full[k][j] if k < len(self._full) else self._cur[j]
 
     def __getitem__(self, i: int) -> Any:
@@ -173,12 +178,7 @@ class RaggedColumn:
         return len(self._ends)
 
     def __getitem__(self, i: int) -> NDArray[Any]:
-        n = len(self)
-        i = int(i)
-        if i < 0:
-            i += n
-        if not 0 <= i < n:
-            raise IndexError(f"RaggedColumn index {i} out of range for {n} rows")
+        i = checked_index(i, len(self), "RaggedColumn")
         start = int(self._ends[i - 1]) if i else 0
         return self._data.rows(start, int(self._ends[i]))
 
